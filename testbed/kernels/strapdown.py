@@ -87,7 +87,7 @@ def _radii(lat):
 
 
 @njit(cache=True)
-def run_block(dth, dv, t, state, gravity_model, baro_h, baro_gains,
+def run_block(dth, dv, t, state, gravity_model, baro_h, baro_gains, corr,
               out_lat, out_lon, out_h, out_v, out_q, out_offset):
     """Advance ``state`` through samples 1..n-1 of the block (row 0 is the current epoch).
 
@@ -99,6 +99,10 @@ def run_block(dth, dv, t, state, gravity_model, baro_h, baro_gains,
     gravity_model : GRAVITY_J2 or GRAVITY_NORMAL
     baro_h : (n,) baro height [m] per sample, NaN where none (the damping hook)
     baro_gains : (3,) k1 [1/s], k2 [1/s^2], k3 [1/s^3]; zeros = open vertical channel
+    corr : (6,) platform corrections held over the block: corr[0:3] = w_c, a rotation rate of
+        the computed navigation frame [rad/s, NED] that enters the attitude exactly like a gyro
+        drift resolved in the n-frame (C_nb <- (I + [w_c dt x]) C_nb); corr[3:6] = a_c, an
+        acceleration added to the velocity [m/s^2, NED].  Zeros: the free strapdown.
     out_* : outputs written at rows out_offset + k for k = 1..n-1
     """
     n = dth.shape[0]
@@ -135,6 +139,12 @@ def run_block(dth, dv, t, state, gravity_model, baro_h, baro_gains,
     k2 = baro_gains[1]
     k3 = baro_gains[2]
     baro_on = (k1 != 0.0) or (k2 != 0.0) or (k3 != 0.0)
+    wcn = corr[0]
+    wce = corr[1]
+    wcd = corr[2]
+    acn = corr[3]
+    ace = corr[4]
+    acd = corr[5]
 
     for k in range(1, n):
         dt = t[k] - t[k - 1]
@@ -212,9 +222,9 @@ def run_block(dth, dv, t, state, gravity_model, baro_h, baro_gains,
         corn = oe * vd_m - od * ve_m
         core = od * vn_m - on * vd_m
         cord = on * ve_m - oe * vn_m
-        vn1 = vn + sfn + (gn - corn) * dt
-        ve1 = ve + sfe + (0.0 - core) * dt
-        vd1 = vd + sfd + (gd - cord) * dt + dacc * dt
+        vn1 = vn + sfn + (gn - corn + acn) * dt
+        ve1 = ve + sfe + (ace - core) * dt
+        vd1 = vd + sfd + (gd - cord + acd) * dt + dacc * dt
         # 5. position
         h1 = h - 0.5 * (vd + vd1) * dt
         hm2 = 0.5 * (h + h1)
@@ -239,6 +249,10 @@ def run_block(dth, dv, t, state, gravity_model, baro_h, baro_gains,
         zn = (wie * clm2 + vem2 / (re2 + hm2)) * dt
         ze = (-vnm2 / (rn2 + hm2)) * dt
         zd = (-wie * slm2 - vem2 * slm2 / clm2 / (re2 + hm2)) * dt
+        # platform correction: the computed frame turns by -w_c dt against the true rate
+        zn -= wcn * dt
+        ze -= wce * dt
+        zd -= wcd * dt
         # body quaternion q(phi)
         th2 = phx * phx + phy * phy + phz * phz
         if th2 < 1e-6:

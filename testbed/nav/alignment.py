@@ -463,12 +463,17 @@ class ImuPrior:
     gyro_bias_tau_s : its correlation time
     gyro_scale_misalignment : gyro scale-factor and misalignment error (dimensionless): the
         attitude error per radian rotated during the propagation
+    gyro_bias_radps : total gyro bias (repeatable + turn-on + in-run) before any estimate,
+        the navigator's initial uncertainty where no static window measured it
+    accel_scale_misalignment : accelerometer scale-factor and misalignment (dimensionless)
     """
     accel_bias_mps2: float = 0.0
     accel_misalignment_rad: float = 0.0
     gyro_bias_instability_radps: float = 0.0
     gyro_bias_tau_s: float = 100.0
     gyro_scale_misalignment: float = 0.0
+    gyro_bias_radps: float = 0.0
+    accel_scale_misalignment: float = 0.0
 
     @classmethod
     def from_grade(cls, grade) -> "ImuPrior":
@@ -480,7 +485,9 @@ class ImuPrior:
         return cls(accel_bias_mps2=math.sqrt(a.bias_fixed ** 2 + a.bias_rtr ** 2 + inrun(a) ** 2),
                    accel_misalignment_rad=a.misalignment,
                    gyro_bias_instability_radps=inrun(gy), gyro_bias_tau_s=gy.bias_tau_s,
-                   gyro_scale_misalignment=math.hypot(gy.scale_factor, gy.misalignment))
+                   gyro_scale_misalignment=math.hypot(gy.scale_factor, gy.misalignment),
+                   gyro_bias_radps=math.sqrt(gy.bias_fixed ** 2 + gy.bias_rtr ** 2 + inrun(gy) ** 2),
+                   accel_scale_misalignment=math.hypot(a.scale_factor, a.misalignment))
 
 
 @dataclass

@@ -54,6 +54,10 @@ class Strapdown:
         self.state = K.new_state(lat_rad, lon_rad, alt_m, np.asarray(v_n_mps, float), q)
         self.gravity = _gravity_code(gravity)
         self.baro_gains = np.zeros(3) if baro_gains is None else np.asarray(baro_gains, float)
+        #: platform corrections held over each block (see kernels.strapdown.run_block):
+        #: corr[0:3] n-frame rotation rate w_c [rad/s] (acts like a gyro drift in NED),
+        #: corr[3:6] velocity correction acceleration a_c [m/s^2]
+        self.corr = np.zeros(6)
 
     def run(self, t_s, dtheta_rad, dv_mps, baro_alt_m=None, out: NavSolution | None = None,
             out_offset: int = 0) -> NavSolution:
@@ -79,7 +83,7 @@ class Strapdown:
         out.lat_rad[o], out.lon_rad[o], out.alt_m[o] = s[K.S_LAT], s[K.S_LON], s[K.S_H]
         out.v_n_mps[o] = s[K.S_VN:K.S_VD + 1]
         out.q_nb[o] = s[K.S_QW:K.S_QZ + 1]
-        K.run_block(dth, dv, t, s, self.gravity, baro, self.baro_gains,
+        K.run_block(dth, dv, t, s, self.gravity, baro, self.baro_gains, self.corr,
                     out.lat_rad, out.lon_rad, out.alt_m, out.v_n_mps, out.q_nb, o)
         return out
 

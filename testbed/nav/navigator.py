@@ -1,0 +1,244 @@
+"""The multiplatform navigator: alignment, shared compensation, every platform, the master.
+
+Reads recorded streams only (IMU increments, GNSS fixes, baro), never truth, so it runs
+on logs as well as on simulated streams.  One pass:
+
+1. :func:`testbed.nav.alignment.align` (``ground`` if the first GNSS speed is below
+   ``ground_speed_mps``, else ``air``) gives the start state and its sigma.
+2. The raw increments are compensated once per block with the *shared* sensor-error
+   estimates (:class:`Compensation`): the static alignment's gyro bias, then the ``ekf``'s
+   bias estimates after each of its updates (frozen in outages).  Every platform sees the
+   same compensated increments; the uncalibrated MEMS turn-on biases (1 deg/s for
+   ``book-mems``) would otherwise swamp every damping law.
+3. Ticks: every GNSS availability epoch (``t_avail_s``), plus a regular grid of the
+   GNSS interval through outages.  Between ticks each platform integrates one block
+   (:meth:`Platform.advance`); at the tick it receives the fixes (:meth:`Platform.aid`).
+4. The master (:mod:`testbed.nav.master`) runs over the platforms' outputs.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from testbed.errors import InputError
+from testbed.io.schema import DTHETA_COLS, DV_COLS
+from testbed.nav.alignment import ImuPrior, align
+from testbed.nav.platforms import PLATFORM_NAMES, make_platform
+from testbed.nav.platforms.base import Block, Fix, InitState
+
+
+@dataclass
+class NavConfig:
+    """What the navigator knows about its installation and sensors (not the realized errors).
+
+    ``prior``: the IMU datasheet figures (:class:`ImuPrior`), for the filters' initial
+    uncertainty; ``gnss_lever_arm_b_m``: antenna from the IMU, body FRD [m];
+    ``gnss_vel_sigma_mps``: receiver velocity noise (None: estimated from the stream);
+    ``platforms``: which to run (the master needs them all); ``params``: per-platform
+    keyword overrides {name: {key: value}}."""
+    prior: ImuPrior = field(default_factory=ImuPrior)
+    gnss_lever_arm_b_m: tuple = (0.0, 0.0, 0.0)
+    gnss_vel_sigma_mps: tuple | None = None
+    gravity: str = "j2"
+    ground_speed_mps: float = 5.0
+    platforms: tuple = PLATFORM_NAMES
+    params: dict = field(default_factory=dict)
+    master: bool = True
+    grade: object = None            # testbed.sensors.grades.Grade, for the EKF's noise model
+
+
+class Compensation:
+    """Shared sensor-error estimates, body frame: gyro bias [rad/s], accelerometer bias
+    [m/s^2].  ``history`` keeps (t_s, b_g, b_a) at every change (for the record)."""
+
+    def __init__(self, gyro_bias_b_radps=None, accel_bias_b_mps2=None):
+        self.b_g = np.zeros(3) if gyro_bias_b_radps is None else np.asarray(gyro_bias_b_radps, float).copy()
+        self.b_a = np.zeros(3) if accel_bias_b_mps2 is None else np.asarray(accel_bias_b_mps2, float).copy()
+        self.history = []
+
+    def apply(self, dt_s, dth_raw, dv_raw, out_dth, out_dv) -> None:
+        """out = raw - bias * dt (rows of one block; dt_s (m,) the row intervals)."""
+        out_dth[:] = dth_raw - np.outer(dt_s, self.b_g)
+        out_dv[:] = dv_raw - np.outer(dt_s, self.b_a)
+
+    def add(self, t_s, d_b_g, d_b_a) -> None:
+        self.b_g += d_b_g
+        self.b_a += d_b_a
+        self.history.append((float(t_s), self.b_g.copy(), self.b_a.copy()))
+
+
+@dataclass
+class Context:
+    """Shared by the platforms of one run."""
+    t_s: np.ndarray
+    dtheta_rad: np.ndarray          # compensated, filled block by block
+    dv_mps: np.ndarray
+    comp: Compensation
+    config: NavConfig
+    lever_arm_b_m: np.ndarray
+    gravity: str
+    gnss_vel_sigma_mps: np.ndarray
+    prior: ImuPrior
+    #: (gyro [rad/s], accelerometer [m/s^2]) 1-sigma of the shared bias estimates, set by
+    #: the EKF after each update; None: the prior's figures apply
+    bias_sigma: tuple | None = None
+
+    def body_rate_at(self, t_s: float) -> np.ndarray:
+        """Compensated body rate [rad/s] of the row covering t_s."""
+        k = int(np.clip(np.searchsorted(self.t_s, t_s), 1, len(self.t_s) - 1))
+        return self.dtheta_rad[k] / (self.t_s[k] - self.t_s[k - 1])
+
+
+@dataclass
+class NavRun:
+    """Every platform's solution over the run (rows = IMU samples; NaN before ``row0``)."""
+    t_s: np.ndarray
+    row0: int
+    solutions: dict                 # name -> NavSolution
+    sigmas: dict                    # name -> (n, 9) 1-sigma (see platforms.base.SIGMA_COLS)
+    alignment: object
+    compensation: Compensation
+    dtheta_rad: np.ndarray          # the compensated increments every platform used
+    dv_mps: np.ndarray
+    gnss_valid_t_s: np.ndarray      # valid fixes' t_s (the master's GNSS availability)
+    gnss_avail_t_s: np.ndarray
+    covariances: dict = field(default_factory=dict)   # name -> {"t_s", "P"} where kept
+    mode: np.ndarray | None = None  # master's detected mode per row (str)
+    info: dict = field(default_factory=dict)
+
+
+def _fixes(gnss, vel_sigma) -> list[Fix]:
+    need = ["t_s", "lat_rad", "lon_rad", "alt_m", "vn_mps", "ve_mps", "vd_mps"]
+    missing = [c for c in need if c not in gnss]
+    if missing:
+        raise InputError(f"gnss: missing columns {missing}")
+    t = gnss["t_s"].to_numpy(float)
+    ta = gnss["t_avail_s"].to_numpy(float) if "t_avail_s" in gnss else t
+    a = {c: gnss[c].to_numpy(float) for c in need[1:]}
+    ok = np.isfinite(t) & np.isfinite(ta)
+    for c in need[1:]:
+        ok &= np.isfinite(a[c])
+    if "fix_type" in gnss:
+        ok &= gnss["fix_type"].to_numpy() > 0
+    sig = np.stack([gnss[c].to_numpy(float) if c in gnss else np.full(len(t), np.nan)
+                    for c in ("sigma_n_m", "sigma_e_m", "sigma_d_m")], axis=1)
+    out = []
+    for j in np.flatnonzero(ok):
+        s = sig[j]
+        out.append(Fix(float(t[j]), float(ta[j]), a["lat_rad"][j], a["lon_rad"][j], a["alt_m"][j],
+                       np.array([a["vn_mps"][j], a["ve_mps"][j], a["vd_mps"][j]]),
+                       np.where(np.isfinite(s), s, 3.0), np.asarray(vel_sigma, float)))
+    out.sort(key=lambda f: f.t_avail_s)
+    return out
+
+
+def _tick_rows(t, row0, fix_rows, interval_s):
+    """Rows of the ticks: every fix-availability row after row0, gaps filled on a grid."""
+    rows = sorted(set(int(r) for r in fix_rows if r > row0) | {len(t) - 1})
+    out = []
+    last = row0
+    for r in rows:
+        while t[r] - t[last] > 1.5 * interval_s:
+            g = int(np.searchsorted(t, t[last] + interval_s))
+            if g <= last or g >= r:
+                break
+            out.append(g)
+            last = g
+        if r > last:
+            out.append(r)
+            last = r
+    return np.array(out, dtype=int)
+
+
+def _baro_rows(t, baro, offset_m):
+    h = np.full(len(t), np.nan)
+    if baro is None or len(baro) == 0:
+        return h
+    tb = baro["t_s"].to_numpy(float)
+    hb = baro["baro_alt_m"].to_numpy(float)
+    ok = np.isfinite(tb) & np.isfinite(hb)
+    r = np.searchsorted(t, tb[ok])
+    keep = r < len(t)
+    h[r[keep]] = hb[ok][keep] + (offset_m or 0.0)
+    return h
+
+
+def navigate(imu, gnss, baro=None, config: NavConfig | None = None, progress=None) -> NavRun:
+    """Run alignment, every platform of ``config.platforms`` and the master over the streams.
+
+    imu : IMU stream (t_s [s], dthx..z [rad], dvx..z [m/s]); gnss : GNSS fixes; baro :
+    baro stream (t_s, baro_alt_m) or None.  progress : callable(t_s) or None.
+    """
+    from testbed.nav.alignment import gnss_velocity_noise
+    cfg = config or NavConfig()
+    t = imu["t_s"].to_numpy(float)
+    dth_raw = imu[DTHETA_COLS].to_numpy(float)
+    dv_raw = imu[DV_COLS].to_numpy(float)
+    if len(t) < 3 or not np.all(np.diff(t) > 0):
+        k = int(np.argmax(np.diff(t) <= 0)) + 1 if len(t) >= 3 else 0
+        raise InputError(f"imu: t_s must increase (t = {t[k]:.6f} s at row {k})")
+    bad = ~np.isfinite(dth_raw).all(axis=1) | ~np.isfinite(dv_raw).all(axis=1)
+    if bad.any():
+        raise InputError(f"imu: non-finite increment at t = {t[np.argmax(bad)]:.6f} s")
+    gv = (np.asarray(cfg.gnss_vel_sigma_mps, float) if cfg.gnss_vel_sigma_mps is not None
+          else np.maximum(gnss_velocity_noise(gnss), 0.01))
+    g_speed = float(np.hypot(*gnss[["vn_mps", "ve_mps"]].dropna().to_numpy(float)[0]))
+    mode = "ground" if g_speed < cfg.ground_speed_mps else "air"
+    al = align(imu, gnss, baro, mode=mode, prior=cfg.prior, vel_sigma_mps=gv,
+               gnss_lever_arm_b_m=cfg.gnss_lever_arm_b_m, gravity=cfg.gravity)
+    row0 = al.imu_index
+    comp = Compensation(al.gyro_bias_b_radps)
+    n = len(t)
+    dth = np.full((n, 3), np.nan)
+    dv = np.full((n, 3), np.nan)
+    ctx = Context(t, dth, dv, comp, cfg, np.asarray(cfg.gnss_lever_arm_b_m, float), cfg.gravity,
+                  gv, cfg.prior)
+    pr = cfg.prior
+    ctx.bias_sigma = ((pr.gyro_bias_instability_radps if al.gyro_bias_b_radps is not None
+                       else max(pr.gyro_bias_radps, pr.gyro_bias_instability_radps)),
+                      pr.accel_bias_mps2)
+    init = InitState(row0, al.lat_rad, al.lon_rad, al.alt_m, np.asarray(al.v_n_mps, float),
+                     np.asarray(al.q_nb, float), np.asarray(al.sigma_rpy_rad, float),
+                     np.asarray(al.sigma_v_n_mps, float), np.asarray(al.sigma_pos_ned_m, float))
+    # the EKF first: its bias feedback at a tick applies to every platform's next block
+    names = sorted(cfg.platforms, key=lambda p: p != "ekf")
+    plats = {p: make_platform(p, init, t, ctx, **cfg.params.get(p, {})) for p in names}
+    fixes = [f for f in _fixes(gnss, gv) if f.t_s > t[row0]]
+    fix_rows = np.searchsorted(t, [f.t_avail_s for f in fixes])
+    interval = float(np.median(np.diff([f.t_s for f in fixes]))) if len(fixes) > 2 else 1.0
+    ticks = _tick_rows(t, row0, fix_rows, min(interval, 1.0))
+    hb = _baro_rows(t, baro, al.baro_offset_m)
+    dts = np.diff(t, prepend=t[0] - (t[1] - t[0]))
+    a = row0
+    dth[a] = 0.0
+    dv[a] = 0.0
+    j = 0
+    for b in ticks:
+        comp.apply(dts[a + 1:b + 1], dth_raw[a + 1:b + 1], dv_raw[a + 1:b + 1],
+                   dth[a + 1:b + 1], dv[a + 1:b + 1])
+        blk = Block(a, b, t[a:b + 1], dth[a:b + 1], dv[a:b + 1], hb[a:b + 1])
+        avail = []
+        while j < len(fixes) and fix_rows[j] <= b:
+            avail.append(fixes[j])
+            j += 1
+        for p in plats.values():
+            p.advance(blk)
+            if avail:
+                p.aid(avail, blk)
+            p.report(blk)
+        a = b
+        if progress is not None:
+            progress(float(t[b]))
+    run = NavRun(t, row0, {k: p.sol for k, p in plats.items()},
+                 {k: p.sigma for k, p in plats.items()}, al, comp, dth, dv,
+                 np.array([f.t_s for f in fixes]), np.array([f.t_avail_s for f in fixes]),
+                 {k: p.covariance_record() for k, p in plats.items()
+                  if hasattr(p, "covariance_record")},
+                 info={"align_mode": mode, "ticks": int(len(ticks)), "gnss_interval_s": interval})
+    if cfg.master:
+        from testbed.nav.master import run_master
+        run_master(run, baro_alt_m=hb)
+    return run

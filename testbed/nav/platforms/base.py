@@ -1,0 +1,176 @@
+"""The platform interface every calculated platform and estimator implements.
+
+A *platform* is one navigation solution computed from the shared compensated
+increments (:class:`~testbed.nav.compensation.Compensation`) through its own
+:class:`~testbed.nav.strapdown.Strapdown`, with its own control law.  The
+navigator (:mod:`testbed.nav.navigator`) drives every platform the same way:
+
+1. :meth:`Platform.advance` integrates one block of samples (rows ``a..b`` of the run;
+   row ``a`` is the current epoch, already in the output) and writes rows ``a..b`` of
+   :attr:`Platform.sol`; the platform applies whatever corrections its law holds over the
+   block (``Strapdown.corr``) and updates its law at the block's end (:meth:`Platform.end_block`);
+2. :meth:`Platform.aid` then hands it the GNSS fixes that became available in the block
+   (each at its *valid* time ``t_s``; the platform reads its own solution at that time
+   from :attr:`sol`, which compensates the receiver latency), and the baro height;
+3. :meth:`Platform.report` writes the predicted accuracy over the block.
+
+Sign convention of the damping laws (derived in :mod:`testbed.nav.damping`): the book's
+single-channel model dV' = -g Phi + B, Phi' = dV/R + w_dr + w_c holds in NED for the
+pair (dV_N, eps_E) with Phi = eps_E and for (dV_E, eps_N) with Phi = -eps_N, where eps is
+the n-frame attitude error of the computed frame, C_nb = (I + [eps x]) C_nb_true.  The
+kernel's correction ``corr[0:3]`` enters like a drift in eps, so a law's book-form command
+w_c goes to ``corr[1]`` (east axis) for the north channel and ``-w_c`` to ``corr[0]`` for
+the east channel: :data:`CHANNELS`.
+
+Predicted accuracy, per row: :attr:`Platform.sigma` (n, 9): roll, pitch, yaw [rad],
+v_N, v_E, v_D [m/s], N, E, D position [m], 1-sigma; NaN where a platform makes no claim.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from testbed import earth
+from testbed.nav.strapdown import NavSolution, Strapdown
+from testbed.rotations import dcm_from_quat
+
+#: (velocity axis, tilt axis, sign s): Phi = s * eps[tilt axis]; the law's w_c goes to
+#: corr[tilt axis] as s * w_c.  North channel first.
+CHANNELS = ((0, 1, +1.0), (1, 0, -1.0))
+
+#: Third-order baro loop of the vertical channel, roots at (s + 0.1)^3: k1 = 3p [1/s],
+#: k2 = 3p^2 [1/s^2], k3 = p^3 [1/s^3].  A 10 s loop: fast enough to hold the unstable
+#: vertical channel against MEMS accelerometer bias, slow enough to smooth baro noise.
+BARO_P_RADPS = 0.1
+BARO_GAINS = (3 * BARO_P_RADPS, 3 * BARO_P_RADPS ** 2, BARO_P_RADPS ** 3)
+
+SIGMA_COLS = ("roll_rad", "pitch_rad", "yaw_rad", "vn_mps", "ve_mps", "vd_mps",
+              "n_m", "e_m", "d_m")
+
+
+@dataclass
+class Fix:
+    """One GNSS fix, at the epoch it is valid for (``t_s``), available at ``t_avail_s``."""
+    t_s: float
+    t_avail_s: float
+    lat_rad: float
+    lon_rad: float
+    alt_m: float
+    v_n_mps: np.ndarray          # (3,) NED, antenna
+    sigma_pos_ned_m: np.ndarray  # (3,) receiver-reported 1-sigma
+    sigma_vel_ned_mps: np.ndarray  # (3,) 1-sigma (the navigator's figure for the receiver)
+
+
+@dataclass
+class Block:
+    """Rows a..b of the run (row a = the current epoch, already integrated)."""
+    a: int
+    b: int
+    t_s: np.ndarray
+    dtheta_rad: np.ndarray
+    dv_mps: np.ndarray
+    baro_alt_m: np.ndarray       # baro height (offset applied) per row, NaN where no sample
+
+    @property
+    def dt_s(self) -> float:
+        return float(self.t_s[-1] - self.t_s[0])
+
+
+@dataclass
+class InitState:
+    """The navigator's start: state at row ``row`` and its 1-sigma (from the alignment)."""
+    row: int
+    lat_rad: float
+    lon_rad: float
+    alt_m: float
+    v_n_mps: np.ndarray
+    q_nb: np.ndarray
+    sigma_rpy_rad: np.ndarray
+    sigma_v_n_mps: np.ndarray
+    sigma_pos_ned_m: np.ndarray
+
+
+class Platform:
+    """Base class: a strapdown with the baro-damped vertical channel and no horizontal law.
+
+    Parameters
+    ----------
+    init : the start state
+    t_s : the run's sample times [s] (n,); outputs have n rows, NaN before ``init.row``
+    ctx : the navigator's shared context (:class:`testbed.nav.navigator.Context`):
+        compensation (shared sensor-error estimates), GNSS lever arm, priors
+    """
+
+    name = "base"
+    has_covariance = False
+    uses_baro_loop = True
+
+    def __init__(self, init: InitState, t_s: np.ndarray, ctx):
+        n = len(t_s)
+        self.ctx = ctx
+        self.t = t_s
+        self.sd = Strapdown(init.lat_rad, init.lon_rad, init.alt_m, init.v_n_mps, init.q_nb,
+                            gravity=ctx.gravity,
+                            baro_gains=BARO_GAINS if self.uses_baro_loop else None)
+        nan = np.full
+        self.sol = NavSolution(t_s, nan(n, np.nan), nan(n, np.nan), nan(n, np.nan),
+                               nan((n, 3), np.nan), nan((n, 4), np.nan))
+        self.sigma = np.full((n, 9), np.nan)
+        self.row0 = init.row
+        self.init = init
+
+    # -- the interface -----------------------------------------------------------------
+    def advance(self, blk: Block) -> None:
+        """Integrate rows blk.a..blk.b with the corrections the law holds, then update it."""
+        self.sd.run(blk.t_s, blk.dtheta_rad, blk.dv_mps, baro_alt_m=blk.baro_alt_m,
+                    out=self.sol, out_offset=blk.a)
+        self.end_block(blk)
+
+    def end_block(self, blk: Block) -> None:
+        """The law's update from the block just integrated (default: none)."""
+
+    def aid(self, fixes: list, blk: Block) -> None:
+        """GNSS fixes that became available during the block (default: ignored)."""
+
+    def report(self, blk: Block) -> None:
+        """Write :attr:`sigma` rows of the block (default: no claim)."""
+
+    # -- helpers ------------------------------------------------------------------------
+    def state_nav(self):
+        """Current (lat [rad], lat, h [m], v_n [m/s] (3,), q_nb (4,)) of the strapdown."""
+        s = self.sd.state
+        return s[0], s[1], s[2], s[3:6].copy(), s[6:10].copy()
+
+    def nav_at(self, t_s: float, blk: Block):
+        """Solution at time t_s inside the block (linear in position and velocity; attitude
+        of the nearer row): (lat, lon, alt, v_n (3,), q_nb (4,), C_nb (3, 3))."""
+        k = int(np.clip(np.searchsorted(blk.t_s, t_s), 1, len(blk.t_s) - 1)) + blk.a
+        t0, t1 = self.t[k - 1], self.t[k]
+        w = min(max((t_s - t0) / (t1 - t0), 0.0), 1.0)
+        s = self.sol
+
+        def lerp(x):
+            return (1.0 - w) * x[k - 1] + w * x[k]
+        q = s.q_nb[k if w >= 0.5 else k - 1]
+        return lerp(s.lat_rad), lerp(s.lon_rad), lerp(s.alt_m), lerp(s.v_n_mps), q, dcm_from_quat(q)
+
+    def antenna_at(self, fix: Fix, blk: Block):
+        """The platform's position error and velocity error at the antenna against a fix:
+        (dr_ned_m (3,), dv_ned_mps (3,), C_nb) = INS - GNSS at fix.t_s, lever arm applied."""
+        lat, lon, alt, v, q, C = self.nav_at(fix.t_s, blk)
+        lever = self.ctx.lever_arm_b_m
+        w_b = self.ctx.body_rate_at(fix.t_s)
+        r_ant = C @ lever
+        v_ant = v + C @ np.cross(w_b, lever)
+        R_N, R_E = earth.radii(lat)
+        dr = np.array([(lat - fix.lat_rad) * (R_N + alt),
+                       (lon - fix.lon_rad) * (R_E + alt) * math.cos(lat),
+                       -(alt - fix.alt_m)]) + r_ant
+        return dr, v_ant - fix.v_n_mps, C
+
+    def fill_sigma(self, blk: Block, sig9) -> None:
+        """Hold one 9-vector of 1-sigmas over the block's rows (a+1..b)."""
+        self.sigma[blk.a + 1:blk.b + 1] = sig9
