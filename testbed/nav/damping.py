@@ -197,14 +197,18 @@ def self_damped_gains(omega_n: float, zeta: float, g_mps2: float, R_m: float) ->
 
 
 def self_damped(tau_s: float = 120.0, zeta: float = 0.7, lat_rad: float = DEFAULT_LAT_RAD,
-                alt_m: float = 0.0) -> DampingModel:
-    """P1, acceleration-damped leveling: w_c = kp a~ + ki int(a~) dt.
+                alt_m: float = 0.0, smoothing_tau_s: float = 0.0) -> DampingModel:
+    """P1, acceleration-damped leveling: w_c = kp e + ki int(e) dt.
 
-    a~ = -g Phi + B + a_E is the apparent horizontal acceleration, the measured specific
-    force's horizontal component in the computed frame; the true acceleration a_E is the
-    disturbance.  int(a~) = dV_E + int(a_E) dt, so the tilt loop is second order,
-    s^2 + g kp s + g (1/R + ki), and the PI state's extra mode (int a_E) is a pole at s = 0
-    seen only in vel_err: P1 is a level reference whose velocity is slaved to its start.
+    a~ = -g Phi + B + a_E is the apparent horizontal acceleration, the computed velocity's
+    rate in the computed frame; the true acceleration a_E is the disturbance.  e is a~
+    smoothed by the appendix-C filter (:mod:`testbed.nav.platforms.self_damped`), whose
+    gain in smooth flight is a first-order lag of time constant ``smoothing_tau_s`` [s]
+    (0: none, e = a~).  Without the lag, int(a~) = dV_E + int(a_E) dt and the tilt loop is
+    second order, s^2 + g kp s + g (1/R + ki); the PI state's extra mode (int a_E) is a pole
+    at s = 0 seen only in vel_err: P1 is a level reference whose velocity is slaved to its
+    start.  The lag adds a fast real pole and shifts the pair slightly (the model is what
+    the code does; the placement is for the lag-free loop).
 
     tau_s [s] is the envelope time constant of the pair, Re(pole) = -1/tau_s (60-120 s), so
     omega_n = 1/(zeta tau_s) [rad/s]; zeta [-] its damping ratio.  Steady states (derived):
@@ -217,11 +221,19 @@ def self_damped(tau_s: float = 120.0, zeta: float = 0.7, lat_rad: float = DEFAUL
     omega_n = 1.0 / (zeta * tau_s)
     k = self_damped_gains(omega_n, zeta, g, R)
     kp, ki = k["kp_rad_s_per_m"], k["ki_rad_per_m"]
-    # states dV_E, Phi_N, xi = int(a~) dt [m/s]
-    A = [[0.0, -g, 0.0], [1.0 / R, -kp * g, ki], [0.0, -g, 0.0]]
-    B = [[1.0, 0.0, 0.0, 0.0], [kp, 1.0, kp, 0.0], [1.0, 0.0, 1.0, 0.0]]
-    return _model("P1_self_damped", A, B, ("dV_E", "Phi_N", "int_accel"), k,
-                  {"tau_s": tau_s, "zeta": zeta, "omega_n_radps": omega_n}, g, R)
+    design = {"tau_s": tau_s, "zeta": zeta, "omega_n_radps": omega_n}
+    if smoothing_tau_s <= 0.0:
+        # states dV_E, Phi_N, xi = int(a~) dt [m/s]
+        A = [[0.0, -g, 0.0], [1.0 / R, -kp * g, ki], [0.0, -g, 0.0]]
+        B = [[1.0, 0.0, 0.0, 0.0], [kp, 1.0, kp, 0.0], [1.0, 0.0, 1.0, 0.0]]
+        return _model("P1_self_damped", A, B, ("dV_E", "Phi_N", "int_accel"), k, design, g, R)
+    # states dV_E, Phi_N, xi = int(e) dt [m/s], e = smoothed a~ [m/s^2]
+    c = 1.0 / smoothing_tau_s
+    A = [[0.0, -g, 0.0, 0.0], [1.0 / R, 0.0, ki, kp], [0.0, 0.0, 0.0, 1.0],
+         [0.0, -g * c, 0.0, -c]]
+    B = [[1.0, 0.0, 0.0, 0.0], [0.0, 1.0, 0.0, 0.0], [0.0, 0.0, 0.0, 0.0], [c, 0.0, c, 0.0]]
+    return _model("P1_self_damped", A, B, ("dV_E", "Phi_N", "int_accel", "accel_smoothed"), k,
+                  {**design, "smoothing_tau_s": smoothing_tau_s}, g, R)
 
 
 def gnss_damped_gains(omega_n: float, zeta: float, p: float, g_mps2: float,

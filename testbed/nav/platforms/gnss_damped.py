@@ -1,0 +1,126 @@
+"""P2, the platform damped by GNSS velocity: third-order velocity damping.
+
+Per horizontal channel, with dv = V_ins - V_gnss at the antenna (lever arm applied),
+formed at the fix's valid time ``t_s`` (so the receiver latency is compensated: the
+INS solution at that epoch is read back from the block, not the current one):
+
+    velocity correction   a_c = -K1 dv                     [m/s^2]
+    platform correction   w_c = (K2 dv + K3 xi) / R,  xi' = dv   [rad/s]
+
+held over the next block (the strapdown applies them at every sample: no steps).  In
+the book's single-channel model this closes at
+s^3 + K1 s^2 + nu^2 (1 + K2) s + nu^2 K3 = (s + p)(s^2 + 2 zeta omega_n s + omega_n^2)
+(:func:`testbed.nav.damping.gnss_damped`): tilt -> B/g, and the integral xi recovers the
+gyro drift (K3 xi / R -> -w).  A weak position loop (time constant ``pos_tau_s``) keeps
+the position on GNSS; it does not enter the tilt loop.  In an outage the velocity and
+position corrections stop and the integral's drift estimate is held: P2 coasts as P0
+with its last drift correction.
+
+Predicted accuracy: aided, the steady-state tilt and velocity sigma of the damping
+model driven by the receiver's white velocity noise (continuous Lyapunov equation), the
+bias term B/g and the position sigma of the fixes; in an outage, free-inertial growth
+from there (:func:`testbed.nav.platforms.schuler.free_inertial_sigma`).
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from scipy.linalg import solve_continuous_lyapunov
+
+from testbed import earth
+from testbed.kernels import strapdown as K
+from testbed.nav import damping
+from testbed.nav.platforms.base import CHANNELS, Block, Platform
+from testbed.nav.platforms.schuler import ctx_bias_sigma, free_inertial_sigma
+
+
+class GnssDampedPlatform(Platform):
+    """P2.  omega_n [rad/s], zeta [-], p [rad/s] place the roots; pos_tau_s [s] the position
+    loop; outage_after_s [s]: no fix for this long means an outage (corrections stop)."""
+
+    name = "gnss_damped"
+
+    def __init__(self, init, t_s, ctx, omega_n=0.05, zeta=0.7, p=None, pos_tau_s=60.0,
+                 outage_after_s=2.5):
+        super().__init__(init, t_s, ctx)
+        lat = init.lat_rad
+        self.model = damping.gnss_damped(omega_n, zeta, p, lat_rad=lat, alt_m=init.alt_m)
+        g = self.model.gains
+        self.K1, self.K2, self.K3 = g["K1_per_s"], g["K2"], g["K3_per_s"]
+        R_N, R_E = earth.radii(lat)
+        self.R = math.sqrt(R_N * R_E) + init.alt_m
+        self.xi = np.zeros(2)              # int(dv) dt per channel [m]
+        self.k_pos = 1.0 / pos_tau_s
+        self.outage_after_s = outage_after_s
+        self.t_last_fix = -np.inf
+        self.last_pos_sigma = np.asarray(init.sigma_pos_ned_m, float)
+        self.aided_sigma = None
+        self.outage_start = None
+
+    def _steady_sigma(self, fix_interval_s: float) -> np.ndarray:
+        """(tilt [rad], velocity [m/s]) 1-sigma from white GNSS velocity noise, aided."""
+        sys = self.model.sys
+        A = np.asarray(sys.A, float)
+        b = np.asarray(sys.B, float)[:, 3:4]
+        sv = float(np.mean(self.ctx.gnss_vel_sigma_mps[:2]))
+        X = solve_continuous_lyapunov(A, -(b @ b.T) * sv ** 2 * fix_interval_s)
+        return np.sqrt(max(X[1, 1], 0.0)), np.sqrt(max(X[0, 0], 0.0))
+
+    def aid(self, fixes, blk: Block) -> None:
+        for fix in fixes:
+            dr, dv, _ = self.antenna_at(fix, blk)
+            dt_fix = min(fix.t_s - self.t_last_fix, 1.0)
+            self.t_last_fix = fix.t_s
+            c = self.sd.corr
+            for ch, (iv, it, s) in enumerate(CHANNELS):
+                self.xi[ch] += dv[iv] * dt_fix
+                c[it] = s * (self.K2 * dv[iv] + self.K3 * self.xi[ch]) / self.R
+                c[3 + iv] = -self.K1 * dv[iv]
+            self._correct_position(dr, dt_fix)
+            self.last_pos_sigma = fix.sigma_pos_ned_m
+            if self.aided_sigma is None:
+                self.aided_sigma = self._steady_sigma(max(dt_fix, 0.05))
+            self.outage_start = None
+
+    def _correct_position(self, dr, dt_s):
+        """Move the position by -k dr dt (horizontal; the baro loop owns the height)."""
+        st = self.sd.state
+        lat, h = st[K.S_LAT], st[K.S_H]
+        R_N, R_E = earth.radii(lat)
+        k = self.k_pos * dt_s
+        dlat = -k * dr[0] / (R_N + h)
+        dlon = -k * dr[1] / ((R_E + h) * math.cos(lat))
+        st[K.S_LAT] += dlat
+        st[K.S_LAT_PREV] += dlat
+        st[K.S_LON] += dlon
+
+    def end_block(self, blk: Block) -> None:
+        t_end = float(blk.t_s[-1])
+        if t_end - self.t_last_fix > self.outage_after_s:
+            # outage: hold the integral's drift correction, stop the rest
+            c = self.sd.corr
+            for ch, (iv, it, s) in enumerate(CHANNELS):
+                c[it] = s * self.K3 * self.xi[ch] / self.R
+                c[3 + iv] = 0.0
+            if self.outage_start is None:
+                self.outage_start = self.t_last_fix
+
+    def report(self, blk: Block) -> None:
+        sg, sa = ctx_bias_sigma(self.ctx)
+        g = self.model.g_mps2
+        tilt_n, vel_n = self.aided_sigma if self.aided_sigma is not None else (
+            float(np.max(self.init.sigma_rpy_rad[:2])), float(np.max(self.init.sigma_v_n_mps)))
+        tilt = math.hypot(tilt_n, sa / g)
+        vel = math.hypot(vel_n, float(np.mean(self.ctx.gnss_vel_sigma_mps[:2])))
+        # heading: unobserved by the law; free growth with the shared gyro uncertainty
+        yaw = math.hypot(float(self.init.sigma_rpy_rad[2]),
+                         sg * (float(blk.t_s[-1]) - float(self.t[self.row0])))
+        yaw = min(yaw, math.pi)
+        pos = np.asarray(self.last_pos_sigma, float)
+        sig = np.array([tilt, tilt, yaw, vel, vel, vel, pos[0], pos[1], pos[2]])
+        if self.outage_start is not None:
+            sig = free_inertial_sigma(self.init, self.ctx, float(blk.t_s[-1]) - self.outage_start,
+                                      tilt0=tilt, yaw0=yaw, vel0=np.full(3, vel), pos0=pos)
+        self.fill_sigma(blk, sig)

@@ -1,0 +1,170 @@
+"""The implemented damping laws against their python-control models (testbed.nav.damping).
+
+Each platform's own code runs on a synthetic single-channel case: a perfect IMU at rest
+at 45 deg latitude, level, heading north (body x = north, so an accelerometer bias on x
+is B_N and drives the north channel, dV_N with the tilt Phi = eps_E; a gyro drift on y is
+the drift of that channel), with a step error from t = 0 and, for P2, perfect GNSS fixes
+at rest at 1 Hz.  The tilt it produces is fitted by the law's model family (free
+(tau_s, zeta) for P1, (omega_n, zeta) for P2); the fitted model's damping ratio and
+natural period are compared with the nominal model's, and the steady tilt with B/g.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+from scipy.optimize import least_squares
+
+from testbed import earth
+from testbed.nav import damping as D
+from testbed.nav.alignment import ImuPrior
+from testbed.nav.navigator import Compensation, Context, NavConfig
+from testbed.nav.platforms import make_platform
+from testbed.nav.platforms.base import Block, Fix, InitState
+from testbed.rotations import quat_conj, quat_mult, quat_to_rotvec
+from tests.test_strapdown import stationary_increments
+
+LAT = math.radians(45.0)
+LON = math.radians(8.0)
+H = 0.0
+Q0 = np.array([1.0, 0.0, 0.0, 0.0])
+
+
+def drive(name, T_s, rate_hz=10.0, accel_bias_b=(0, 0, 0), gyro_drift_b=(0, 0, 0),
+          v0=(0.0, 0.0, 0.0), gnss=False, tick_s=1.0, **params):
+    """Run platform ``name`` on the synthetic case; returns (t_s at ticks, eps (m, 3) [rad]
+    n-frame attitude error, v_n (m, 3) [m/s], the platform)."""
+    n = int(round(T_s * rate_hz)) + 1
+    dt = 1.0 / rate_hz
+    dth, dv = stationary_increments(LAT, H, Q0, n, dt)
+    dth[1:] += np.asarray(gyro_drift_b, float) * dt
+    dv[1:] += np.asarray(accel_bias_b, float) * dt
+    t = np.arange(n) * dt
+    ctx = Context(t, dth, dv, Compensation(), NavConfig(), np.zeros(3), "j2",
+                  np.full(3, 0.05), ImuPrior(accel_bias_mps2=1e-3, gyro_bias_radps=1e-5))
+    ctx.bias_sigma = (1e-6, 1e-4)
+    init = InitState(0, LAT, LON, H, np.asarray(v0, float), Q0, np.full(3, 1e-3),
+                     np.full(3, 0.1), np.full(3, 1.0))
+    p = make_platform(name, init, t, ctx, **params)
+    baro = np.full(n, H)
+    step = int(round(tick_s * rate_hz))
+    ticks = np.arange(step, n, step)
+    a = 0
+    out_t, eps, vel = [], [], []
+    for b in ticks:
+        blk = Block(a, b, t[a:b + 1], dth[a:b + 1], dv[a:b + 1], baro[a:b + 1])
+        p.advance(blk)
+        if gnss:
+            p.aid([Fix(float(t[b]), float(t[b]), LAT, LON, H, np.zeros(3), np.full(3, 1.0),
+                       np.full(3, 0.05))], blk)
+        p.report(blk)
+        q = p.sol.q_nb[b]
+        out_t.append(t[b])
+        eps.append(quat_to_rotvec(quat_mult(q, quat_conj(Q0))))
+        vel.append(p.sol.v_n_mps[b].copy())
+        a = b
+    return np.array(out_t), np.array(eps), np.array(vel), p
+
+
+def _fit(model_of, x0, t, y, input_name, amplitude):
+    """Parameters of ``model_of(*x)`` whose step response on ``input_name`` fits y(t)."""
+    tt = np.concatenate([[0.0], t])
+
+    def res(x):
+        r = model_of(*x).forced(tt, **{input_name: amplitude})
+        return (r["tilt"][1:] - y) / np.max(np.abs(y))
+    sol = least_squares(res, x0, x_scale="jac")
+    return sol.x, float(np.sqrt(np.mean(sol.fun ** 2)))
+
+
+# --- P0 -------------------------------------------------------------------------------
+
+def test_schuler_platform_period():
+    """A 1 m/s north velocity error at rest swings with the Schuler period, 84.4 min."""
+    t, eps, v, p = drive("schuler", 2 * 5200.0, rate_hz=5.0, v0=(1.0, 0.0, 0.0))
+    vn = v[:, 0]
+    k = np.flatnonzero((vn[:-1] > 0) & (vn[1:] <= 0))
+    tz = t[k] + vn[k] / (vn[k] - vn[k + 1]) * (t[k + 1] - t[k])
+    period = float(np.diff(tz)[0])
+    model = D.schuler(LAT, H).natural_period_s()
+    assert abs(period - model) / model < 0.01
+    assert abs(period / 60.0 - 84.4) / 84.4 < 0.01
+
+
+# --- P1 -------------------------------------------------------------------------------
+
+B = 0.02     # m/s^2 accelerometer bias step
+W = math.radians(0.01)   # rad/s gyro drift step
+
+
+@pytest.fixture(scope="module")
+def p1_bias():
+    return drive("self_damped", 1500.0, accel_bias_b=(B, 0.0, 0.0))
+
+
+def test_self_damped_bias_tilt_is_B_over_g(p1_bias):
+    t, eps, v, p = p1_bias
+    g = float(np.linalg.norm(earth.gravity_j2_n(LAT, H)))
+    # north channel: Phi = eps_E settles at B/g
+    assert abs(eps[-1, 1] - B / g) / (B / g) < 0.05
+    # the other channel stays level
+    assert abs(eps[-1, 0]) < 0.01 * B / g
+
+
+def test_self_damped_damping_matches_model(p1_bias):
+    t, eps, v, p = p1_bias
+    nominal = p.model()
+    zeta0, wn0 = nominal.damping()
+    tau_f = p.smoothing_tau_s
+    (tau, zeta), rms = _fit(lambda tau, z: D.self_damped(tau, z, LAT, H, smoothing_tau_s=tau_f),
+                            [100.0, 0.5], t, eps[:, 1], "accel_bias", B)
+    fitted = D.self_damped(tau, zeta, LAT, H, smoothing_tau_s=tau_f)
+    zf, wf = fitted.damping()
+    assert rms < 0.02                                  # the family describes the response
+    assert abs(zf - zeta0) / zeta0 < 0.10
+    assert abs(wf - wn0) / wn0 < 0.05
+
+
+def test_self_damped_absorbs_gyro_drift():
+    """A gyro drift step: the integral absorbs it, the tilt returns to ~0 (peak ~ w/omega)."""
+    t, eps, v, p = drive("self_damped", 1500.0, gyro_drift_b=(0.0, W, 0.0))
+    peak = np.max(np.abs(eps[:, 1]))
+    r = p.model().step("gyro_drift", 1500.0, W)
+    assert abs(peak - np.max(np.abs(r["tilt"]))) / np.max(np.abs(r["tilt"])) < 0.10
+    assert abs(eps[-1, 1]) < 0.02 * peak
+
+
+# --- P2 -------------------------------------------------------------------------------
+
+@pytest.fixture(scope="module")
+def p2_bias():
+    return drive("gnss_damped", 600.0, accel_bias_b=(B, 0.0, 0.0), gnss=True)
+
+
+def test_gnss_damped_bias_tilt_is_B_over_g(p2_bias):
+    t, eps, v, p = p2_bias
+    g = float(np.linalg.norm(earth.gravity_j2_n(LAT, H)))
+    assert abs(eps[-1, 1] - B / g) / (B / g) < 0.05
+    assert abs(v[-1, 0]) < 1e-3
+
+
+def test_gnss_damped_damping_matches_model(p2_bias):
+    t, eps, v, p = p2_bias
+    zeta0, wn0 = p.model.damping()
+    (wn, zeta), rms = _fit(lambda w, z: D.gnss_damped(w, z, lat_rad=LAT, alt_m=H),
+                           [0.04, 0.5], t, eps[:, 1], "accel_bias", B)
+    zf, wf = D.gnss_damped(wn, zeta, lat_rad=LAT, alt_m=H).damping()
+    assert rms < 0.03
+    assert abs(zf - zeta0) / zeta0 < 0.10
+    assert abs(wf - wn0) / wn0 < 0.05
+
+
+def test_gnss_damped_recovers_gyro_drift():
+    """The K3 integral cancels a drift step: tilt and velocity error return to ~0."""
+    t, eps, v, p = drive("gnss_damped", 600.0, gyro_drift_b=(0.0, W, 0.0), gnss=True)
+    peak = np.max(np.abs(eps[:, 1]))
+    r = p.model.step("gyro_drift", 600.0, W)
+    assert abs(peak - np.max(np.abs(r["tilt"]))) / np.max(np.abs(r["tilt"])) < 0.10
+    assert abs(eps[-1, 1]) < 0.02 * peak
