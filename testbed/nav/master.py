@@ -1,0 +1,252 @@
+"""The master filter: motion-mode detection from sensor data, and the combination of the
+platforms into one continuous solution.
+
+Mode detection (classes :data:`CLASSES`)
+-----------------------------------------
+Per IMU row, from the compensated increments and the reference platform's attitude
+(sensor data and navigation outputs only, never truth), over a causal window
+``window_s``: horizontal apparent acceleration |f_h| (g tan(bank) in a coordinated turn),
+yaw rate (the body rate resolved in n), body rate norm, | |f| - g | (pull-ups, push-overs)
+and the window's standard deviation of |f| (buffeting, rolls); the GNSS availability
+(a fix valid within ``gnss_timeout_s``); the level disagreement between ``self_damped``
+and ``gnss_damped``.  Raw class: ``ground`` below ``ground_speed_mps`` (GNSS-aided speed),
+else ``maneuver`` if any threshold of :class:`MasterConfig` is exceeded, else ``smooth``.
+Hysteresis: a maneuver is entered after ``enter_s``, left after ``exit_s`` of calm.  The
+truth labels map onto these classes through :data:`testbed.scoring.MASTER_MODE_MAPPING`.
+
+Combination
+-----------
+Eligible platforms per (class, GNSS) (:data:`LEVEL_POLICY`, :data:`NAV_POLICY`; the
+book's policy: smooth + GNSS: P1/P2 (and the filters) for level; maneuver + GNSS: P2/EKF;
+outage + smooth: P1 level with the Schuler coast for position (the ``ekf``, free-inertial
+since its last fix: P0 started from the best state); outage + maneuver: the coasts).
+``self_damped`` also waits ``p1_recover_s`` after a maneuver or outage start before it is
+used again (its loop re-levels with tau ~ 100 s after the turn it coasted through, and its
+level is then still settling), and is dropped when it disagrees with the aided level by more
+than ``p1_max_disagree_rad`` (a tilt P1 took from a sustained acceleration its adaptive filter
+accepted).  Weights are inverse predicted variances (each platform's ``sigma``) over the
+eligible ones.  The blend is formed as offsets from a continuous *reference*
+platform (``gnss_damped``: its corrections act through rates, so it has no steps):
+n-frame rotation vectors of q_i q_ref^-1 (level from the level weights, the vertical
+component from the heading weights), velocity and NED position differences.  The offsets
+are rate-limited per sample (``att_step_rad`` etc.), so no switch or filter reset puts a
+step into the output: consecutive master attitudes differ by the reference's own motion
+plus at most ``att_step_rad``.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from testbed import earth
+from testbed.kernels import master as K
+from testbed.nav.strapdown import NavSolution
+from testbed.rotations import (dcm_from_quat, quat_conj, quat_mult, quat_normalize,
+                               quat_to_rotvec, rotvec_to_quat)
+
+CLASSES = ("smooth", "maneuver", "ground")
+SMOOTH, MANEUVER, GROUND = 0, 1, 2
+
+#: platforms eligible for the level (roll, pitch) per (class, GNSS available)
+LEVEL_POLICY = {
+    (SMOOTH, True): ("self_damped", "gnss_damped", "ekf", "scalar"),
+    (MANEUVER, True): ("gnss_damped", "ekf", "scalar"),
+    (GROUND, True): ("gnss_damped", "ekf", "scalar"),
+    (SMOOTH, False): ("self_damped",),
+    (MANEUVER, False): ("ekf", "gnss_damped", "scalar"),
+    (GROUND, False): ("ekf", "gnss_damped", "scalar"),
+}
+#: platforms eligible for heading, velocity and position per GNSS availability
+NAV_POLICY = {True: ("ekf", "gnss_damped", "scalar"), False: ("ekf",)}
+
+
+@dataclass
+class MasterConfig:
+    """Thresholds [SI] and timing of the master (tuned on seeds 100-199 only)."""
+    window_s: float = 1.0
+    f_h_mps2: float = 1.2              # ~ g tan(7 deg)
+    yaw_rate_radps: float = math.radians(2.5)
+    body_rate_radps: float = math.radians(10.0)
+    load_mps2: float = 2.0             # | |f| - g |
+    f_std_mps2: float = 1.5
+    ground_speed_mps: float = 25.0
+    enter_s: float = 0.2
+    exit_s: float = 1.0
+    gnss_timeout_s: float = 2.5
+    p1_recover_s: float = 60.0
+    p1_max_disagree_rad: float = math.radians(1.0)
+    att_step_rad: float = math.radians(0.01)
+    vel_step_mps: float = 0.02
+    pos_step_m: float = 0.2
+
+
+def _moving_mean(x, n):
+    """Causal mean over the last n rows (fewer at the start); x (rows, ...) finite."""
+    c = np.cumsum(x, axis=0)
+    out = c.copy()
+    out[n:] = c[n:] - c[:-n]
+    cnt = np.minimum(np.arange(1, len(x) + 1), n).reshape((-1,) + (1,) * (x.ndim - 1))
+    return out / cnt
+
+
+def detect_modes(run, ref: NavSolution, cfg: MasterConfig):
+    """(class code per row (int8, -1 before row0), features dict) from sensors and the
+    reference platform."""
+    t = run.t_s
+    r0 = run.row0
+    dt = np.diff(t, prepend=t[0] - (t[1] - t[0]))
+    dth = np.nan_to_num(run.dtheta_rad)
+    dv = np.nan_to_num(run.dv_mps)
+    w_b = dth / dt[:, None]
+    f_b = dv / dt[:, None]
+    q = np.where(np.isfinite(ref.q_nb), ref.q_nb, np.array([1.0, 0.0, 0.0, 0.0]))
+    C = dcm_from_quat(q)
+    f_n = np.einsum("nij,nj->ni", C, f_b)
+    w_n = np.einsum("nij,nj->ni", C, w_b)
+    m = max(1, int(round(cfg.window_s / float(np.median(dt[r0 + 1:])))))
+    f_n_m = _moving_mean(f_n, m)
+    fmag = np.linalg.norm(f_b, axis=1)
+    fmag_m = _moving_mean(fmag, m)
+    f_std = np.sqrt(np.maximum(_moving_mean(fmag ** 2, m) - fmag_m ** 2, 0.0))
+    g = float(np.linalg.norm(earth.normal_gravity_n(float(np.nanmean(ref.lat_rad[r0:])),
+                                                    float(np.nanmean(ref.alt_m[r0:])))))
+    feat = {
+        "f_h_mps2": np.hypot(f_n_m[:, 0], f_n_m[:, 1]),
+        "yaw_rate_radps": np.abs(_moving_mean(w_n[:, 2], m)),
+        "body_rate_radps": np.linalg.norm(_moving_mean(w_b, m), axis=1),
+        "load_mps2": np.abs(fmag_m - g),
+        "f_std_mps2": f_std,
+        "speed_mps": np.hypot(ref.v_n_mps[:, 0], ref.v_n_mps[:, 1]),
+    }
+    man = ((feat["f_h_mps2"] > cfg.f_h_mps2) | (feat["yaw_rate_radps"] > cfg.yaw_rate_radps)
+           | (feat["body_rate_radps"] > cfg.body_rate_radps) | (feat["load_mps2"] > cfg.load_mps2)
+           | (feat["f_std_mps2"] > cfg.f_std_mps2))
+    raw = np.where(man, MANEUVER, SMOOTH).astype(np.int8)
+    raw[feat["speed_mps"] < cfg.ground_speed_mps] = GROUND
+    code = K.hysteresis(raw, t, cfg.enter_s, cfg.exit_s, r0)
+    # GNSS availability: a fix valid within the timeout, known at this row
+    ta = np.sort(run.gnss_avail_t_s)
+    k = np.searchsorted(ta, t, side="right") - 1
+    last = np.where(k >= 0, ta[np.maximum(k, 0)], -np.inf)
+    feat["gnss_ok"] = (t - last) <= cfg.gnss_timeout_s
+    return code, feat
+
+
+def _since(flag, t):
+    """Time [s] since ``flag`` was last True (inf if never; 0 where True)."""
+    idx = np.where(flag, np.arange(len(t)), -1)
+    last = np.maximum.accumulate(idx)
+    return np.where(last >= 0, t - t[np.maximum(last, 0)], np.inf)
+
+
+def run_master(run, baro_alt_m=None, cfg: MasterConfig | None = None) -> None:
+    """Add ``run.solutions["master"]``, ``run.sigmas["master"]``, ``run.mode`` (str per row,
+    "none" before the navigator starts) and ``run.info["master"]``."""
+    cfg = cfg or MasterConfig()
+    sols, sigs = run.solutions, run.sigmas
+    names = [p for p in ("gnss_damped", "schuler", "ekf", "scalar", "self_damped") if p in sols]
+    ref_name = names[0]
+    ref = sols[ref_name]
+    t, r0, n = run.t_s, run.row0, len(run.t_s)
+    code, feat = detect_modes(run, ref, cfg)
+    gnss_ok = feat["gnss_ok"]
+    # level disagreement of P1 with the aided level, and its recovery timer
+    since_calm_break = _since((code == MANEUVER) | ~gnss_ok, t)
+    lat_ref, lon_ref, h_ref = ref.lat_rad, ref.lon_rad, ref.alt_m
+    R_N, R_E = earth.radii(np.nan_to_num(lat_ref))
+    plats = [p for p in sols if p != "master"]
+    rv, dvel, dpos = {}, {}, {}
+    q_ref_c = quat_conj(ref.q_nb)
+    for p in plats:
+        s = sols[p]
+        rv[p] = _rel_rotvec(s.q_nb, q_ref_c)
+        dvel[p] = s.v_n_mps - ref.v_n_mps
+        dpos[p] = np.stack([(s.lat_rad - lat_ref) * (R_N + h_ref),
+                            (s.lon_rad - lon_ref) * (R_E + h_ref) * np.cos(np.nan_to_num(lat_ref)),
+                            -(s.alt_m - h_ref)], axis=1)
+    w_level = {p: np.zeros(n) for p in plats}
+    w_nav = {p: np.zeros(n) for p in plats}
+    for (cls, ok), allowed in LEVEL_POLICY.items():
+        rows = (code == cls) & (gnss_ok == ok)
+        for p in allowed:
+            if p in w_level:
+                w_level[p][rows] = 1.0
+    for ok, allowed in NAV_POLICY.items():
+        rows = (gnss_ok == ok) & (code >= 0)
+        for p in allowed:
+            if p in w_nav:
+                w_nav[p][rows] = 1.0
+    if "self_damped" in w_level:
+        others = [p for p in ("ekf", "gnss_damped") if p in rv]
+        if others:
+            aided_level = rv[others[0]][:, :2]
+            dis = np.linalg.norm(rv["self_damped"][:, :2] - aided_level, axis=1)
+            bad = gnss_ok & (dis > cfg.p1_max_disagree_rad)
+            w_level["self_damped"][bad] = 0.0
+        # after a maneuver or an outage start, P1 waits unless it is the only level source
+        wait = since_calm_break < cfg.p1_recover_s
+        w_level["self_damped"][wait & gnss_ok] = 0.0
+    for p in plats:
+        sg = sigs[p]
+        lvl = np.hypot(sg[:, 0], sg[:, 1]) / math.sqrt(2.0)
+        w_level[p] = _inv_var(w_level[p], lvl)
+        w_nav[p] = _inv_var(w_nav[p], np.linalg.norm(sg[:, 3:6], axis=1))
+    wl = _normalize(w_level, n)
+    wn = _normalize(w_nav, n)
+    # weights change rate-limited too: the offsets are, and they carry the blend
+    tgt = np.zeros((n, 9))
+    sig = np.zeros((n, 9))
+    for p in plats:
+        a, b = np.nan_to_num(wl[p])[:, None], np.nan_to_num(wn[p])[:, None]
+        tgt[:, 0:2] += a * np.nan_to_num(rv[p][:, :2])
+        tgt[:, 2:3] += b * np.nan_to_num(rv[p][:, 2:3])
+        tgt[:, 3:6] += b * np.nan_to_num(dvel[p])
+        tgt[:, 6:9] += b * np.nan_to_num(dpos[p])
+        sg = np.nan_to_num(sigs[p], nan=0.0)
+        sig[:, 0:2] += (a * sg[:, 0:2]) ** 2
+        sig[:, 2:3] += (b * sg[:, 2:3]) ** 2
+        sig[:, 3:9] += (b * sg[:, 3:9]) ** 2
+    tgt[:r0] = np.nan
+    lim = np.array([cfg.att_step_rad] * 3 + [cfg.vel_step_mps] * 3 + [cfg.pos_step_m] * 3)
+    off = K.rate_limited(tgt, lim, r0)
+    q = np.full((n, 4), np.nan)
+    ok = np.arange(n) >= r0
+    q[ok] = quat_normalize(quat_mult(rotvec_to_quat(off[ok, 0:3]), ref.q_nb[ok]))
+    lat = lat_ref + off[:, 6] / (R_N + h_ref)
+    lon = lon_ref + off[:, 7] / ((R_E + h_ref) * np.cos(np.nan_to_num(lat_ref)))
+    alt = h_ref - off[:, 8]
+    sols["master"] = NavSolution(t, lat, lon, alt, ref.v_n_mps + off[:, 3:6], q)
+    sm = np.sqrt(sig)
+    sm[:r0] = np.nan
+    sigs["master"] = sm
+    labels = np.array(CLASSES + ("none",))
+    run.mode = labels[np.where(code >= 0, code, len(CLASSES))]
+    run.info["master"] = {"reference": ref_name,
+                          "weights_level": {p: float(np.nanmean(wl[p][r0:])) for p in plats},
+                          "weights_nav": {p: float(np.nanmean(wn[p][r0:])) for p in plats},
+                          "gnss_ok_share": float(np.mean(gnss_ok[r0:]))}
+    run.master_features = feat
+
+
+def _rel_rotvec(q, q_ref_conj):
+    """n-frame rotation vector of q q_ref^-1 (rows; NaN rows stay NaN)."""
+    good = np.isfinite(q).all(axis=1) & np.isfinite(q_ref_conj).all(axis=1)
+    out = np.full((len(q), 3), np.nan)
+    out[good] = quat_to_rotvec(quat_mult(q[good], q_ref_conj[good]))
+    return out
+
+
+def _inv_var(mask, sigma):
+    s = np.where(np.isfinite(sigma) & (sigma > 0), sigma, np.nan)
+    return np.where(mask > 0, 1.0 / s ** 2, 0.0)
+
+
+def _normalize(w, n):
+    tot = np.zeros(n)
+    for v in w.values():
+        tot += np.nan_to_num(v)
+    return {p: np.where(tot > 0, np.nan_to_num(v) / np.where(tot > 0, tot, 1.0), np.nan)
+            for p, v in w.items()}
