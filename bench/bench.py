@@ -21,6 +21,11 @@ Figures (this issue):
                            gravity model (also its horizontal and vertical parts, and pyins vs
                            truth); the ratio is null (pyins_error says why) when pyins cannot be
                            imported or run, or its trajectory is not ours
+  navigator_rtf            the whole navigator (alignment, every platform incl. the EKF, the
+                           master) over the flight at 200 Hz, book-mems IMU, 1 Hz GNSS, seed 1:
+                           simulated s per wall s on one core, best of 3 after a warm-up run
+                           (numba compile excluded; goal >= 2000, floor 500); the sensing is
+                           outside the timing; navigator_platform_s gives each stage's share
 Later issues add their figures here.
 """
 
@@ -223,6 +228,34 @@ def bench_pyins(truth, repeats: int = 5) -> dict:
     return out
 
 
+def bench_navigator(truth, repeats: int = 3) -> dict:
+    """Whole-navigator real-time factor on sensed streams of ``truth`` (see module doc)."""
+    from testbed.nav.alignment import ImuPrior
+    from testbed.nav.navigator import NavConfig, navigate
+    from testbed.sensors.gnss import GNSS_SPECS
+    from testbed.sensors.grades import load_grade
+    from testbed.sensors.sense import SensorSuite, sense
+
+    grade = load_grade("book-mems")
+    streams, _ = sense(truth, SensorSuite(imu=grade, gnss=GNSS_SPECS["single"]), seed=1)
+    cfg = NavConfig(prior=ImuPrior.from_grade(grade), grade=grade)
+    sim_s = float(truth["t_s"].iloc[-1] - truth["t_s"].iloc[0])
+
+    def once(c):
+        t0 = time.perf_counter()
+        navigate(streams["imu"], streams["gnss"], streams["baro"], c)
+        return time.perf_counter() - t0
+    once(cfg)
+    best = min(once(cfg) for _ in range(repeats))
+    parts = {}
+    from dataclasses import replace
+    for name in cfg.platforms:
+        parts[name] = round(min(once(replace(cfg, platforms=(name,), master=False))
+                                for _ in range(2)), 3)
+    return {"navigator_rtf": round(sim_s / best, 1), "navigator_wall_s": round(best, 3),
+            "navigator_platform_s": parts}
+
+
 def _dist_version(name: str):
     try:
         from importlib.metadata import version
@@ -239,6 +272,7 @@ def main() -> int:
     flight, flight_rtf, bare_rtf = bench_flight(a.mission)
     sps = bench_strapdown(flight.truth)
     py = bench_pyins(flight.truth)
+    nav = bench_navigator(flight.truth)
     r = {
         "mission": Path(a.mission).name,
         "aircraft": flight.meta["aircraft"],
@@ -248,6 +282,7 @@ def main() -> int:
         "flight_overhead": round(bare_rtf / flight_rtf, 3),
         "strapdown_samples_per_s": round(sps),
         **py,
+        **nav,
         "cpu_count": os.cpu_count(),
     }
     if a.json:
@@ -257,7 +292,9 @@ def main() -> int:
         for k, v in r.items():
             print(f"{k:<{w}}  {v}")
         print(f"goals: flight_overhead <= 1.5 ({'met' if r['flight_overhead'] <= 1.5 else 'NOT met'}), "
-              f"strapdown >= 1e6 samples/s ({'met' if sps >= 1e6 else 'NOT met'})")
+              f"strapdown >= 1e6 samples/s ({'met' if sps >= 1e6 else 'NOT met'}), "
+              f"navigator_rtf >= 2000 ({'met' if r['navigator_rtf'] >= 2000 else 'NOT met'}; "
+              f"floor 500 {'met' if r['navigator_rtf'] >= 500 else 'NOT met'})")
     return 0
 
 

@@ -3,6 +3,8 @@ tracking of the blend target."""
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 from numba import njit
 
@@ -61,3 +63,53 @@ def rate_limited(target, limit, start):
                 d = -limit[j]
             x[k, j] = p + d
     return x
+
+
+@njit(cache=True)
+def rel_rotvec(q, q_ref):
+    """Rotation vector (n, 3) [rad] of q q_ref^-1 per row (NaN where either is NaN)."""
+    n = q.shape[0]
+    out = np.full((n, 3), np.nan)
+    for k in range(n):
+        aw, ax, ay, az = q[k, 0], q[k, 1], q[k, 2], q[k, 3]
+        bw, bx, by, bz = q_ref[k, 0], -q_ref[k, 1], -q_ref[k, 2], -q_ref[k, 3]
+        if aw != aw or bw != bw:
+            continue
+        w = aw * bw - ax * bx - ay * by - az * bz
+        x = aw * bx + ax * bw + ay * bz - az * by
+        y = aw * by - ax * bz + ay * bw + az * bx
+        z = aw * bz + ax * by - ay * bx + az * bw
+        if w < 0.0:
+            w, x, y, z = -w, -x, -y, -z
+        s = math.sqrt(x * x + y * y + z * z)
+        f = 2.0 * math.atan2(s, w) / s if s > 1e-12 else 2.0
+        out[k, 0] = f * x
+        out[k, 1] = f * y
+        out[k, 2] = f * z
+    return out
+
+
+@njit(cache=True)
+def apply_rotvec(rv, q_ref):
+    """q = exp(rv) q_ref per row (n, 4), normalized; NaN rows stay NaN."""
+    n = q_ref.shape[0]
+    out = np.full((n, 4), np.nan)
+    for k in range(n):
+        x, y, z = rv[k, 0], rv[k, 1], rv[k, 2]
+        if x != x or q_ref[k, 0] != q_ref[k, 0]:
+            continue
+        th = math.sqrt(x * x + y * y + z * z)
+        c = math.cos(0.5 * th)
+        s = 0.5 if th < 1e-12 else math.sin(0.5 * th) / th
+        aw, ax, ay, az = c, s * x, s * y, s * z
+        bw, bx, by, bz = q_ref[k, 0], q_ref[k, 1], q_ref[k, 2], q_ref[k, 3]
+        w = aw * bw - ax * bx - ay * by - az * bz
+        qx = aw * bx + ax * bw + ay * bz - az * by
+        qy = aw * by - ax * bz + ay * bw + az * bx
+        qz = aw * bz + ax * by - ay * bx + az * bw
+        nn = 1.0 / math.sqrt(w * w + qx * qx + qy * qy + qz * qz)
+        out[k, 0] = w * nn
+        out[k, 1] = qx * nn
+        out[k, 2] = qy * nn
+        out[k, 3] = qz * nn
+    return out

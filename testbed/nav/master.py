@@ -44,8 +44,7 @@ import numpy as np
 from testbed import earth
 from testbed.kernels import master as K
 from testbed.nav.strapdown import NavSolution
-from testbed.rotations import (dcm_from_quat, quat_conj, quat_mult, quat_normalize,
-                               quat_to_rotvec, rotvec_to_quat)
+from testbed.rotations import dcm_from_quat
 
 CLASSES = ("smooth", "maneuver", "ground")
 SMOOTH, MANEUVER, GROUND = 0, 1, 2
@@ -159,10 +158,9 @@ def run_master(run, baro_alt_m=None, cfg: MasterConfig | None = None) -> None:
     R_N, R_E = earth.radii(np.nan_to_num(lat_ref))
     plats = [p for p in sols if p != "master"]
     rv, dvel, dpos = {}, {}, {}
-    q_ref_c = quat_conj(ref.q_nb)
     for p in plats:
         s = sols[p]
-        rv[p] = _rel_rotvec(s.q_nb, q_ref_c)
+        rv[p] = K.rel_rotvec(s.q_nb, ref.q_nb)
         dvel[p] = s.v_n_mps - ref.v_n_mps
         dpos[p] = np.stack([(s.lat_rad - lat_ref) * (R_N + h_ref),
                             (s.lon_rad - lon_ref) * (R_E + h_ref) * np.cos(np.nan_to_num(lat_ref)),
@@ -212,9 +210,7 @@ def run_master(run, baro_alt_m=None, cfg: MasterConfig | None = None) -> None:
     tgt[:r0] = np.nan
     lim = np.array([cfg.att_step_rad] * 3 + [cfg.vel_step_mps] * 3 + [cfg.pos_step_m] * 3)
     off = K.rate_limited(tgt, lim, r0)
-    q = np.full((n, 4), np.nan)
-    ok = np.arange(n) >= r0
-    q[ok] = quat_normalize(quat_mult(rotvec_to_quat(off[ok, 0:3]), ref.q_nb[ok]))
+    q = K.apply_rotvec(off[:, 0:3], ref.q_nb)
     lat = lat_ref + off[:, 6] / (R_N + h_ref)
     lon = lon_ref + off[:, 7] / ((R_E + h_ref) * np.cos(np.nan_to_num(lat_ref)))
     alt = h_ref - off[:, 8]
@@ -229,14 +225,6 @@ def run_master(run, baro_alt_m=None, cfg: MasterConfig | None = None) -> None:
                           "weights_nav": {p: float(np.nanmean(wn[p][r0:])) for p in plats},
                           "gnss_ok_share": float(np.mean(gnss_ok[r0:]))}
     run.master_features = feat
-
-
-def _rel_rotvec(q, q_ref_conj):
-    """n-frame rotation vector of q q_ref^-1 (rows; NaN rows stay NaN)."""
-    good = np.isfinite(q).all(axis=1) & np.isfinite(q_ref_conj).all(axis=1)
-    out = np.full((len(q), 3), np.nan)
-    out[good] = quat_to_rotvec(quat_mult(q[good], q_ref_conj[good]))
-    return out
 
 
 def _inv_var(mask, sigma):

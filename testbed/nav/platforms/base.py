@@ -28,12 +28,11 @@ v_N, v_E, v_D [m/s], N, E, D position [m], 1-sigma; NaN where a platform makes n
 
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass
 
 import numpy as np
 
-from testbed import earth
+from testbed.kernels.aiding import antenna_error
 from testbed.nav.strapdown import NavSolution, Strapdown
 from testbed.rotations import dcm_from_quat
 
@@ -159,17 +158,13 @@ class Platform:
 
     def antenna_at(self, fix: Fix, blk: Block):
         """The platform's position error and velocity error at the antenna against a fix:
-        (dr_ned_m (3,), dv_ned_mps (3,), C_nb) = INS - GNSS at fix.t_s, lever arm applied."""
-        lat, lon, alt, v, q, C = self.nav_at(fix.t_s, blk)
-        lever = self.ctx.lever_arm_b_m
-        w_b = self.ctx.body_rate_at(fix.t_s)
-        r_ant = C @ lever
-        v_ant = v + C @ np.cross(w_b, lever)
-        R_N, R_E = earth.radii(lat)
-        dr = np.array([(lat - fix.lat_rad) * (R_N + alt),
-                       (lon - fix.lon_rad) * (R_E + alt) * math.cos(lat),
-                       -(alt - fix.alt_m)]) + r_ant
-        return dr, v_ant - fix.v_n_mps, C
+        (dr_ned_m (3,), dv_ned_mps (3,), C_nb) = INS - GNSS at fix.t_s, lever arm applied
+        (position and velocity linear between the rows around t_s, attitude of the nearer)."""
+        k = int(np.clip(np.searchsorted(blk.t_s, fix.t_s), 1, len(blk.t_s) - 1)) + blk.a
+        s = self.sol
+        return antenna_error(self.t, s.lat_rad, s.lon_rad, s.alt_m, s.v_n_mps, s.q_nb, k,
+                             fix.t_s, self.ctx.lever_arm_b_m, self.ctx.body_rate_at(fix.t_s),
+                             fix.lat_rad, fix.lon_rad, fix.alt_m, fix.v_n_mps)
 
     def fill_sigma(self, blk: Block, sig9) -> None:
         """Hold one 9-vector of 1-sigmas over the block's rows (a+1..b)."""

@@ -1,0 +1,57 @@
+"""Numba kernel: a platform's INS-minus-GNSS error at the antenna, at a fix's valid time
+(the per-fix arithmetic of :meth:`testbed.nav.platforms.base.Platform.antenna_at`,
+compiled because every aided platform calls it at every fix)."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from numba import njit
+
+from testbed.earth import A_M, E2
+
+
+@njit(cache=True)
+def antenna_error(t, lat, lon, alt, v, q, k, t_fix, lever, w_b, f_lat, f_lon, f_alt, f_v):
+    """(dr NED [m], dv NED [m/s], C_nb) = INS (+ lever arm) - GNSS at t_fix in (t[k-1], t[k]].
+
+    Position and velocity are linear between rows k-1 and k, the attitude is the nearer
+    row's; dr in the local NED frame through the meridian and normal radii."""
+    t0 = t[k - 1]
+    t1 = t[k]
+    w = (t_fix - t0) / (t1 - t0)
+    w = min(max(w, 0.0), 1.0)
+    la = (1.0 - w) * lat[k - 1] + w * lat[k]
+    lo = (1.0 - w) * lon[k - 1] + w * lon[k]
+    h = (1.0 - w) * alt[k - 1] + w * alt[k]
+    kq = k if w >= 0.5 else k - 1
+    qw, qx, qy, qz = q[kq, 0], q[kq, 1], q[kq, 2], q[kq, 3]
+    C = np.empty((3, 3))
+    C[0, 0] = 1 - 2 * (qy * qy + qz * qz)
+    C[0, 1] = 2 * (qx * qy - qw * qz)
+    C[0, 2] = 2 * (qx * qz + qw * qy)
+    C[1, 0] = 2 * (qx * qy + qw * qz)
+    C[1, 1] = 1 - 2 * (qx * qx + qz * qz)
+    C[1, 2] = 2 * (qy * qz - qw * qx)
+    C[2, 0] = 2 * (qx * qz - qw * qy)
+    C[2, 1] = 2 * (qy * qz + qw * qx)
+    C[2, 2] = 1 - 2 * (qx * qx + qy * qy)
+    wl = np.empty(3)
+    wl[0] = w_b[1] * lever[2] - w_b[2] * lever[1]
+    wl[1] = w_b[2] * lever[0] - w_b[0] * lever[2]
+    wl[2] = w_b[0] * lever[1] - w_b[1] * lever[0]
+    s = math.sin(la)
+    d = 1.0 - E2 * s * s
+    re = A_M / math.sqrt(d)
+    rn = re * (1.0 - E2) / d
+    dr = np.empty(3)
+    dv = np.empty(3)
+    dr[0] = (la - f_lat) * (rn + h)
+    dr[1] = (lo - f_lon) * (re + h) * math.cos(la)
+    dr[2] = -(h - f_alt)
+    for i in range(3):
+        dr[i] += C[i, 0] * lever[0] + C[i, 1] * lever[1] + C[i, 2] * lever[2]
+        vi = (1.0 - w) * v[k - 1, i] + w * v[k, i]
+        dv[i] = vi + C[i, 0] * wl[0] + C[i, 1] * wl[1] + C[i, 2] * wl[2] - f_v[i]
+    return dr, dv, C
