@@ -167,6 +167,7 @@ def run_master(run, baro_alt_m=None, cfg: MasterConfig | None = None) -> None:
                             -(s.alt_m - h_ref)], axis=1)
     w_level = {p: np.zeros(n) for p in plats}
     w_nav = {p: np.zeros(n) for p in plats}
+    w_head, w_vel, w_pos = {}, {}, {}
     for (cls, ok), allowed in LEVEL_POLICY.items():
         rows = (code == cls) & (gnss_ok == ok)
         for p in allowed:
@@ -191,22 +192,28 @@ def run_master(run, baro_alt_m=None, cfg: MasterConfig | None = None) -> None:
         sg = sigs[p]
         lvl = np.hypot(sg[:, 0], sg[:, 1]) / math.sqrt(2.0)
         w_level[p] = _inv_var(w_level[p], lvl)
-        w_nav[p] = _inv_var(w_nav[p], np.linalg.norm(sg[:, 3:6], axis=1))
+        w_head[p] = _inv_var(w_nav[p], sg[:, 2])
+        w_vel[p] = _inv_var(w_nav[p], np.linalg.norm(sg[:, 3:6], axis=1))
+        w_pos[p] = _inv_var(w_nav[p], np.linalg.norm(sg[:, 6:9], axis=1))
     wl = _normalize(w_level, n)
-    wn = _normalize(w_nav, n)
+    wh = _normalize(w_head, n)
+    wv = _normalize(w_vel, n)
+    wn = _normalize(w_pos, n)
     # weights change rate-limited too: the offsets are, and they carry the blend
     tgt = np.zeros((n, 9))
     sig = np.zeros((n, 9))
     for p in plats:
-        a, b = np.nan_to_num(wl[p])[:, None], np.nan_to_num(wn[p])[:, None]
+        a, h = np.nan_to_num(wl[p])[:, None], np.nan_to_num(wh[p])[:, None]
+        v, b = np.nan_to_num(wv[p])[:, None], np.nan_to_num(wn[p])[:, None]
         tgt[:, 0:2] += a * np.nan_to_num(rv[p][:, :2])
-        tgt[:, 2:3] += b * np.nan_to_num(rv[p][:, 2:3])
-        tgt[:, 3:6] += b * np.nan_to_num(dvel[p])
+        tgt[:, 2:3] += h * np.nan_to_num(rv[p][:, 2:3])
+        tgt[:, 3:6] += v * np.nan_to_num(dvel[p])
         tgt[:, 6:9] += b * np.nan_to_num(dpos[p])
         sg = np.nan_to_num(sigs[p], nan=0.0)
         sig[:, 0:2] += (a * sg[:, 0:2]) ** 2
-        sig[:, 2:3] += (b * sg[:, 2:3]) ** 2
-        sig[:, 3:9] += (b * sg[:, 3:9]) ** 2
+        sig[:, 2:3] += (h * sg[:, 2:3]) ** 2
+        sig[:, 3:6] += (v * sg[:, 3:6]) ** 2
+        sig[:, 6:9] += (b * sg[:, 6:9]) ** 2
     tgt[:r0] = np.nan
     lim = np.array([cfg.att_step_rad] * 3 + [cfg.vel_step_mps] * 3 + [cfg.pos_step_m] * 3)
     off = K.rate_limited(tgt, lim, r0)
@@ -222,7 +229,9 @@ def run_master(run, baro_alt_m=None, cfg: MasterConfig | None = None) -> None:
     run.mode = labels[np.where(code >= 0, code, len(CLASSES))]
     run.info["master"] = {"reference": ref_name,
                           "weights_level": {p: float(np.nanmean(wl[p][r0:])) for p in plats},
-                          "weights_nav": {p: float(np.nanmean(wn[p][r0:])) for p in plats},
+                          "weights_heading": {p: float(np.nanmean(wh[p][r0:])) for p in plats},
+                          "weights_velocity": {p: float(np.nanmean(wv[p][r0:])) for p in plats},
+                          "weights_position": {p: float(np.nanmean(wn[p][r0:])) for p in plats},
                           "gnss_ok_share": float(np.mean(gnss_ok[r0:]))}
     run.master_features = feat
 

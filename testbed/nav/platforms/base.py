@@ -28,6 +28,7 @@ v_N, v_E, v_D [m/s], N, E, D position [m], 1-sigma; NaN where a platform makes n
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import numpy as np
@@ -120,6 +121,32 @@ class Platform:
         self.sigma = np.full((n, 9), np.nan)
         self.row0 = init.row
         self.init = init
+        #: heading 1-sigma of a platform whose heading no law corrects [rad]: the alignment's
+        #: plus the shared gyro-bias uncertainty integrated as a constant error (sum of
+        #: sigma_g(t) dt, fully correlated), see :meth:`track_heading`
+        self.yaw_sigma = float(init.sigma_rpy_rad[2])
+        #: horizontal acceleration magnitude [m/s^2], peak-held and released over ``accel_lp_s``
+        self.accel_h_lp = 0.0
+
+    accel_lp_s = 20.0
+
+    def track_heading(self, blk: Block) -> tuple[float, float]:
+        """Advance :attr:`yaw_sigma` and :attr:`accel_h_lp` over the block; returns them.
+
+        A heading error psi turns a horizontal acceleration a into a horizontal specific-force
+        error psi a, which a level loop reads as a tilt psi a / g: the coupling term of the
+        predicted level sigma (``yaw_sigma * accel_h_lp / g``)."""
+        dt = blk.dt_s
+        s = getattr(self.ctx, "bias_sigma", None)
+        sg = s[0] if s is not None else self.ctx.prior.gyro_bias_radps
+        self.yaw_sigma = min(self.yaw_sigma + sg * dt, math.pi)
+        if dt > 0:
+            v = self.sol.v_n_mps
+            a = float(np.hypot(*(v[blk.b, :2] - v[blk.a, :2]))) / dt
+            k = min(dt / self.accel_lp_s, 1.0)
+            # fast attack, slow release: the loop's tilt outlives the acceleration
+            self.accel_h_lp = a if a > self.accel_h_lp else self.accel_h_lp + k * (a - self.accel_h_lp)
+        return self.yaw_sigma, self.accel_h_lp
 
     # -- the interface -----------------------------------------------------------------
     def advance(self, blk: Block) -> None:

@@ -112,12 +112,13 @@ class GnssDampedPlatform(Platform):
         g = self.model.g_mps2
         tilt_n, vel_n = self.aided_sigma if self.aided_sigma is not None else (
             float(np.max(self.init.sigma_rpy_rad[:2])), float(np.max(self.init.sigma_v_n_mps)))
-        tilt = math.hypot(tilt_n, sa / g)
-        vel = math.hypot(vel_n, float(np.mean(self.ctx.gnss_vel_sigma_mps[:2])))
-        # heading: unobserved by the law; free growth with the shared gyro uncertainty
-        yaw = math.hypot(float(self.init.sigma_rpy_rad[2]),
-                         sg * (float(blk.t_s[-1]) - float(self.t[self.row0])))
-        yaw = min(yaw, math.pi)
+        # heading: unobserved by the law; it grows with the shared gyro uncertainty, and
+        # turns it into a level error in accelerations (track_heading)
+        yaw, acc = self.track_heading(blk)
+        tilt = math.sqrt(tilt_n ** 2 + (sa / g) ** 2 + (yaw * acc / g) ** 2)
+        # the same force error psi a, integrated by the velocity loop (time constant 1/K1)
+        vel = math.sqrt(vel_n ** 2 + float(np.mean(self.ctx.gnss_vel_sigma_mps[:2])) ** 2
+                        + (yaw * acc / self.K1) ** 2)
         pos = np.asarray(self.last_pos_sigma, float)
         sig = np.array([tilt, tilt, yaw, vel, vel, vel, pos[0], pos[1], pos[2]])
         if self.outage_start is not None:

@@ -102,9 +102,8 @@ class SelfDampedPlatform(Platform):
 
     def report(self, blk: Block) -> None:
         sg, sa = ctx_bias_sigma(self.ctx)
+        yaw, acc = self.track_heading(blk)
         tilt = math.sqrt((sa / self.g) ** 2 + float(np.max(self.P)) / self.g ** 2
-                         + (sg / self.omega_n) ** 2)
-        yaw = min(math.hypot(float(self.init.sigma_rpy_rad[2]),
-                             sg * (float(blk.t_s[-1]) - float(self.t[self.row0]))), math.pi)
+                         + (sg / self.omega_n) ** 2 + (yaw * acc / self.g) ** 2)
         nan = np.nan
         self.fill_sigma(blk, np.array([tilt, tilt, yaw, nan, nan, nan, nan, nan, nan]))
