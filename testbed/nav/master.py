@@ -150,7 +150,10 @@ def run_master(run, baro_alt_m=None, cfg: MasterConfig | None = None) -> None:
     ref_name = names[0]
     ref = sols[ref_name]
     t, r0, n = run.t_s, run.row0, len(run.t_s)
-    code, feat = detect_modes(run, ref, cfg)
+    # the features need only the level (|f_h| and the vertical rate do not depend on the
+    # heading): take it from the best-levelled platform available
+    feat_ref = next((sols[p] for p in ("ekf", "scalar", "gnss_damped", "self_damped") if p in sols), ref)
+    code, feat = detect_modes(run, feat_ref, cfg)
     gnss_ok = feat["gnss_ok"]
     # level disagreement of P1 with the aided level, and its recovery timer
     since_calm_break = _since((code == MANEUVER) | ~gnss_ok, t)
