@@ -25,10 +25,12 @@ used again (its loop re-levels with tau ~ 100 s after the turn it coasted throug
 level is then still settling), and is dropped when it disagrees with the aided level by more
 than ``p1_max_disagree_rad`` (a tilt P1 took from a sustained acceleration its adaptive filter
 accepted).  Weights are inverse predicted variances (each platform's ``sigma``) over the
-eligible ones.  The blend is formed as offsets from a continuous *reference*
-platform (``gnss_damped``: its corrections act through rates, so it has no steps):
-n-frame rotation vectors of q_i q_ref^-1 (level from the level weights, the vertical
-component from the heading weights), velocity and NED position differences.  The offsets
+eligible ones.  Attitudes blend as n-frame rotation vectors of q_i q_base^-1 about the
+``ekf`` (close to every good platform, so the level components from the level weights and
+the vertical one from the heading weights combine exactly to small-angle order); the
+blended attitude, velocity and NED position are then carried as offsets from a continuous
+*reference* platform (``gnss_damped``: its corrections act through rates, so it has no
+steps), the attitude offset as one whole rotation vector.  The offsets
 are rate-limited per sample (``att_step_rad`` etc.), so no switch or filter reset puts a
 step into the output: consecutive master attitudes differ by the reference's own motion
 plus at most ``att_step_rad``.
@@ -77,7 +79,7 @@ class MasterConfig:
     gnss_timeout_s: float = 2.5
     p1_recover_s: float = 60.0
     p1_max_disagree_rad: float = math.radians(1.0)
-    att_step_rad: float = math.radians(0.01)
+    att_step_rad: float = math.radians(0.005)
     vel_step_mps: float = 0.02
     pos_step_m: float = 0.2
 
@@ -161,9 +163,13 @@ def run_master(run, baro_alt_m=None, cfg: MasterConfig | None = None) -> None:
     R_N, R_E = earth.radii(np.nan_to_num(lat_ref))
     plats = [p for p in sols if p != "master"]
     rv, dvel, dpos = {}, {}, {}
+    # attitudes are blended as rotation vectors from a *base* close to every good platform
+    # (the EKF), where mixing level and vertical components is exact to small-angle order;
+    # the blend is then re-expressed against the continuous reference as one whole rotation
+    base = sols["ekf"] if "ekf" in sols else ref
     for p in plats:
         s = sols[p]
-        rv[p] = K.rel_rotvec(s.q_nb, ref.q_nb)
+        rv[p] = K.rel_rotvec(s.q_nb, base.q_nb)
         dvel[p] = s.v_n_mps - ref.v_n_mps
         dpos[p] = np.stack([(s.lat_rad - lat_ref) * (R_N + h_ref),
                             (s.lon_rad - lon_ref) * (R_E + h_ref) * np.cos(np.nan_to_num(lat_ref)),
@@ -218,6 +224,7 @@ def run_master(run, baro_alt_m=None, cfg: MasterConfig | None = None) -> None:
         sig[:, 3:6] += (v * sg[:, 3:6]) ** 2
         sig[:, 6:9] += (b * sg[:, 6:9]) ** 2
     tgt[:r0] = np.nan
+    tgt[:, 0:3] = K.rel_rotvec(K.apply_rotvec(tgt[:, 0:3], base.q_nb), ref.q_nb)
     lim = np.array([cfg.att_step_rad] * 3 + [cfg.vel_step_mps] * 3 + [cfg.pos_step_m] * 3)
     off = K.rate_limited(tgt, lim, r0)
     q = K.apply_rotvec(off[:, 0:3], ref.q_nb)
