@@ -59,16 +59,25 @@ def position_error_ned(lat_rad, lon_rad, alt_m, lat_true_rad, lon_true_rad, alt_
 def nav_errors(truth, lat_rad, lon_rad, alt_m, v_n_mps, q_nb) -> NavErrors:
     """Errors of a navigation solution sampled at the truth rows.
 
-    ``truth`` is a truth table (columns of :mod:`testbed.io.schema`).
+    ``truth`` is a truth table (columns of :mod:`testbed.io.schema`).  Roll and heading
+    differences are wrapped to ±pi (a roll error through ±180 deg is small, not 360 deg).
+    Rows whose attitude quaternion is not finite (a platform not yet started, or lost)
+    get NaN attitude errors; the other errors follow the NaNs of their inputs.
     """
     lt, ln, ht = (truth[c].to_numpy() for c in ("lat_rad", "lon_rad", "alt_m"))
     pos = position_error_ned(lat_rad, lon_rad, alt_m, lt, ln, ht)
     vel = np.asarray(v_n_mps) - truth[["vn_mps", "ve_mps", "vd_mps"]].to_numpy()
     q_true = truth[["qw", "qx", "qy", "qz"]].to_numpy()
-    att = quat_to_rotvec(quat_mult(np.asarray(q_nb), quat_conj(q_true)))
-    r, p, y = euler_from_quat(np.asarray(q_nb))
-    rpy = np.stack([r - truth["roll_rad"].to_numpy(), p - truth["pitch_rad"].to_numpy(),
-                    np.angle(np.exp(1j * (y - truth["yaw_rad"].to_numpy())))], axis=1)
+    q_nb = np.asarray(q_nb, dtype=float)
+    ok = np.isfinite(q_nb).all(axis=1)
+    att = np.full((len(q_nb), 3), np.nan)
+    rpy_nav = np.full((len(q_nb), 3), np.nan)
+    if ok.any():
+        att[ok] = quat_to_rotvec(quat_mult(q_nb[ok], quat_conj(q_true[ok])))
+        rpy_nav[ok] = np.column_stack(euler_from_quat(q_nb[ok]))
+    rpy = np.stack([_wrap_rad(rpy_nav[:, 0] - truth["roll_rad"].to_numpy()),
+                    rpy_nav[:, 1] - truth["pitch_rad"].to_numpy(),
+                    _wrap_rad(rpy_nav[:, 2] - truth["yaw_rad"].to_numpy())], axis=1)
     return NavErrors(truth["t_s"].to_numpy(), pos, vel, att, rpy)
 
 
@@ -96,8 +105,9 @@ def _wrap_rad(a):
 
 
 def error_series(errors: NavErrors) -> dict[str, np.ndarray]:
-    """The metric time series of :data:`METRICS` (deg, m/s, m), heading wrapped to ±180°."""
-    rpy = np.degrees(np.column_stack([errors.rpy_rad[:, 0], errors.rpy_rad[:, 1],
+    """The metric time series of :data:`METRICS` (deg, m/s, m), roll and heading wrapped
+    to ±180°."""
+    rpy = np.degrees(np.column_stack([_wrap_rad(errors.rpy_rad[:, 0]), errors.rpy_rad[:, 1],
                                       _wrap_rad(errors.rpy_rad[:, 2])]))
     v = errors.vel_ned_mps
     return {"roll_deg": rpy[:, 0], "pitch_deg": rpy[:, 1], "heading_deg": rpy[:, 2],
@@ -125,7 +135,7 @@ def _mode_labels(modes, n: int) -> np.ndarray:
 
 
 def _ordered_modes(labels) -> list[str]:
-    present = set(labels)
+    present = set(np.unique(np.asarray(labels).astype(str)).tolist())
     return [m for m in MODES if m in present] + sorted(present - set(MODES))
 
 
@@ -192,26 +202,36 @@ def outage_drift(errors: NavErrors, outages, after_s=OUTAGE_AFTER_S) -> pd.DataF
 
     ``outages``: ``(start_s, duration_s)`` pairs (s, on the errors' time axis).  One row
     per (outage, T in ``after_s``): ``h_m``/``v_m`` the horizontal/vertical position error
-    (m) at start + T, ``dh_m``/``dv_m`` that minus the error at the start (m).  The NED
-    error is linearly interpolated between samples.  NaN where T exceeds the outage's
-    duration or start + T lies outside the run.
+    (m) at start + T, ``dh_m``/``dv_m`` that minus the error at the start (m), and
+    ``drift_h_m``/``drift_v_m`` the horizontal norm / |down| of the *vector* change of the
+    NED error since the start (m): what the solution drifted in the outage, whatever
+    error it had when the outage began (``dh_m`` can be negative, ``drift_h_m`` cannot).
+    The NED error is linearly interpolated between samples.  NaN where T exceeds the
+    outage's duration, start or start + T lies outside the run, or the error there is NaN.
     """
     t = errors.t_s
+    finite = np.isfinite(errors.pos_ned_m).all(axis=1)
 
     def at(tq):
-        if not t[0] <= tq <= t[-1]:
-            return np.nan, np.nan
-        p = [np.interp(tq, t, errors.pos_ned_m[:, i]) for i in range(3)]
-        return float(np.hypot(p[0], p[1])), float(abs(p[2]))
+        if not (t.size and t[0] <= tq <= t[-1]):
+            return np.full(3, np.nan)
+        k = int(np.clip(np.searchsorted(t, tq), 1, max(t.size - 1, 1)))
+        if not (finite[k] and finite[k - 1]):
+            return np.full(3, np.nan)
+        return np.array([np.interp(tq, t, errors.pos_ned_m[:, i]) for i in range(3)])
 
     rows = []
     for i, (start, dur) in enumerate(outages):
-        h0, v0 = at(start)
+        p0 = at(start)
+        h0, v0 = float(np.hypot(p0[0], p0[1])), float(abs(p0[2]))
         for T in after_s:
-            h, v = at(start + T) if T <= dur else (np.nan, np.nan)
-            rows.append((i, float(start), float(dur), float(T), h - h0, v - v0, h, v))
+            p = at(start + T) if T <= dur else np.full(3, np.nan)
+            h, v = float(np.hypot(p[0], p[1])), float(abs(p[2]))
+            d = p - p0
+            rows.append((i, float(start), float(dur), float(T), h - h0, v - v0, h, v,
+                         float(np.hypot(d[0], d[1])), float(abs(d[2]))))
     return pd.DataFrame(rows, columns=["outage", "start_s", "duration_s", "after_s",
-                                       "dh_m", "dv_m", "h_m", "v_m"])
+                                       "dh_m", "dv_m", "h_m", "v_m", "drift_h_m", "drift_v_m"])
 
 
 # ---------------------------------------------------------------------------
@@ -223,10 +243,20 @@ def nees(err_vec, cov) -> np.ndarray:
 
     ``err_vec`` (n, k) estimate minus truth; ``cov`` (n, k, k) or (k, k) the filter's
     covariance of it, in the same units.  Dimensionless; chi-square with k dof if consistent.
+    NaN for a sample whose covariance is singular or whose error is not finite.
     """
     e = np.asarray(err_vec, dtype=float)
     P = np.broadcast_to(np.asarray(cov, dtype=float), e.shape + e.shape[-1:])
-    return np.einsum("ni,ni->n", e, np.linalg.solve(P, e[..., None])[..., 0])
+    try:
+        return np.einsum("ni,ni->n", e, np.linalg.solve(P, e[..., None])[..., 0])
+    except np.linalg.LinAlgError:       # a singular epoch: NaN there, the others as usual
+        out = np.full(len(e), np.nan)
+        for k in range(len(e)):
+            try:
+                out[k] = e[k] @ np.linalg.solve(P[k], e[k])
+            except np.linalg.LinAlgError:
+                pass
+        return out
 
 
 def nees_stats(nees_values, dof: int, alpha: float = 0.05) -> dict:
@@ -264,24 +294,50 @@ def share_inside_3sigma(err, sigma) -> np.ndarray:
 # Mode detection
 # ---------------------------------------------------------------------------
 
-#: A starting example of how the truth labels map onto an estimator's classes; the
-#: master filter's own classes will be defined with it (pass its mapping explicitly).
-DEFAULT_MODE_MAPPING = {
+#: Truth label -> the master filter's class (:data:`testbed.nav.master.CLASSES`): the class
+#: a detector that sees only the sensors should report while the aircraft flies that label.
+#:
+#: * ``cruise``, ``climb``, ``descent`` -> ``smooth``: steady flight, whatever the vertical
+#:   speed (1.5 m/s climbs and descents are as calm as level flight for the platforms);
+#: * ``turn`` (bank > 10 deg or turn rate > 3 deg/s) and ``maneuver`` (bank > 35 deg, roll
+#:   rate > 30 deg/s, load factor off the level-turn value, pull-ups, push-overs, rolls) ->
+#:   ``maneuver``: sustained horizontal apparent acceleration, which is what tilts the
+#:   acceleration-damped platform and makes the master change its policy;
+#: * ``ground`` (weight on wheels outside the takeoff and landing segments: the hold, taxi,
+#:   stopped after landing) -> ``ground``;
+#: * ``takeoff`` and ``landing`` -> ``smooth``.  In :mod:`testbed.flight.modes` these labels
+#:   cover the whole terminal phase below 150 m AGL: brake release, ground run, rotation
+#:   *and the climb-out* for ``takeoff``; *the final approach*, flare, touchdown and roll-out
+#:   for ``landing``.  Most of that time is airborne steady flight (full-flight on c172x:
+#:   takeoff 84 s of which 26 s on the runway, landing 97 s of which 13 s on the runway), so
+#:   a label-level mapping to ``ground`` would demand "ground" from a detector during a
+#:   steady approach at 100 m AGL, which no sensor-only detector can honestly give.  The
+#:   runway seconds inside these labels (a detector that calls them ``ground`` is right in
+#:   fact) count against the accuracy here; :func:`score_run`'s confusion matrix is keyed by
+#:   the raw truth label, so they stay visible there.
+MASTER_MODE_MAPPING = {
     "cruise": "smooth", "climb": "smooth", "descent": "smooth",
     "turn": "maneuver", "maneuver": "maneuver",
-    "ground": "ground", "takeoff": "ground", "landing": "ground",
+    "ground": "ground", "takeoff": "smooth", "landing": "smooth",
 }
 
+#: By flight phase rather than by what a detector can sense: the terminal phases
+#: (``takeoff``, ``landing``) count as ``ground``.  The default of :func:`mode_confusion`
+#: (kept for its callers); the master is scored with :data:`MASTER_MODE_MAPPING`.
+DEFAULT_MODE_MAPPING = {**MASTER_MODE_MAPPING, "takeoff": "ground", "landing": "ground"}
 
-def mode_confusion(true_modes, est_modes, mapping: dict[str, str] | None = DEFAULT_MODE_MAPPING
-                   ) -> pd.DataFrame:
+
+def mode_confusion(true_modes, est_modes, mapping: dict[str, str] | None = DEFAULT_MODE_MAPPING,
+                   weights=None) -> pd.DataFrame:
     """Confusion matrix of a mode detector against the truth labels.
 
     ``mapping`` maps every truth label onto the estimator's class (None: identity).
     Rows (index "truth"): mapped truth class; columns: a MultiIndex ``("count", class)``
-    (samples) and ``("share", class)`` (row-normalized, NaN for an empty row), over the
-    union of the mapping's classes (in its order) and the estimated classes.  ``df.attrs["accuracy"]``: the share of all
-    samples whose estimated class equals the mapped truth class.
+    (samples, or the sum of ``weights`` when given, e.g. :func:`sample_intervals` for
+    seconds) and ``("share", class)`` (row-normalized, NaN for an empty row), over the
+    union of the mapping's classes (in its order) and the estimated classes.
+    ``df.attrs["accuracy"]``: the share of all samples (of the total weight) whose
+    estimated class equals the mapped truth class.
     """
     tm = _mode_labels(true_modes, len(true_modes))
     em = np.asarray(est_modes).astype(str)
@@ -294,10 +350,369 @@ def mode_confusion(true_modes, est_modes, mapping: dict[str, str] | None = DEFAU
         tm = np.array([mapping[m] for m in tm], dtype=str)
     order = list(dict.fromkeys(mapping.values())) if mapping else _ordered_modes(tm)
     classes = order + sorted((set(tm) | set(em)) - set(order))
-    counts = (pd.crosstab(pd.Categorical(tm, classes), pd.Categorical(em, classes), dropna=False)
+    w = None if weights is None else np.asarray(weights, dtype=float)
+    if w is not None and w.shape != tm.shape:
+        raise ValueError(f"weights has shape {w.shape}, true_modes {tm.shape}")
+    kw = {} if w is None else {"values": w, "aggfunc": "sum"}
+    counts = (pd.crosstab(pd.Categorical(tm, classes), pd.Categorical(em, classes), dropna=False, **kw)
               .reindex(index=classes, columns=classes, fill_value=0))
+    if w is not None:
+        counts = counts.fillna(0.0)
     shares = counts.div(counts.sum(axis=1).replace(0, np.nan), axis=0)
     out = pd.concat({"count": counts, "share": shares}, axis=1)
     out.index.name, out.columns.names = "truth", [None, "estimated"]
-    out.attrs["accuracy"] = float(np.mean(tm == em)) if tm.size else np.nan
+    hit = tm == em
+    out.attrs["accuracy"] = (np.nan if not tm.size else float(np.mean(hit)) if w is None
+                             else float(np.sum(w[hit]) / np.sum(w)) if np.sum(w) > 0 else np.nan)
     return out
+
+
+# ---------------------------------------------------------------------------
+# A navigator run against its truth: the score.json object of ``testbed run``
+# ---------------------------------------------------------------------------
+
+#: Platforms in the order every score lists them (only those that ran appear).
+SCORE_PLATFORMS = ("schuler", "self_damped", "gnss_damped", "ekf", "scalar", "master")
+
+#: The metrics of a score (from :data:`METRICS`) and their statistics.
+SCORE_METRICS = ("roll_deg", "pitch_deg", "heading_deg", "vel_mps", "pos_h_m", "pos_v_m")
+SCORE_STATS = ("rms", "p95", "max")
+
+
+def score_key(metric: str, stat: str) -> str:
+    """JSON key of a metric's statistic: ("pos_h_m", "rms") -> "pos_h_rms_m"."""
+    base, unit = metric.rsplit("_", 1)
+    return f"{base}_{stat}_{unit}"
+
+
+#: Keys of every {MODE: {PLATFORM: ...}} and "overall" entry of a score, in order.
+SCORE_KEYS = ("duration_s",) + tuple(score_key(m, s) for m in SCORE_METRICS for s in SCORE_STATS)
+
+#: Top-level keys of a score (the contract); ``"consistency"`` is an optional extra.
+SCORE_TOP_KEYS = ("mission", "aircraft", "imu", "seed", "platforms", "modes", "overall",
+                  "mode_detection", "outages", "nees")
+
+#: Short names of the 9 error components, in the order of the platforms' sigma columns
+#: (:data:`testbed.nav.platforms.base.SIGMA_COLS`).
+SIGMA_NAMES = ("roll", "pitch", "yaw", "vn", "ve", "vd", "n", "e", "d")
+
+#: Largest gap between a navigation time and the truth row it is scored on [s]; beyond,
+#: the truth is interpolated to the navigation times.
+_SAME_TIME_S = 1e-9
+
+
+def truth_at(truth: pd.DataFrame, t_s) -> pd.DataFrame:
+    """The truth interpolated to the times ``t_s`` [s]: t_s, lat/lon/alt, NED velocity
+    (linear), q_nb (normalized linear interpolation, the shorter way), roll/pitch/yaw
+    (of that quaternion) and ``mode`` (of the truth row whose interval (t_{k-1}, t_k]
+    holds t).  NaN (mode "") outside the truth's time span.  Exact truth rows at exact times.
+    """
+    tt = truth["t_s"].to_numpy(float)
+    tq = np.asarray(t_s, dtype=float)
+    inside = (tq >= tt[0]) & (tq <= tt[-1])
+    k = np.clip(np.searchsorted(tt, tq, side="left"), 1, len(tt) - 1)
+    w = np.clip((tq - tt[k - 1]) / (tt[k] - tt[k - 1]), 0.0, 1.0)
+    exact = np.isclose(w, 1.0, rtol=0.0, atol=0.0)
+    out = {"t_s": tq}
+    for c in ("lat_rad", "lon_rad", "alt_m", "vn_mps", "ve_mps", "vd_mps"):
+        x = truth[c].to_numpy(float)
+        v = np.where(exact, x[k], (1.0 - w) * x[k - 1] + w * x[k])
+        out[c] = np.where(inside, v, np.nan)
+    q = truth[["qw", "qx", "qy", "qz"]].to_numpy(float)
+    q0, q1 = q[k - 1], q[k]
+    q0 = np.where((np.sum(q0 * q1, axis=1) < 0.0)[:, None], -q0, q0)
+    qi = (1.0 - w)[:, None] * q0 + w[:, None] * q1
+    qi = np.where(exact[:, None], q1, qi / np.linalg.norm(qi, axis=1, keepdims=True))
+    qi[~inside] = np.nan
+    for i, c in enumerate(("qw", "qx", "qy", "qz")):
+        out[c] = qi[:, i]
+    rpy = np.full((len(tq), 3), np.nan)
+    if inside.any():
+        rpy[inside] = np.column_stack(euler_from_quat(qi[inside]))
+    rpy_rows = truth[["roll_rad", "pitch_rad", "yaw_rad"]].to_numpy(float)[k]
+    rpy = np.where(exact[:, None] & inside[:, None], rpy_rows, rpy)
+    out["roll_rad"], out["pitch_rad"], out["yaw_rad"] = rpy.T
+    mode = truth["mode"].astype(str).to_numpy()[k]
+    out["mode"] = np.where(inside, mode, "")
+    return pd.DataFrame(out)
+
+
+def _scored_truth(truth: pd.DataFrame, t_nav: np.ndarray) -> pd.DataFrame:
+    """Truth on the navigation rows: the truth rows themselves when the times agree."""
+    tt = truth["t_s"].to_numpy(float)
+    if t_nav.size and tt.size:
+        k = np.searchsorted(tt, t_nav)
+        if np.all(k < tt.size) and np.all(np.abs(tt[np.minimum(k, tt.size - 1)] - t_nav) <= _SAME_TIME_S):
+            rows = truth.iloc[k].reset_index(drop=True)
+            rows = rows.assign(mode=rows["mode"].astype(str).to_numpy())
+            return rows
+    return truth_at(truth, t_nav)
+
+
+def _solution_rows(sol, rows: slice):
+    return (np.asarray(sol.lat_rad, float)[rows], np.asarray(sol.lon_rad, float)[rows],
+            np.asarray(sol.alt_m, float)[rows], np.asarray(sol.v_n_mps, float)[rows],
+            np.asarray(sol.q_nb, float)[rows])
+
+
+def score_platforms(run) -> list[str]:
+    """The platforms of a run in :data:`SCORE_PLATFORMS` order (any unknown name after)."""
+    names = list(run.solutions)
+    return [p for p in SCORE_PLATFORMS if p in names] + [p for p in names if p not in SCORE_PLATFORMS]
+
+
+def run_errors(truth: pd.DataFrame, run) -> tuple[pd.DataFrame, dict[str, NavErrors]]:
+    """(truth on the scored rows, {platform: :class:`NavErrors`}) of a
+    :class:`~testbed.nav.navigator.NavRun`: rows ``run.row0`` on (before it the navigator
+    has no solution), truth interpolated to the run's times if they are not the truth's."""
+    rows = slice(int(run.row0), None)
+    t_nav = np.asarray(run.t_s, dtype=float)[rows]
+    T = _scored_truth(truth, t_nav)
+    return T, {p: nav_errors(T, *_solution_rows(run.solutions[p], rows)) for p in score_platforms(run)}
+
+
+def component_errors(errors: NavErrors) -> np.ndarray:
+    """(n, 9) errors in the order of the sigma columns: roll, pitch, heading [rad] (wrapped),
+    NED velocity [m/s], NED position [m]."""
+    rpy = np.column_stack([_wrap_rad(errors.rpy_rad[:, 0]), errors.rpy_rad[:, 1],
+                           _wrap_rad(errors.rpy_rad[:, 2])])
+    return np.column_stack([rpy, errors.vel_ned_mps, errors.pos_ned_m])
+
+
+def state_errors(errors: NavErrors) -> np.ndarray:
+    """(n, 9) error-state vector [dr NED m, dv NED m/s, eps NED rad] with
+    C_nb,nav = (I + [eps x]) C_nb,true: the order of the filters' covariances."""
+    return np.column_stack([errors.pos_ned_m, errors.vel_ned_mps, errors.att_rad])
+
+
+def sigma_consistency(errors: NavErrors, sigma, labels) -> dict:
+    """Per mode (and ``"all"``): {component: share of samples with |error| <= 3 sigma} over
+    the samples where the component's sigma is finite; components with no finite sigma in a
+    mode are left out (and a mode with none at all).  ``sigma`` (n, 9) as the platforms'."""
+    e = component_errors(errors)
+    s = np.asarray(sigma, dtype=float)
+    ok = np.isfinite(s) & np.isfinite(e) & (s > 0)
+    inside = np.abs(e) <= 3.0 * np.where(ok, s, np.inf)
+    out = {}
+    for mode in _ordered_modes(labels) + ["all"]:
+        sel = np.ones(len(labels), bool) if mode == "all" else labels == mode
+        d = {}
+        for i, c in enumerate(SIGMA_NAMES):
+            m = sel & ok[:, i]
+            if m.any():
+                d[c] = float(np.mean(inside[m, i]))
+        if d:
+            out[mode] = d
+    return out
+
+
+def covariance_nees(truth: pd.DataFrame, run, name: str, dof: int = 9) -> dict | None:
+    """Consistency of a platform's recorded covariance ``run.covariances[name]`` =
+    {"t_s": (m,), "P": (m, 9, 9)} over [dr NED m, dv NED m/s, eps NED rad].
+
+    The platform's solution and the truth are interpolated to the covariance epochs
+    (linear; attitude by normalized quaternion interpolation); the error-state vector is
+    :func:`state_errors`.  Returns :func:`nees_stats` (``anees`` the mean NEES, chi-square
+    band for independent epochs) plus ``inside_3sigma`` {component: share of epochs with
+    |error| <= 3 sqrt(P_ii)} (components dr_n, dr_e, dr_d, dv_n, dv_e, dv_d, eps_n, eps_e,
+    eps_d), or None when there is no usable record.
+    """
+    rec = (run.covariances or {}).get(name)
+    if not rec or name not in run.solutions:
+        return None
+    tc = np.asarray(rec["t_s"], dtype=float).reshape(-1)
+    P = np.asarray(rec["P"], dtype=float)
+    if tc.size == 0 or P.shape != (tc.size, dof, dof):
+        return None
+    t_nav = np.asarray(run.t_s, dtype=float)
+    r0 = int(run.row0)
+    keep = (tc >= t_nav[r0]) & (tc <= t_nav[-1])
+    tc, P = tc[keep], P[keep]
+    if tc.size == 0:
+        return None
+    sol = run.solutions[name]
+    T = truth_at(truth, tc)
+    nav = _interp_solution(t_nav[r0:], *_solution_rows(sol, slice(r0, None)), tc)
+    e = state_errors(nav_errors(T, *nav))
+    x = nees(e, P)
+    out = nees_stats(x, dof)
+    sig = np.sqrt(np.clip(np.diagonal(P, axis1=1, axis2=2), 0.0, None))
+    ok = np.isfinite(e) & np.isfinite(sig)
+    comps = ("dr_n", "dr_e", "dr_d", "dv_n", "dv_e", "dv_d", "eps_n", "eps_e", "eps_d")
+    out["inside_3sigma"] = {c: (float(np.mean(np.abs(e[ok[:, i], i]) <= 3.0 * sig[ok[:, i], i]))
+                                if ok[:, i].any() else np.nan) for i, c in enumerate(comps)}
+    return out
+
+
+def _interp_solution(t, lat, lon, alt, v, q, tq):
+    """A solution (rows at t) at the times tq: linear, quaternion nlerp; exact at rows."""
+    k = np.clip(np.searchsorted(t, tq, side="left"), 1, len(t) - 1)
+    w = np.clip((tq - t[k - 1]) / (t[k] - t[k - 1]), 0.0, 1.0)
+    exact = w == 1.0
+
+    def lin(x):
+        x = np.asarray(x, float)
+        ww = w.reshape((-1,) + (1,) * (x.ndim - 1))
+        return np.where(exact.reshape(ww.shape), x[k], (1.0 - ww) * x[k - 1] + ww * x[k])
+    q0, q1 = q[k - 1], q[k]
+    q0 = np.where((np.sum(q0 * q1, axis=1) < 0.0)[:, None], -q0, q0)
+    qi = (1.0 - w)[:, None] * q0 + w[:, None] * q1
+    with np.errstate(invalid="ignore", divide="ignore"):
+        qi = np.where(exact[:, None], q1, qi / np.linalg.norm(qi, axis=1, keepdims=True))
+    return lin(lat), lin(lon), lin(alt), lin(v), qi
+
+
+def _finite_or_none(x):
+    x = float(x)
+    return x if np.isfinite(x) else None
+
+
+def json_ready(x):
+    """``x`` with numpy scalars and arrays as Python values and NaN/inf as None (JSON null)."""
+    if isinstance(x, dict):
+        return {str(k): json_ready(v) for k, v in x.items()}
+    if isinstance(x, (list, tuple)):
+        return [json_ready(v) for v in x]
+    if isinstance(x, np.ndarray):
+        return json_ready(x.tolist())
+    if isinstance(x, (bool, np.bool_)):
+        return bool(x)
+    if isinstance(x, (np.integer, int)):
+        return int(x)
+    if isinstance(x, (np.floating, float)):
+        return _finite_or_none(x)
+    return x
+
+
+def _metric_entry(df: pd.DataFrame, mode: str) -> dict:
+    d = df[df["mode"] == mode].set_index("metric")
+    out = {"duration_s": float(d["duration_s"].iloc[0]) if len(d) else 0.0}
+    for m in SCORE_METRICS:
+        for s in SCORE_STATS:
+            out[score_key(m, s)] = float(d.loc[m, s]) if m in d.index else np.nan
+    return out
+
+
+def score_run(truth: pd.DataFrame, run, outages, mission: str, aircraft: str, imu: str, seed: int,
+              mapping: dict[str, str] = MASTER_MODE_MAPPING) -> dict:
+    """Score a navigator run against its truth: the ``score.json`` object of ``testbed run``.
+
+    truth : the flight's truth table; run : :class:`testbed.nav.navigator.NavRun` (rows on the
+    truth's times, or interpolated to them); outages : the GNSS outages applied
+    ((start_s, duration_s) pairs, s); mission, aircraft, imu, seed : recorded as given;
+    mapping : truth label -> the master's detected class, for the detection accuracy.
+
+    Rows from ``run.row0`` on are scored.  Returns (JSON-ready: numpy as Python, NaN as None)::
+
+        {"mission", "aircraft", "imu", "seed",
+         "platforms": [names in SCORE_PLATFORMS order, those that ran],
+         "modes": {truth label: {platform: {SCORE_KEYS}}},     # labels present, MODES order
+         "overall": {platform: {SCORE_KEYS}},
+         "mode_detection": {"accuracy": time share with detected == mapping[truth],
+                            "confusion": {truth label: {class: seconds}}} or None (no run.mode),
+         "outages": [{"start_s", "duration_s",
+                      "drift_h_m": {platform: {"10", "30", "60", "120": m or None}}}],
+         "nees": {platform: mean NEES (dof 9)}                  # platforms with a covariance
+         "consistency": {"inside_3sigma": {label or "all": {platform: {component: share}}},
+                         "nees": {platform: nees_stats + inside_3sigma per state}}}
+
+    Statistics (:func:`per_mode_metrics`): roll/pitch/heading [deg] are signed component
+    errors (RMS of the signed error, p95/max of |error|; roll and heading wrapped), vel the
+    norm of the NED velocity error [m/s], pos_h the horizontal and pos_v the |down| position
+    error [m]; duration_s the time the mode owns (:func:`sample_intervals`).  Outage drift
+    (:func:`outage_drift`, ``drift_h_m``): the horizontal norm of the change of the position
+    error between the outage start and start + T; None when T exceeds the outage or the
+    flight.  ``consistency.inside_3sigma`` compares each error component with the platform's
+    predicted 1-sigma (``run.sigmas``) where that is finite.
+    """
+    T, errs = run_errors(truth, run)
+    labels = T["mode"].astype(str).to_numpy()
+    platforms = list(errs)
+    frames = {p: per_mode_metrics(e, labels, p) for p, e in errs.items()}
+    modes = _ordered_modes(labels)
+    score = {"mission": mission, "aircraft": aircraft, "imu": imu, "seed": int(seed),
+             "platforms": platforms,
+             "modes": {m: {p: _metric_entry(frames[p], m) for p in platforms} for m in modes},
+             "overall": {p: _metric_entry(frames[p], "all") for p in platforms}}
+    # mode detection
+    dt = sample_intervals(T["t_s"].to_numpy(float))
+    det = None if run.mode is None else np.asarray(run.mode)[int(run.row0):].astype(str)
+    if det is None or det.shape != labels.shape:
+        score["mode_detection"] = None
+    else:
+        classes = list(dict.fromkeys(mapping.values()))
+        classes += sorted(set(det) - set(classes))
+        score["mode_detection"] = {
+            "accuracy": mode_confusion(labels, det, mapping, weights=dt).attrs["accuracy"],
+            "confusion": {m: {c: float(dt[(labels == m) & (det == c)].sum()) for c in classes}
+                          for m in modes}}
+    # outage drift
+    outages = [(float(s), float(d)) for s, d in outages]
+    drift = {p: outage_drift(e, outages) for p, e in errs.items()}
+    score["outages"] = [
+        {"start_s": s, "duration_s": d,
+         "drift_h_m": {p: {f"{T_:g}": float(r["drift_h_m"]) for T_, r in
+                           drift[p][drift[p]["outage"] == i].set_index("after_s").iterrows()}
+                       for p in platforms}}
+        for i, (s, d) in enumerate(outages)]
+    # filter consistency
+    nees_detail = {p: r for p in platforms if (r := covariance_nees(truth, run, p)) is not None}
+    score["nees"] = {p: r["anees"] for p, r in nees_detail.items()}
+    inside = {}
+    for p, e in errs.items():
+        sg = (run.sigmas or {}).get(p)
+        if sg is None:
+            continue
+        for m, d in sigma_consistency(e, np.asarray(sg, float)[int(run.row0):], labels).items():
+            inside.setdefault(m, {})[p] = d
+    score["consistency"] = {"inside_3sigma": inside, "nees": nees_detail}
+    return json_ready(score)
+
+
+# ---------------------------------------------------------------------------
+# The per-mode table of ``testbed run``
+# ---------------------------------------------------------------------------
+
+#: (column head, score key) of :func:`format_score`.
+RUN_TABLE_COLUMNS = (("roll°", "roll_rms_deg"), ("pitch°", "pitch_rms_deg"),
+                     ("heading°", "heading_rms_deg"), ("vel m/s", "vel_rms_mps"),
+                     ("pos_h m", "pos_h_rms_m"), ("pos_v m", "pos_v_rms_m"))
+
+
+def _cell(v, w: int) -> str:
+    """A table cell: 4 significant digits, "-" where absent (as :func:`score_table`)."""
+    return f"{v:>{w}.4g}" if v is not None and np.isfinite(v) else f"{'-':>{w}}"
+
+
+def format_score(score: dict, width: int = 10) -> str:
+    """The per-mode table of a :func:`score_run` object: rows mode x platform (then
+    ``all``), columns the RMS of roll, pitch, heading [deg], velocity [m/s], horizontal and
+    vertical position [m]; below it the mode-detection accuracy, the mean NEES and the
+    outage drift."""
+    platforms = score["platforms"]
+    blocks = list(score["modes"].items()) + [("all", score["overall"])]
+    mw = max([len("mode")] + [len(m) for m, _ in blocks])
+    pw = max([len("platform")] + [len(p) for p in platforms])
+    head = (f"{'mode':<{mw}}  {'duration':>8}  {'platform':<{pw}}"
+            + "".join(f"{h:>{width}}" for h, _ in RUN_TABLE_COLUMNS))
+    out = [f"{score['mission']} on {score['aircraft']}, IMU {score['imu']}, seed {score['seed']}: "
+           "RMS errors per truth motion mode", head, "-" * len(head)]
+    for m, per in blocks:
+        for i, p in enumerate(platforms):
+            e = per.get(p, {})
+            dur = f"{e.get('duration_s') or 0.0:>7.0f}s" if i == 0 else " " * 8
+            out.append(f"{m if i == 0 else '':<{mw}}  {dur}  {p:<{pw}}"
+                       + "".join(_cell(e.get(k), width) for _, k in RUN_TABLE_COLUMNS))
+    md = score.get("mode_detection")
+    out.append("")
+    out.append("mode detection: " + ("none (no master)" if md is None else
+                                     f"accuracy {100.0 * (md['accuracy'] or 0.0):.1f} % of the time"))
+    if score.get("nees"):
+        out.append("mean NEES (9 dof, 9 if consistent): "
+                   + ", ".join(f"{p} {_cell(v, 0).strip()}" for p, v in score["nees"].items()))
+    for o in score.get("outages", []):
+        out.append(f"GNSS outage {o['start_s']:g} s + {o['duration_s']:g} s, horizontal drift "
+                   f"after {', '.join(f'{k} s' for k in next(iter(o['drift_h_m'].values()), {}))} [m]:")
+        for p, d in o["drift_h_m"].items():
+            out.append(f"  {p:<{pw}}" + "".join(_cell(v, width) for v in d.values()))
+    return "\n".join(out) + "\n"
