@@ -17,6 +17,7 @@ import pandas as pd
 from matplotlib.backends.backend_agg import FigureCanvasAgg
 from matplotlib.collections import LineCollection
 from matplotlib.figure import Figure
+from matplotlib.lines import Line2D
 from matplotlib.patches import Patch
 
 from testbed.io.schema import MODES
@@ -197,3 +198,176 @@ def plot_flight(df: pd.DataFrame, meta: dict, path: str | os.PathLike,
     path.parent.mkdir(parents=True, exist_ok=True)
     fig.savefig(path, dpi=dpi, format="png")
     return path
+
+
+# ---------------------------------------------------------------------------
+# testbed run: navigation errors and mode detection
+# ---------------------------------------------------------------------------
+
+#: One colour per platform, shared by errors.png and any later comparison plot.
+PLATFORM_COLORS: dict[str, str] = {
+    "schuler": "#7f7f7f", "self_damped": "#2ca02c", "gnss_damped": "#1f77b4",
+    "ekf": "#d62728", "scalar": "#ff7f0e", "master": "#000000",
+}
+
+#: (panel title, unit, series of an error set, 3-sigma of a (n, 9) sigma array or None)
+_ERROR_PANELS = (
+    ("roll", "deg", lambda e: np.degrees(np.abs(np.angle(np.exp(1j * e.rpy_rad[:, 0])))),
+     lambda s: 3.0 * np.degrees(s[:, 0])),
+    ("pitch", "deg", lambda e: np.degrees(np.abs(e.rpy_rad[:, 1])), lambda s: 3.0 * np.degrees(s[:, 1])),
+    ("heading", "deg", lambda e: np.degrees(np.abs(np.angle(np.exp(1j * e.rpy_rad[:, 2])))),
+     lambda s: 3.0 * np.degrees(s[:, 2])),
+    ("velocity (NED norm)", "m/s", lambda e: e.vel_mps, lambda s: 3.0 * np.linalg.norm(s[:, 3:6], axis=1)),
+    ("horizontal position", "m", lambda e: e.pos_h_m, lambda s: 3.0 * np.hypot(s[:, 6], s[:, 7])),
+    ("vertical position", "m", lambda e: e.pos_v_m, lambda s: 3.0 * np.abs(s[:, 8])),
+)
+
+
+def _bin_max(t: np.ndarray, x: np.ndarray, max_points: int = MAX_POINTS):
+    """(t, x) reduced to at most ``max_points`` bins, each the bin's largest finite value
+    (peaks survive the decimation; an all-NaN bin stays NaN, a gap in the line)."""
+    n = len(x)
+    k = _stride(n, max_points)
+    if k == 1:
+        return t, x
+    m = n // k
+    xb = x[: m * k].reshape(m, k)
+    with np.errstate(invalid="ignore"):
+        fin = np.isfinite(xb)
+        top = np.where(fin, xb, -np.inf).max(axis=1)
+    top = np.where(fin.any(axis=1), top, np.nan)
+    tb = t[: m * k].reshape(m, k)[:, k // 2]
+    if m * k < n:
+        rest = x[m * k:]
+        tb = np.append(tb, t[-1])
+        top = np.append(top, np.nanmax(rest) if np.isfinite(rest).any() else np.nan)
+    return tb, top
+
+
+def _mode_bands(ax, t: np.ndarray, labels: np.ndarray, alpha: float = 0.18) -> None:
+    n = len(t)
+    for s, e, m in _runs(labels):
+        t1 = t[e + 1] if e + 1 < n else t[e]
+        ax.axvspan(t[s], t1, color=MODE_COLORS.get(m, "w"), alpha=alpha, lw=0, zorder=0)
+
+
+def _save_png(fig, path) -> Path:
+    from testbed.io.rundir import atomic_output
+    path = Path(path)
+    with atomic_output(path, "wb") as f:
+        fig.savefig(f, dpi=fig.dpi, format="png")
+    return path
+
+
+def plot_errors(t_s, errors: dict, sigmas: dict, truth_modes, path, title: str = "",
+                outages=(), width_px: int = 1800, height_px: int = 1150) -> Path:
+    """errors.png: |error| against time of every platform, six panels (roll, pitch,
+    heading [deg], NED velocity norm [m/s], horizontal and vertical position [m]), the truth
+    motion modes shaded, GNSS outages hatched, and each platform's predicted 3-sigma
+    (dashed, same colour) where its sigma is finite.  A panel whose values span more than
+    two decades gets a log y axis.  Lines are reduced to at most :data:`MAX_POINTS` bins,
+    each the bin's maximum, so no peak is lost.
+
+    ``t_s`` (n,) the scored rows' times [s]; ``errors`` {platform: NavErrors on those rows};
+    ``sigmas`` {platform: (n, 9) 1-sigma, SIGMA_COLS order} (missing or NaN: no band);
+    ``truth_modes`` (n,) truth labels; ``outages`` (start_s, duration_s) pairs.
+    """
+    t = np.asarray(t_s, dtype=float)
+    labels = np.asarray(truth_modes).astype(str)
+    dpi = 100
+    fig = Figure(figsize=(width_px / dpi, height_px / dpi), dpi=dpi, layout="constrained")
+    FigureCanvasAgg(fig)
+    axes = fig.subplots(3, 2, sharex=True).T.ravel()     # attitude left, velocity/position right
+    for ax, (name, unit, series, band) in zip(axes, _ERROR_PANELS):
+        _mode_bands(ax, t, labels)
+        for s, d in outages:
+            ax.axvspan(s, s + d, facecolor="none", edgecolor="0.35", hatch="//", lw=0, zorder=0.5)
+        pos_vals = []
+        for p, e in errors.items():
+            c = PLATFORM_COLORS.get(p, None)
+            x = np.asarray(series(e), dtype=float)
+            tb, xb = _bin_max(t, x)
+            ax.plot(tb, xb, color=c, lw=1.6 if p == "master" else 1.0, label=p, zorder=3)
+            pos_vals.append(x[np.isfinite(x) & (x > 0)])
+            sg = sigmas.get(p)
+            if sg is not None and np.isfinite(sg).any():
+                with np.errstate(invalid="ignore"):
+                    b = np.asarray(band(np.asarray(sg, float)), dtype=float)
+                if np.isfinite(b).any():
+                    tb, bb = _bin_max(t, b)
+                    ax.plot(tb, bb, color=c, lw=0.9, ls="--", alpha=0.8, zorder=2)
+                    pos_vals.append(b[np.isfinite(b) & (b > 0)])
+        v = np.concatenate(pos_vals) if pos_vals else np.zeros(0)
+        if v.size and np.percentile(v, 99) > 100.0 * max(np.percentile(v, 5), 1e-12):
+            ax.set_yscale("log")
+            ax.set_ylim(bottom=max(np.percentile(v, 1) / 2.0, 1e-6))
+        else:
+            ax.set_ylim(bottom=0.0)
+        ax.set_title(f"{name} error")
+        ax.set_ylabel(f"|error| [{unit}]")
+        ax.grid(True, alpha=0.35, which="both")
+    for ax in (axes[2], axes[5]):
+        ax.set_xlabel("time since mission start [s]")
+    if t.size:
+        axes[0].set_xlim(t[0], t[-1])
+    handles = [Line2D([], [], color=PLATFORM_COLORS.get(p), lw=1.6 if p == "master" else 1.2, label=p)
+               for p in errors]
+    handles.append(Line2D([], [], color="0.3", ls="--", lw=1.0, label="predicted 3σ"))
+    handles += [Patch(facecolor=MODE_COLORS[m], alpha=0.5, label=m) for m in MODES if m in set(labels)]
+    if len(outages):
+        handles.append(Patch(facecolor="none", edgecolor="0.35", hatch="//", label="GNSS outage"))
+    fig.legend(handles=handles, loc="outside lower center", ncol=min(len(handles), 12), fontsize=10,
+               frameon=False)
+    fig.suptitle(f"navigation errors: {title}" if title else "navigation errors", fontsize=14)
+    return _save_png(fig, path)
+
+
+def plot_modes(t_s, truth_modes, detected, path, title: str = "", accuracy=None,
+               mapping: dict | None = None, width_px: int = 1600, height_px: int = 600) -> Path:
+    """modes.png: the master's detected class against the truth's class (the truth label
+    mapped by ``mapping``, default :data:`testbed.scoring.MASTER_MODE_MAPPING`) over time,
+    the raw truth labels shaded, disagreement marked in red along the bottom.  ``detected``
+    None (no master): the truth classes only, said so in the title."""
+    from testbed.scoring import MASTER_MODE_MAPPING
+
+    mapping = MASTER_MODE_MAPPING if mapping is None else mapping
+    t = np.asarray(t_s, dtype=float)
+    labels = np.asarray(truth_modes).astype(str)
+    truth_cls = np.array([mapping.get(m, m) for m in labels], dtype=object)
+    classes = list(dict.fromkeys(mapping.values()))
+    if detected is not None:
+        det = np.asarray(detected).astype(str)
+        classes += sorted(set(det) - set(classes))
+    y = {c: i for i, c in enumerate(classes)}
+    dpi = 100
+    fig = Figure(figsize=(width_px / dpi, height_px / dpi), dpi=dpi, layout="constrained")
+    FigureCanvasAgg(fig)
+    ax = fig.add_subplot(1, 1, 1)
+    _mode_bands(ax, t, labels, alpha=0.25)
+    idx = _decimate(len(t)) if len(t) else np.zeros(0, int)
+    ax.step(t[idx], [y[c] for c in truth_cls[idx]], where="post", color="0.3", lw=6, alpha=0.45,
+            label="truth class (mapped label)")
+    if detected is not None:
+        ax.step(t[idx], [y[c] for c in det[idx]], where="post", color="k", lw=1.4,
+                label="detected (master)")
+        wrong = det != truth_cls
+        for s, e, w in _runs(wrong):
+            if w:
+                t1 = t[e + 1] if e + 1 < len(t) else t[e]
+                ax.axvspan(t[s], t1, ymin=0.0, ymax=0.04, color="#d62728", lw=0)
+    ax.set_yticks(range(len(classes)), classes)
+    ax.set_ylim(-0.5, len(classes) - 0.5)
+    if t.size:
+        ax.set_xlim(t[0], t[-1])
+    ax.set_xlabel("time since mission start [s]")
+    ax.grid(True, axis="x", alpha=0.35)
+    handles, _ = ax.get_legend_handles_labels()
+    if detected is not None:
+        handles.append(Patch(color="#d62728", label="disagreement"))
+    handles += [Patch(facecolor=MODE_COLORS[m], alpha=0.5, label=m) for m in MODES if m in set(labels)]
+    fig.legend(handles=handles, loc="outside lower center", ncol=min(len(handles), 12), fontsize=10,
+               frameon=False)
+    what = ("no mode detection (no master)" if detected is None else
+            "mode detection" + (f", accuracy {100.0 * accuracy:.1f} %" if accuracy is not None else ""))
+    fig.suptitle(f"{what}: {title}" if title else what, fontsize=13)
+    return _save_png(fig, path)
