@@ -37,36 +37,16 @@ def _progress_bar(total_s: float | None, enabled: bool, desc: str):
     return cb, bar.close
 
 
-def _estimate_duration_s(mission) -> float | None:
-    from testbed.flight.guidance import Context, make_guidance
-    af = mission.aircraft
-    ctx = Context(alt_m=mission.start.alt_m, heading_rad=mission.start.heading_rad,
-                  tas_mps=af.cruise_mps, airframe=af, ground_alt_m=mission.start.ground_alt_m)
-    total = 0.0
-    for i, seg in enumerate(mission.segments):
-        g = make_guidance(seg, i)
-        try:
-            total += g.expected_s(ctx) if seg.type not in ("waypoints",) else 300.0
-        except Exception:   # an estimate only
-            total += 60.0
-        if hasattr(seg, "to_alt_m"):
-            ctx.alt_m = seg.to_alt_m
-    return total
+def _progress(enabled: bool):
+    """A progress factory for :mod:`testbed.pipeline` (tqdm bars; None when disabled)."""
+    return (lambda desc, total_s: _progress_bar(total_s, True, desc)) if enabled else None
 
 
 def _load_truth(mission_path: str, aircraft: str | None, imu_rate: float | None, seed: int,
                 show_progress: bool, use_cache: bool = True):
-    from testbed.flight.cache import fly_cached
-    from testbed.flight.missions import load_mission
-
-    mission = load_mission(mission_path, aircraft)
-    cb, close = _progress_bar(_estimate_duration_s(mission), show_progress,
-                              f"flying {mission.name} ({mission.aircraft.name})")
-    try:
-        truth, meta, cached = fly_cached(mission, imu_rate, seed, progress=cb, use_cache=use_cache)
-    finally:
-        close()
-    return mission, truth, meta, cached
+    from testbed.pipeline import load_truth
+    return load_truth(mission_path, aircraft, imu_rate, seed, progress=_progress(show_progress),
+                      use_cache=use_cache)
 
 
 def cmd_fly(a) -> int:
@@ -127,24 +107,49 @@ def cmd_export(a) -> int:
     return EXIT_OK
 
 
-def cmd_demo(a) -> int:
-    """Fly the demo mission end to end and print its summary and closure."""
-    from testbed.closure import closure_summary
-    from testbed.flight.summary import flight_summary, format_summary
-    from testbed.io.rundir import write_truth
-    from testbed.plots import plot_flight
+def _default_run_dir(mission: str, imu: str, seed: int) -> Path:
+    return Path("runs") / f"{Path(mission).stem}-{Path(imu).stem}-s{seed}"
 
-    mission = Path(a.mission)
-    _, truth, meta, cached = _load_truth(str(mission), a.aircraft, None, a.seed,
-                                         show_progress=sys.stdout.isatty())
-    out = Path(a.out)
-    write_truth(out, truth, meta)
-    plot_flight(truth, meta, out / "flight.png")
-    s = flight_summary(truth, meta)
-    c = closure_summary(truth, meta)
-    print(format_summary(s, ["", _format_closure(c), "",
-                             f"wrote {out / 'truth.parquet'}, {out / 'flight.png'}"]))
+
+def _run(mission: str, aircraft, imu: str, gnss: str, outage, seed: int, out, as_json: bool) -> int:
+    from testbed.pipeline import run_mission, write_run
+    from testbed.scoring import format_score
+    from testbed.sensors.gnss import parse_outages
+
+    from testbed.errors import InputError
+    for text in outage or []:
+        parts = text.split(":")
+        try:
+            ok = len(parts) == 2 and all(float(x) == float(x) for x in parts)
+        except ValueError:
+            ok = False
+        if not ok:
+            raise InputError(f"--outage: {text!r} is not START:DURATION (allowed: two numbers in s, "
+                             f"e.g. 300:60)")
+    outages = parse_outages(list(outage or []), source="--outage")
+    r = run_mission(mission, aircraft=aircraft, imu=imu, gnss=gnss, outages=outages, seed=seed,
+                    progress=_progress(sys.stdout.isatty() and not as_json))
+    out = Path(out) if out else _default_run_dir(mission, imu, seed)
+    paths = write_run(r, out)
+    if as_json:
+        print(json.dumps(r.score, indent=2))
+        return EXIT_OK
+    print(format_score(r.score))
+    how = "from the truth cache" if r.from_cache else f"flown in {r.wall_s['fly']:.1f} s"
+    print(f"truth {how}; navigated in {r.wall_s['navigate']:.1f} s"
+          + (f"; platforms not available: {', '.join(r.skipped_platforms)}" if r.skipped_platforms else ""))
+    print("wrote " + ", ".join(str(p) for p in paths))
     return EXIT_OK
+
+
+def cmd_run(a) -> int:
+    """Fly (cached), sense, navigate, score; print the per-mode table or the JSON."""
+    return _run(a.mission, a.aircraft, a.imu, a.gnss, a.outage, a.seed, a.out, a.json)
+
+
+def cmd_demo(a) -> int:
+    """``testbed run`` on the demo mission (c172x, book-mems, single GNSS, seed 1)."""
+    return _run(a.mission, a.aircraft, "book-mems", "single", [], a.seed, a.out, False)
 
 
 def _vector3(text: str | None, option: str) -> tuple[float, float, float]:
@@ -288,10 +293,29 @@ def build_parser() -> argparse.ArgumentParser:
     sp.add_argument("--json", action="store_true", help="print one JSON object")
     sp.set_defaults(func=cmd_allan)
 
-    sp = sub.add_parser("demo", help="fly missions/maneuvering.toml end to end and print its summary")
+    sp = sub.add_parser("run", help="fly (cached), sense, navigate with every platform and the master, "
+                                    "score; print the per-mode error table")
+    sp.add_argument("mission", metavar="MISSION", help="mission file (TOML), e.g. missions/maneuvering.toml")
+    sp.add_argument("--aircraft", metavar="A", help="airframe (overrides the mission's): c172x, tb-uav, tb-aero")
+    sp.add_argument("--imu", metavar="GRADE", default="book-mems",
+                    help="IMU grade: book-mems (default), consumer-mems, industrial-mems, tactical, perfect, "
+                         "or a .toml")
+    sp.add_argument("--gnss", metavar="SPEC", default="single",
+                    help="GNSS receiver: single (default), sbas, rtk, or a .toml")
+    sp.add_argument("--outage", metavar="START:DURATION", action="append",
+                    help="GNSS outage, s (repeatable; added to the mission's [[gnss_outages]])")
+    sp.add_argument("--seed", metavar="N", type=int, default=1,
+                    help="run seed: sensors, and turbulence if the mission has any (default 1)")
+    sp.add_argument("--out", metavar="DIR",
+                    help="run directory (default runs/<mission>-<imu>-s<seed>)")
+    sp.add_argument("--json", action="store_true", help="print score.json's object")
+    sp.set_defaults(func=cmd_run)
+
+    sp = sub.add_parser("demo", help="testbed run missions/maneuvering.toml (c172x, book-mems, single "
+                                     "GNSS, seed 1) and print the per-mode error table")
     sp.add_argument("--mission", default=str(_repo_file("missions/maneuvering.toml")), help=argparse.SUPPRESS)
     sp.add_argument("--aircraft", metavar="A", help="airframe (default: the mission's)")
-    sp.add_argument("--seed", type=int, default=0, help="turbulence seed")
+    sp.add_argument("--seed", type=int, default=1, help="run seed (default 1)")
     sp.add_argument("--out", metavar="DIR", default="runs/demo", help="run directory (default runs/demo)")
     sp.set_defaults(func=cmd_demo)
     return p

@@ -1,0 +1,300 @@
+"""One run of the testbed: fly (cached) -> sense -> navigate -> score.
+
+:func:`run_mission` is ``testbed run`` without the printing: it returns a
+:class:`RunResult` holding every stage's output; :func:`write_run` writes its run
+directory:
+
+``score.json``
+    :func:`testbed.scoring.score_run`'s object (the same as ``testbed run --json``).
+``nav.parquet``
+    One row per IMU sample: ``t_s`` and, per platform P (``schuler``, ``self_damped``,
+    ``gnss_damped``, ``ekf``, ``scalar``, ``master``; those that ran), ``P.lat_rad``,
+    ``P.lon_rad``, ``P.alt_m``, ``P.vn_mps``, ``P.ve_mps``, ``P.vd_mps``, ``P.qw`` ..
+    ``P.qz``, ``P.roll_rad``, ``P.pitch_rad``, ``P.yaw_rad`` and the predicted 1-sigma
+    ``P.sigma_roll_rad`` .. ``P.sigma_d_m`` (:data:`~testbed.nav.platforms.base.SIGMA_COLS`;
+    NaN where the platform makes no claim); ``master.mode`` the master's detected class
+    (when it ran).  Rows before the navigator's start are NaN ("none").  ``t_s`` and the
+    geodetic positions are float64, the rest float32; the schema metadata holds mission,
+    aircraft, imu, gnss, seed and ``row0``.
+``errors.png``, ``modes.png``
+    :func:`testbed.plots.plot_errors`, :func:`testbed.plots.plot_modes`.
+
+Seeds: the run's ``seed`` drives the sensors (:func:`testbed.sensors.sense.sense`).  The
+flight takes it too when the mission has turbulence, its only random element; without
+turbulence every seed flies the identical truth, so the flight uses seed 0 and one cached
+truth serves every sensor seed (``RunResult.flight_seed``).
+"""
+
+from __future__ import annotations
+
+import contextlib
+import importlib
+import importlib.util
+import json
+import os
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+
+#: progress factory: progress(description, total_sim_s or None) -> (callback(sim_t_s), close())
+#: (the CLI passes tqdm bars; None: silent)
+
+
+def _silent(desc, total_s):
+    return None, (lambda: None)
+
+
+def estimate_duration_s(mission) -> float | None:
+    """Rough flight duration [s] of a mission from its segments (for progress bars)."""
+    from testbed.flight.guidance import Context, make_guidance
+    af = mission.aircraft
+    ctx = Context(alt_m=mission.start.alt_m, heading_rad=mission.start.heading_rad,
+                  tas_mps=af.cruise_mps, airframe=af, ground_alt_m=mission.start.ground_alt_m)
+    total = 0.0
+    for i, seg in enumerate(mission.segments):
+        g = make_guidance(seg, i)
+        try:
+            total += g.expected_s(ctx) if seg.type not in ("waypoints",) else 300.0
+        except Exception:   # an estimate only
+            total += 60.0
+        if hasattr(seg, "to_alt_m"):
+            ctx.alt_m = seg.to_alt_m
+    return total
+
+
+@contextlib.contextmanager
+def _cache_dir(path):
+    """Point the truth cache (``$TESTBED_CACHE_DIR``) at ``path`` for the block (None: as is)."""
+    if path is None:
+        yield
+        return
+    old = os.environ.get("TESTBED_CACHE_DIR")
+    os.environ["TESTBED_CACHE_DIR"] = str(path)
+    try:
+        yield
+    finally:
+        if old is None:
+            os.environ.pop("TESTBED_CACHE_DIR", None)
+        else:
+            os.environ["TESTBED_CACHE_DIR"] = old
+
+
+def load_truth(mission_path, aircraft: str | None = None, imu_rate_hz: float | None = None,
+               seed: int = 0, progress=None, use_cache: bool = True, cache_dir=None):
+    """(mission, truth, meta, from_cache) of a mission file: the truth cache, else a flight.
+
+    ``progress``: a progress factory (see the module) or None; ``cache_dir``: truth cache
+    directory (None: ``$TESTBED_CACHE_DIR`` or the default, :func:`testbed.flight.cache.cache_root`).
+    """
+    from testbed.flight.cache import fly_cached
+    from testbed.flight.missions import load_mission
+
+    mission = load_mission(mission_path, aircraft)
+    cb, close = (progress or _silent)(f"flying {mission.name} ({mission.aircraft.name})",
+                                      estimate_duration_s(mission) if progress else None)
+    try:
+        with _cache_dir(cache_dir):
+            truth, meta, cached = fly_cached(mission, imu_rate_hz, seed, progress=cb,
+                                             use_cache=use_cache)
+    finally:
+        close()
+    return mission, truth, meta, cached
+
+
+def available_platforms() -> tuple[tuple[str, ...], bool]:
+    """(platforms whose module exists, in PLATFORM_NAMES order; whether the master exists).
+
+    Only a *missing* module is skipped; a module that exists but fails to import raises."""
+    from testbed.nav.platforms import PLATFORM_NAMES, _CLASSES
+
+    names = []
+    for p in PLATFORM_NAMES:
+        mod = f"testbed.nav.platforms.{_CLASSES[p][0]}"
+        if importlib.util.find_spec(mod) is not None:
+            names.append(p)
+    return tuple(names), importlib.util.find_spec("testbed.nav.master") is not None
+
+
+@dataclass
+class RunResult:
+    """Everything one run produced."""
+    mission_path: str
+    mission: object                 # testbed.flight.missions.Mission
+    imu: str                        # grade name as given (a name or a .toml path)
+    gnss: str
+    seed: int
+    flight_seed: int
+    truth: pd.DataFrame
+    meta: dict                      # the truth's run.json
+    from_cache: bool
+    streams: dict                   # sensed streams (imu, imu_bias, gnss, baro, airspeed)
+    sensor_errors: dict             # realized sensor errors (errors.json of testbed sense)
+    outages: list                   # GNSS outages applied, [(start_s, duration_s)]
+    config: object                  # testbed.nav.navigator.NavConfig
+    run: object                     # testbed.nav.navigator.NavRun
+    score: dict                     # testbed.scoring.score_run
+    wall_s: dict = field(default_factory=dict)   # per stage
+    skipped_platforms: tuple = ()
+
+    @property
+    def grade_label(self) -> str:
+        """The IMU for file names: the grade name, or a grade file's stem."""
+        return Path(self.imu).stem
+
+
+def run_mission(mission_path, aircraft: str | None = None, imu: str = "book-mems",
+                gnss: str = "single", outages=(), seed: int = 1, cache_dir=None,
+                progress=None) -> RunResult:
+    """Fly (from the truth cache when there), sense, navigate and score one mission.
+
+    mission_path : mission TOML; aircraft : airframe override; imu : IMU grade name or
+    grade TOML (:func:`testbed.sensors.grades.load_grade`); gnss : receiver spec name or
+    TOML (:func:`testbed.sensors.sense.gnss_spec`); outages : extra GNSS outages
+    ((start_s, duration_s) pairs or "START:DURATION" strings, added to the mission's
+    ``[[gnss_outages]]``); seed : the run's seed (see the module docstring); cache_dir :
+    truth cache directory; progress : a progress factory (see the module) or None.
+
+    Every platform whose module exists runs, and the master when ``testbed.nav.master``
+    exists (:func:`available_platforms`).  Raises :class:`testbed.errors.InputError` on bad
+    input (mission, grade, spec, outages) and when the streams cannot be aligned.
+    """
+    from testbed.nav.alignment import ImuPrior
+    from testbed.nav.navigator import NavConfig, navigate
+    from testbed.scoring import score_run
+    from testbed.sensors.gnss import parse_outages
+    from testbed.sensors.grades import load_grade
+    from testbed.sensors.sense import SensorSuite, gnss_spec, sense
+
+    wall = {}
+    progress = progress or _silent
+    extra = parse_outages(list(outages), source="outages")
+    grade = load_grade(imu)          # bad input fails before the flight
+    spec = gnss_spec(gnss)
+    from testbed.flight.missions import load_mission
+    m0 = load_mission(mission_path, aircraft)
+    flight_seed = int(seed) if m0.wind is not None and m0.wind.turbulence != "none" else 0
+
+    t0 = time.perf_counter()
+    mission, truth, meta, cached = load_truth(mission_path, aircraft, None, flight_seed,
+                                              progress=progress, cache_dir=cache_dir)
+    wall["fly"] = time.perf_counter() - t0
+
+    t0 = time.perf_counter()
+    streams, sensor_errors = sense(truth, SensorSuite(imu=grade, gnss=spec), seed=int(seed),
+                                   outages=list(extra) + list(mission.gnss_outages))
+    applied = [(float(s), float(d)) for s, d in streams["gnss"].attrs.get("outages", [])]
+    wall["sense"] = time.perf_counter() - t0
+
+    names, have_master = available_platforms()
+    from testbed.nav.platforms import PLATFORM_NAMES
+    skipped = tuple(p for p in PLATFORM_NAMES if p not in names)
+    cfg = NavConfig(prior=ImuPrior.from_grade(grade), grade=grade,
+                    gnss_lever_arm_b_m=spec.lever_arm_b_m, platforms=names, master=have_master)
+    t_end = float(truth["t_s"].iloc[-1])
+    cb, close = progress(f"navigating {mission.name}", t_end)
+    t0 = time.perf_counter()
+    try:
+        run = navigate(streams["imu"], streams["gnss"], streams["baro"], cfg, progress=cb)
+    finally:
+        close()
+    wall["navigate"] = time.perf_counter() - t0
+
+    t0 = time.perf_counter()
+    score = score_run(truth, run, applied, mission=mission.name, aircraft=mission.aircraft.name,
+                      imu=grade.name, seed=int(seed))
+    wall["score"] = time.perf_counter() - t0
+    return RunResult(str(mission_path), mission, str(imu), str(gnss), int(seed), flight_seed,
+                     truth, meta, cached, streams, sensor_errors, applied, cfg, run, score, wall,
+                     skipped)
+
+
+# ---------------------------------------------------------------------------
+# the run directory
+# ---------------------------------------------------------------------------
+
+SCORE_FILE = "score.json"
+NAV_FILE = "nav.parquet"
+ERRORS_PNG = "errors.png"
+MODES_PNG = "modes.png"
+
+
+def nav_table(run) -> pd.DataFrame:
+    """The ``nav.parquet`` table of a :class:`~testbed.nav.navigator.NavRun` (see the module)."""
+    from testbed.nav.platforms.base import SIGMA_COLS
+    from testbed.rotations import euler_from_quat
+    from testbed.scoring import score_platforms
+
+    n = len(run.t_s)
+    cols = {"t_s": np.asarray(run.t_s, dtype=float)}
+    for p in score_platforms(run):
+        s = run.solutions[p]
+        q = np.asarray(s.q_nb, dtype=float)
+        rpy = np.full((n, 3), np.nan)
+        ok = np.isfinite(q).all(axis=1)
+        if ok.any():
+            rpy[ok] = np.column_stack(euler_from_quat(q[ok]))
+        v = np.asarray(s.v_n_mps, dtype=float)
+        for c, x in (("lat_rad", s.lat_rad), ("lon_rad", s.lon_rad), ("alt_m", s.alt_m),
+                     ("vn_mps", v[:, 0]), ("ve_mps", v[:, 1]), ("vd_mps", v[:, 2]),
+                     ("qw", q[:, 0]), ("qx", q[:, 1]), ("qy", q[:, 2]), ("qz", q[:, 3]),
+                     ("roll_rad", rpy[:, 0]), ("pitch_rad", rpy[:, 1]), ("yaw_rad", rpy[:, 2])):
+            cols[f"{p}.{c}"] = np.asarray(x, dtype=float)
+        sg = (run.sigmas or {}).get(p)
+        sg = np.full((n, 9), np.nan) if sg is None else np.asarray(sg, dtype=float)
+        for i, c in enumerate(SIGMA_COLS):
+            cols[f"{p}.sigma_{c}"] = sg[:, i]
+    if run.mode is not None:
+        cols["master.mode"] = pd.Categorical(np.asarray(run.mode).astype(str))
+    return pd.DataFrame(cols)
+
+
+def write_run(result: RunResult, out_dir) -> list[Path]:
+    """Write ``score.json``, ``nav.parquet``, ``errors.png`` and ``modes.png`` into
+    ``out_dir`` (created if needed), each atomically; returns their paths."""
+    import pyarrow as pa
+    import pyarrow.parquet as pq
+
+    from testbed.io.rundir import atomic_output
+    from testbed.plots import plot_errors, plot_modes
+    from testbed.scoring import run_errors
+
+    out = Path(out_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    paths = []
+    p = out / SCORE_FILE
+    with atomic_output(p, "w") as f:
+        f.write(json.dumps(result.score, indent=2) + "\n")
+    paths.append(p)
+
+    p = out / NAV_FILE
+    df = nav_table(result.run)
+    # float64 where float32 would lose what matters (time, geodetic position: 1e-7 rad is
+    # 0.6 m), float32 elsewhere (2.4e-7 rad in attitude, 4e-6 m/s at 60 m/s): half the
+    # file; floats byte-stream-split, which zstd then packs about 3x better
+    wide = [c for c in df.columns if c == "t_s" or c.endswith((".lat_rad", ".lon_rad", ".alt_m"))]
+    floats = [c for c in df.columns if df[c].dtype.kind == "f"]
+    df = df.astype({c: np.float32 for c in floats if c not in wide})
+    table = pa.Table.from_pandas(df, preserve_index=False)
+    table = table.replace_schema_metadata({
+        "testbed.table": "nav", "mission": result.mission.name, "aircraft": result.mission.aircraft.name,
+        "imu": result.score["imu"], "gnss": result.gnss, "seed": str(result.seed),
+        "row0": str(int(result.run.row0))})
+    with atomic_output(p, "wb") as f:
+        pq.write_table(table, f, compression="zstd", use_byte_stream_split=floats,
+                       use_dictionary=[c for c in df.columns if c not in floats])
+    paths.append(p)
+
+    T, errs = run_errors(result.truth, result.run)
+    r0 = int(result.run.row0)
+    sigmas = {k: np.asarray(v, float)[r0:] for k, v in (result.run.sigmas or {}).items()}
+    title = (f"{result.mission.name} | {result.mission.aircraft.name} | IMU {result.score['imu']} | "
+             f"GNSS {result.gnss} | seed {result.seed}")
+    paths.append(plot_errors(T["t_s"].to_numpy(float), errs, sigmas, T["mode"].to_numpy(),
+                             out / ERRORS_PNG, title=title, outages=result.outages))
+    det = None if result.run.mode is None else np.asarray(result.run.mode)[r0:].astype(str)
+    paths.append(plot_modes(T["t_s"].to_numpy(float), T["mode"].to_numpy(), det, out / MODES_PNG,
+                            title=title, accuracy=(result.score.get("mode_detection") or {}).get("accuracy")))
+    return paths
