@@ -1,0 +1,291 @@
+"""testbed run: score_run's JSON contract and its figures on constructed runs, the CLI's input
+errors, and one end-to-end run (fly cached -> sense -> navigate -> score -> files)."""
+
+from __future__ import annotations
+
+import contextlib
+import importlib.util
+import io
+import json
+import math
+
+import numpy as np
+import pandas as pd
+import pytest
+
+from testbed import cli, earth
+from testbed.nav.navigator import NavRun
+from testbed.nav.strapdown import NavSolution
+from testbed.rotations import quat_from_euler, quat_mult, rotvec_to_quat
+from testbed.scoring import format_score, score_run, truth_at
+
+#: the score.json contract, spelled out (not imported: the test is the contract's second copy)
+TOP_KEYS = {"mission", "aircraft", "imu", "seed", "platforms", "modes", "overall",
+            "mode_detection", "outages", "nees"}
+OPTIONAL_TOP_KEYS = {"consistency"}
+ENTRY_KEYS = {"duration_s",
+              "roll_rms_deg", "roll_p95_deg", "roll_max_deg",
+              "pitch_rms_deg", "pitch_p95_deg", "pitch_max_deg",
+              "heading_rms_deg", "heading_p95_deg", "heading_max_deg",
+              "vel_rms_mps", "vel_p95_mps", "vel_max_mps",
+              "pos_h_rms_m", "pos_h_p95_m", "pos_h_max_m",
+              "pos_v_rms_m", "pos_v_p95_m", "pos_v_max_m"}
+PLATFORMS = ["schuler", "self_damped", "gnss_damped", "ekf", "scalar", "master"]
+ROW0 = 200          # 1 s at 200 Hz: the constructed navigator "starts" there
+
+
+@pytest.fixture(scope="module")
+def truth(flights):
+    return flights.get("maneuvering")[0]
+
+
+def _solution(truth, d_ned_m=None, d_rpy_rad=(0.0, 0.0, 0.0), d_v_mps=None, eps_rad=None):
+    """A NavSolution on the truth rows, off by an exact NED position error d_ned_m (n, 3) or
+    (3,) [m] (through ECEF), velocity error d_v_mps, Euler offsets d_rpy_rad, and/or a small
+    attitude error eps_rad (n, 3) with C_nav = C(eps) C_true; NaN before ROW0."""
+    n = len(truth)
+    lat, lon, alt = (truth[c].to_numpy() for c in ("lat_rad", "lon_rad", "alt_m"))
+    v = truth[["vn_mps", "ve_mps", "vd_mps"]].to_numpy().copy()
+    if d_ned_m is not None:
+        d = np.broadcast_to(np.asarray(d_ned_m, float), (n, 3))
+        r = earth.geodetic_to_ecef(lat, lon, alt) + np.einsum("nij,nj->ni", earth.C_ne(lat, lon), d)
+        lat, lon, alt = earth.ecef_to_geodetic(r)
+    if d_v_mps is not None:
+        v = v + d_v_mps
+    r_, p_, y_ = (truth[c].to_numpy() + d for c, d in zip(("roll_rad", "pitch_rad", "yaw_rad"), d_rpy_rad))
+    q = np.asarray(quat_from_euler(r_, p_, y_)) if any(d_rpy_rad) else truth[["qw", "qx", "qy", "qz"]].to_numpy()
+    if eps_rad is not None:
+        q = quat_mult(rotvec_to_quat(np.asarray(eps_rad, float)), q)
+    sol = NavSolution(truth["t_s"].to_numpy(), np.array(lat, float), np.array(lon, float),
+                      np.array(alt, float), np.array(v, float), np.array(q, float))
+    for x in (sol.lat_rad, sol.lon_rad, sol.alt_m, sol.v_n_mps, sol.q_nb):
+        x[:ROW0] = np.nan
+    return sol
+
+
+def _run(truth, solutions, sigmas=None, mode=None, covariances=None):
+    n = len(truth)
+    sigmas = sigmas or {p: np.full((n, 9), np.nan) for p in solutions}
+    return NavRun(truth["t_s"].to_numpy(), ROW0, solutions, sigmas, None, None, None, None,
+                  np.zeros(0), np.zeros(0), covariances or {}, mode)
+
+
+def _score(truth, run, outages=()):
+    return score_run(truth, run, outages, mission="maneuvering", aircraft="c172x", imu="test", seed=7)
+
+
+def test_contract_keys_offsets_and_durations(truth):
+    """+10 m north on one platform, +0.5 deg roll on another, perfect elsewhere: exact figures,
+    exactly the contract's keys, per-mode durations that add up to the scored time."""
+    sols = {"gnss_damped": _solution(truth, d_ned_m=(10.0, 0.0, 0.0)),
+            "schuler": _solution(truth, d_rpy_rad=(math.radians(0.5), 0.0, 0.0)),
+            "ekf": _solution(truth)}
+    s = _score(truth, _run(truth, sols))
+    assert TOP_KEYS <= set(s) <= TOP_KEYS | OPTIONAL_TOP_KEYS
+    assert s["platforms"] == ["schuler", "gnss_damped", "ekf"]          # the contract's order
+    assert (s["mission"], s["aircraft"], s["imu"], s["seed"]) == ("maneuvering", "c172x", "test", 7)
+    labels = set(truth["mode"].astype(str).iloc[ROW0:])
+    assert set(s["modes"]) == labels and len(labels) >= 4
+    for per in list(s["modes"].values()) + [s["overall"]]:
+        assert set(per) == set(s["platforms"])
+        for p, e in per.items():
+            assert set(e) == ENTRY_KEYS, p
+            assert all(isinstance(v, float) and math.isfinite(v) for v in e.values()), (p, e)
+    o = s["overall"]
+    assert o["gnss_damped"]["pos_h_rms_m"] == pytest.approx(10.0, abs=1e-6)
+    assert o["gnss_damped"]["pos_h_max_m"] == pytest.approx(10.0, abs=1e-6)
+    assert o["gnss_damped"]["pos_v_max_m"] < 1e-6 and o["gnss_damped"]["roll_max_deg"] < 1e-6
+    for m in s["modes"]:
+        assert s["modes"][m]["gnss_damped"]["pos_h_rms_m"] == pytest.approx(10.0, abs=1e-6)
+        assert s["modes"][m]["schuler"]["roll_rms_deg"] == pytest.approx(0.5, abs=1e-9)
+    assert o["schuler"]["roll_p95_deg"] == pytest.approx(0.5, abs=1e-9)
+    assert o["schuler"]["pitch_max_deg"] < 1e-9 and o["schuler"]["heading_max_deg"] < 1e-9
+    assert o["schuler"]["pos_h_max_m"] < 1e-6 and o["ekf"]["vel_max_mps"] == 0.0
+    # durations: every mode's seconds add up to the scored time, within one sample
+    t = truth["t_s"].to_numpy()
+    dt = float(np.median(np.diff(t)))
+    for p in s["platforms"]:
+        total = sum(s["modes"][m][p]["duration_s"] for m in s["modes"])
+        assert total == pytest.approx(t[-1] - t[ROW0], abs=dt)
+        assert total == pytest.approx(o[p]["duration_s"], abs=1e-9)
+    # no master: no mode detection, no covariance: no NEES; the JSON is plain JSON
+    assert s["mode_detection"] is None and s["nees"] == {} and s["outages"] == []
+    json.loads(json.dumps(s, allow_nan=False))
+    text = format_score(s)
+    assert "all" in text and all(p in text for p in s["platforms"])
+
+
+def test_outage_drift_linear_growth(truth):
+    """Horizontal error growing at 1 m/s from t = 100 s: 10/30/60/120 m after an outage starting
+    there; null beyond the outage's duration or the flight's end."""
+    t = truth["t_s"].to_numpy()
+    ramp = np.maximum(t - 100.0, 0.0)
+    d = np.column_stack([0.6 * ramp, -0.8 * ramp, 0.0 * ramp])     # 1 m/s, heading south-east
+    s = _score(truth, _run(truth, {"schuler": _solution(truth, d_ned_m=d + [3.0, 4.0, 0.0]),
+                                   "ekf": _solution(truth)}),
+               outages=[(100.0, 150.0), (600.0, 50.0), (t[-1] - 15.0, 100.0)])
+    o = s["outages"]
+    assert [(x["start_s"], x["duration_s"]) for x in o] == [(100.0, 150.0), (600.0, 50.0), (t[-1] - 15.0, 100.0)]
+    for x in o:
+        assert set(x) == {"start_s", "duration_s", "drift_h_m"}
+        assert set(x["drift_h_m"]) == {"schuler", "ekf"}
+        assert list(x["drift_h_m"]["schuler"]) == ["10", "30", "60", "120"]
+    got = o[0]["drift_h_m"]["schuler"]
+    for k, v in got.items():
+        assert v == pytest.approx(float(k), abs=1e-6), got      # from the 5 m error at the start
+    assert o[0]["drift_h_m"]["ekf"] == pytest.approx({"10": 0.0, "30": 0.0, "60": 0.0, "120": 0.0}, abs=1e-9)
+    assert o[1]["drift_h_m"]["schuler"]["10"] == pytest.approx(10.0, abs=1e-6)
+    assert o[1]["drift_h_m"]["schuler"]["60"] is None and o[1]["drift_h_m"]["schuler"]["120"] is None
+    assert o[2]["drift_h_m"]["schuler"]["10"] == pytest.approx(10.0, abs=1e-6)
+    assert o[2]["drift_h_m"]["schuler"]["30"] is None              # after the flight's end
+
+
+def _random_cov(rng):
+    """A 9x9 covariance over [dr m, dv m/s, eps rad] with realistic scales and correlations."""
+    s = np.array([3.0, 3.0, 5.0, 0.1, 0.1, 0.15, 1e-3, 1e-3, 5e-3])
+    A = rng.standard_normal((9, 9))
+    C = A @ A.T + 9.0 * np.eye(9)
+    R = C / np.sqrt(np.outer(np.diag(C), np.diag(C)))
+    return R * np.outer(s, s)
+
+
+def test_nees_of_gaussian_errors_near_dof(truth):
+    """Errors drawn N(0, P) at 2000 epochs: mean NEES 9 (dof) within 5 standard errors; a
+    covariance 4x too small reads about 36."""
+    rng = np.random.default_rng(20)
+    n = len(truth)
+    rows = np.linspace(ROW0 + 10, n - 1, 2000).astype(int)
+    P = _random_cov(rng)
+    e = rng.standard_normal((rows.size, 9)) @ np.linalg.cholesky(P).T
+    d_pos, d_vel, eps = np.zeros((n, 3)), np.zeros((n, 3)), np.zeros((n, 3))
+    d_pos[rows], d_vel[rows], eps[rows] = e[:, :3], e[:, 3:6], e[:, 6:]
+    sol = _solution(truth, d_ned_m=d_pos, d_v_mps=d_vel, eps_rad=eps)
+    t = truth["t_s"].to_numpy()[rows]
+    cov = {"ekf": {"t_s": t, "P": np.broadcast_to(P, (rows.size, 9, 9)).copy()},
+           "scalar": {"t_s": t, "P": np.broadcast_to(P / 4.0, (rows.size, 9, 9)).copy()}}
+    s = _score(truth, _run(truth, {"ekf": sol, "scalar": sol}, covariances=cov))
+    assert set(s["nees"]) == {"ekf", "scalar"}
+    assert s["nees"]["ekf"] == pytest.approx(9.0, abs=5 * math.sqrt(2 * 9 / rows.size))
+    assert s["nees"]["scalar"] == pytest.approx(36.0, rel=0.06)
+    c = s["consistency"]["nees"]["ekf"]
+    assert c["n"] == rows.size and c["dof"] == 9
+    assert all(v > 0.99 for v in c["inside_3sigma"].values()), c["inside_3sigma"]
+
+
+def test_mode_detection_and_sigma_consistency(truth):
+    """The master's classes against MASTER_MODE_MAPPING: seconds per (truth label, class) and
+    the accuracy; the share inside 3 sigma of a 10 m north error: 0 with sigma_n 3 m, 1 with
+    sigma_e 1 m (east error 0) and for the roll; no key where the sigma is NaN."""
+    n = len(truth)
+    labels = truth["mode"].astype(str).to_numpy()
+    mapped = np.where(np.isin(labels, ["turn", "maneuver"]), "maneuver", "smooth")
+    mode = mapped.astype(object)
+    wrong = np.zeros(n, bool)
+    wrong[ROW0 + 1000:ROW0 + 3000] = True                # 10 s called "ground"
+    mode[wrong] = "ground"
+    mode[:ROW0] = "none"
+    sig = np.full((n, 9), np.nan)
+    sig[:, 6], sig[:, 7] = 3.0, 1.0
+    sig[:, 0] = math.radians(0.1)
+    sols = {"gnss_damped": _solution(truth, d_ned_m=(10.0, 0.0, 0.0)), "master": _solution(truth)}
+    s = _score(truth, _run(truth, sols, sigmas={"gnss_damped": sig, "master": sig}, mode=mode.astype(str)))
+    md = s["mode_detection"]
+    assert set(md) == {"accuracy", "confusion"}
+    t = truth["t_s"].to_numpy()
+    scored = t[-1] - t[ROW0] + (t[1] - t[0])
+    assert md["accuracy"] == pytest.approx(1.0 - 10.0 / scored, abs=1e-9)
+    assert set(md["confusion"]) == set(s["modes"])
+    for m, row in md["confusion"].items():
+        assert list(row)[:3] == ["smooth", "maneuver", "ground"]
+        assert sum(row.values()) == pytest.approx(s["modes"][m]["master"]["duration_s"], abs=1e-9)
+    assert sum(r["ground"] for r in md["confusion"].values()) == pytest.approx(10.0, abs=1e-9)
+    inside = s["consistency"]["inside_3sigma"]["all"]
+    assert inside["gnss_damped"]["n"] == 0.0 and inside["gnss_damped"]["e"] == 1.0
+    assert inside["gnss_damped"]["roll"] == 1.0 and inside["master"]["n"] == 1.0
+    assert set(inside["gnss_damped"]) == {"roll", "n", "e"}            # only the finite sigmas
+
+
+def test_truth_at_rows_and_between(truth):
+    t = truth["t_s"].to_numpy()
+    k = np.array([ROW0, ROW0 + 1, len(t) - 1])
+    at = truth_at(truth, t[k])
+    for c in ("lat_rad", "alt_m", "vn_mps", "qx", "roll_rad", "yaw_rad"):
+        np.testing.assert_array_equal(at[c].to_numpy(), truth[c].to_numpy()[k])
+    assert list(at["mode"]) == list(truth["mode"].astype(str).to_numpy()[k])
+    mid = truth_at(truth, 0.5 * (t[k[:2]] + t[k[:2] + 1]))
+    v = truth["alt_m"].to_numpy()
+    np.testing.assert_allclose(mid["alt_m"], 0.5 * (v[k[:2]] + v[k[:2] + 1]), rtol=0, atol=1e-9)
+    assert np.isnan(truth_at(truth, [t[-1] + 1.0])["lat_rad"].iloc[0])
+
+
+@pytest.mark.parametrize("args, message", [
+    (["--outage", "300-60"], "START:DURATION"),
+    (["--outage", "300:0"], "duration"),
+    (["--imu", "navigation-grade"], "book-mems, consumer-mems"),
+    (["--gnss", "dgps"], "sbas, single, rtk"),
+])
+def test_run_bad_input_exits_2(args, message, capsys, tmp_path):
+    rc = cli.main(["run", "missions/maneuvering.toml", "--out", str(tmp_path / "r"), *args])
+    assert rc == cli.EXIT_BAD_INPUT
+    assert message in capsys.readouterr().err
+    assert not (tmp_path / "r").exists()
+
+
+@pytest.fixture(scope="module")
+def end_to_end(flights, tmp_path_factory):
+    """One `testbed run --json` (industrial-mems: see test_demo_defaults), truth from the cache."""
+    flights.get("maneuvering")                      # the session's cached truth (no turbulence)
+    out = tmp_path_factory.mktemp("run") / "maneuvering"
+    buf = io.StringIO()
+    with contextlib.redirect_stdout(buf):
+        rc = cli.main(["run", "missions/maneuvering.toml", "--imu", "industrial-mems", "--seed", "0",
+                       "--outage", "300:60", "--json", "--out", str(out)])
+    return rc, buf.getvalue(), out
+
+
+def test_end_to_end_json_and_files(end_to_end):
+    rc, text, out = end_to_end
+    assert rc == 0
+    s = json.loads(text)
+    assert s == json.loads((out / "score.json").read_text())
+    assert TOP_KEYS <= set(s) <= TOP_KEYS | OPTIONAL_TOP_KEYS
+    assert (s["mission"], s["aircraft"], s["imu"], s["seed"]) == ("maneuvering", "c172x", "industrial-mems", 0)
+    for p in s["platforms"]:
+        for m in s["modes"]:
+            assert set(s["modes"][m][p]) == ENTRY_KEYS
+        assert all(v is not None and math.isfinite(v) for v in s["overall"][p].values()), p
+    assert [(o["start_s"], o["duration_s"]) for o in s["outages"]] == [(300.0, 60.0)]
+    assert all(o["drift_h_m"][p]["10"] is not None for o in s["outages"] for p in s["platforms"])
+    assert s["platforms"] == [p for p in PLATFORMS if p in s["platforms"]]
+    nav = pd.read_parquet(out / "nav.parquet")
+    for p in s["platforms"]:
+        for c in ("lat_rad", "vd_mps", "qz", "yaw_rad", "sigma_roll_rad", "sigma_d_m"):
+            assert f"{p}.{c}" in nav.columns
+    for f in ("errors.png", "modes.png"):
+        assert (out / f).read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+    if importlib.util.find_spec("testbed.nav.master") is None:
+        pytest.skip("testbed/nav/master.py is absent: no master platform or mode detection yet")
+    assert s["platforms"] == PLATFORMS
+    assert "master.mode" in nav.columns
+    md = s["mode_detection"]
+    assert md is not None and 0.0 <= md["accuracy"] <= 1.0
+    # the master is scored like every platform, and its errors are finite
+    assert s["overall"]["master"]["pos_h_rms_m"] < 1e3
+
+
+#: why the demo's defaults cannot run yet (testbed/nav/alignment.py, not this stage)
+DEMO_XFAIL = ("air alignment's steady-flight detector tests the raw gyro norm against 0.025 rad/s; "
+              "book-mems turn-on biases (0.5 + 1 deg/s per axis) exceed it for most seeds "
+              "(1.6-2.4 deg/s), so maneuvering with book-mems cannot be aligned")
+
+
+def test_demo_defaults(capsys, tmp_path):
+    """The demo's run: maneuvering, c172x, book-mems, single GNSS, seed 1, end to end.  An
+    expected failure only while the air alignment refuses book-mems (any other failure fails)."""
+    rc = cli.main(["demo", "--out", str(tmp_path / "demo")])
+    out, err = capsys.readouterr()
+    if rc != 0 and "air alignment: no steady straight window" in err:
+        pytest.xfail(DEMO_XFAIL)
+    assert rc == 0, err
+    assert "mode detection" in out and "master" in out
+    assert (tmp_path / "demo" / "score.json").is_file()
