@@ -28,7 +28,6 @@ truth serves every sensor seed (``RunResult.flight_seed``).
 from __future__ import annotations
 
 import contextlib
-import importlib
 import importlib.util
 import json
 import os
@@ -82,39 +81,48 @@ def _cache_dir(path):
             os.environ["TESTBED_CACHE_DIR"] = old
 
 
-def load_truth(mission_path, aircraft: str | None = None, imu_rate_hz: float | None = None,
-               seed: int = 0, progress=None, use_cache: bool = True, cache_dir=None):
-    """(mission, truth, meta, from_cache) of a mission file: the truth cache, else a flight.
+def fly_truth(mission, imu_rate_hz: float | None = None, seed: int = 0, progress=None,
+              use_cache: bool = True, cache_dir=None):
+    """(truth, meta, from_cache) of a loaded mission: the truth cache, else a flight.
 
     ``progress``: a progress factory (see the module) or None; ``cache_dir``: truth cache
     directory (None: ``$TESTBED_CACHE_DIR`` or the default, :func:`testbed.flight.cache.cache_root`).
     """
     from testbed.flight.cache import fly_cached
-    from testbed.flight.missions import load_mission
 
-    mission = load_mission(mission_path, aircraft)
     cb, close = (progress or _silent)(f"flying {mission.name} ({mission.aircraft.name})",
                                       estimate_duration_s(mission) if progress else None)
     try:
         with _cache_dir(cache_dir):
-            truth, meta, cached = fly_cached(mission, imu_rate_hz, seed, progress=cb,
-                                             use_cache=use_cache)
+            return fly_cached(mission, imu_rate_hz, seed, progress=cb, use_cache=use_cache)
     finally:
         close()
-    return mission, truth, meta, cached
+
+
+def load_truth(mission_path, aircraft: str | None = None, imu_rate_hz: float | None = None,
+               seed: int = 0, progress=None, use_cache: bool = True, cache_dir=None):
+    """(mission, truth, meta, from_cache) of a mission file (:func:`fly_truth`)."""
+    from testbed.flight.missions import load_mission
+
+    mission = load_mission(mission_path, aircraft)
+    return (mission, *fly_truth(mission, imu_rate_hz, seed, progress, use_cache, cache_dir))
 
 
 def available_platforms() -> tuple[tuple[str, ...], bool]:
     """(platforms whose module exists, in PLATFORM_NAMES order; whether the master exists).
 
     Only a *missing* module is skipped; a module that exists but fails to import raises."""
-    from testbed.nav.platforms import PLATFORM_NAMES, _CLASSES
+    from testbed.nav.platforms import PLATFORM_NAMES, platform_class
 
     names = []
     for p in PLATFORM_NAMES:
-        mod = f"testbed.nav.platforms.{_CLASSES[p][0]}"
-        if importlib.util.find_spec(mod) is not None:
-            names.append(p)
+        try:
+            platform_class(p)
+        except ModuleNotFoundError as e:
+            if not (e.name or "").startswith("testbed.nav.platforms."):
+                raise               # the module exists but imports something missing
+            continue
+        names.append(p)
     return tuple(names), importlib.util.find_spec("testbed.nav.master") is not None
 
 
@@ -174,12 +182,11 @@ def run_mission(mission_path, aircraft: str | None = None, imu: str = "book-mems
     grade = load_grade(imu)          # bad input fails before the flight
     spec = gnss_spec(gnss)
     from testbed.flight.missions import load_mission
-    m0 = load_mission(mission_path, aircraft)
-    flight_seed = int(seed) if m0.wind is not None and m0.wind.turbulence != "none" else 0
+    mission = load_mission(mission_path, aircraft)
+    flight_seed = int(seed) if mission.wind is not None and mission.wind.turbulence != "none" else 0
 
     t0 = time.perf_counter()
-    mission, truth, meta, cached = load_truth(mission_path, aircraft, None, flight_seed,
-                                              progress=progress, cache_dir=cache_dir)
+    truth, meta, cached = fly_truth(mission, None, flight_seed, progress=progress, cache_dir=cache_dir)
     wall["fly"] = time.perf_counter() - t0
 
     t0 = time.perf_counter()

@@ -402,38 +402,30 @@ _SAME_TIME_S = 1e-9
 
 
 def truth_at(truth: pd.DataFrame, t_s) -> pd.DataFrame:
-    """The truth interpolated to the times ``t_s`` [s]: t_s, lat/lon/alt, NED velocity
-    (linear), q_nb (normalized linear interpolation, the shorter way), roll/pitch/yaw
-    (of that quaternion) and ``mode`` (of the truth row whose interval (t_{k-1}, t_k]
-    holds t).  NaN (mode "") outside the truth's time span.  Exact truth rows at exact times.
+    """The truth interpolated to the times ``t_s`` [s] (:func:`_interp_solution`): t_s,
+    lat/lon/alt, NED velocity, q_nb, roll/pitch/yaw (of that quaternion) and ``mode`` (of
+    the truth row whose interval (t_{k-1}, t_k] holds t).  Exact truth rows at row times;
+    NaN (mode "") outside the truth's time span.
     """
     tt = truth["t_s"].to_numpy(float)
     tq = np.asarray(t_s, dtype=float)
     inside = (tq >= tt[0]) & (tq <= tt[-1])
-    k = np.clip(np.searchsorted(tt, tq, side="left"), 1, len(tt) - 1)
-    w = np.clip((tq - tt[k - 1]) / (tt[k] - tt[k - 1]), 0.0, 1.0)
-    exact = np.isclose(w, 1.0, rtol=0.0, atol=0.0)
-    out = {"t_s": tq}
-    for c in ("lat_rad", "lon_rad", "alt_m", "vn_mps", "ve_mps", "vd_mps"):
-        x = truth[c].to_numpy(float)
-        v = np.where(exact, x[k], (1.0 - w) * x[k - 1] + w * x[k])
-        out[c] = np.where(inside, v, np.nan)
-    q = truth[["qw", "qx", "qy", "qz"]].to_numpy(float)
-    q0, q1 = q[k - 1], q[k]
-    q0 = np.where((np.sum(q0 * q1, axis=1) < 0.0)[:, None], -q0, q0)
-    qi = (1.0 - w)[:, None] * q0 + w[:, None] * q1
-    qi = np.where(exact[:, None], q1, qi / np.linalg.norm(qi, axis=1, keepdims=True))
-    qi[~inside] = np.nan
-    for i, c in enumerate(("qw", "qx", "qy", "qz")):
-        out[c] = qi[:, i]
-    rpy = np.full((len(tq), 3), np.nan)
-    if inside.any():
-        rpy[inside] = np.column_stack(euler_from_quat(qi[inside]))
-    rpy_rows = truth[["roll_rad", "pitch_rad", "yaw_rad"]].to_numpy(float)[k]
-    rpy = np.where(exact[:, None] & inside[:, None], rpy_rows, rpy)
-    out["roll_rad"], out["pitch_rad"], out["yaw_rad"] = rpy.T
-    mode = truth["mode"].astype(str).to_numpy()[k]
-    out["mode"] = np.where(inside, mode, "")
+    lat, lon, alt, v, q = _interp_solution(
+        tt, *(truth[c].to_numpy(float) for c in ("lat_rad", "lon_rad", "alt_m")),
+        truth[["vn_mps", "ve_mps", "vd_mps"]].to_numpy(float),
+        truth[["qw", "qx", "qy", "qz"]].to_numpy(float), tq)
+    k = np.clip(np.searchsorted(tt, tq, side="left"), 0, len(tt) - 1)
+    exact = tt[k] == tq
+    rpy = truth[["roll_rad", "pitch_rad", "yaw_rad"]].to_numpy(float)[k]
+    between = inside & ~exact
+    if between.any():
+        rpy[between] = np.column_stack(euler_from_quat(q[between]))
+    out = {"t_s": tq, "lat_rad": lat, "lon_rad": lon, "alt_m": alt,
+           "vn_mps": v[:, 0], "ve_mps": v[:, 1], "vd_mps": v[:, 2],
+           "qw": q[:, 0], "qx": q[:, 1], "qy": q[:, 2], "qz": q[:, 3],
+           "roll_rad": rpy[:, 0], "pitch_rad": rpy[:, 1], "yaw_rad": rpy[:, 2]}
+    out = {c: (x if c == "t_s" else np.where(inside, x, np.nan)) for c, x in out.items()}
+    out["mode"] = np.where(inside, truth["mode"].astype(str).to_numpy()[k], "")
     return pd.DataFrame(out)
 
 
@@ -545,7 +537,9 @@ def covariance_nees(truth: pd.DataFrame, run, name: str, dof: int = 9) -> dict |
 
 
 def _interp_solution(t, lat, lon, alt, v, q, tq):
-    """A solution (rows at t) at the times tq: linear, quaternion nlerp; exact at rows."""
+    """A solution (rows at times t) at the times tq: position and velocity linear, the
+    quaternion by normalized linear interpolation the shorter way; the rows themselves at
+    row times; held at the end rows outside [t[0], t[-1]]."""
     k = np.clip(np.searchsorted(t, tq, side="left"), 1, len(t) - 1)
     w = np.clip((tq - t[k - 1]) / (t[k] - t[k - 1]), 0.0, 1.0)
     exact = w == 1.0
