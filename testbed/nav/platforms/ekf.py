@@ -1,45 +1,59 @@
 """The conventional loosely coupled INS/GNSS error-state Kalman filter, closed loop, as a platform.
 
-State (16; 22 with ``scale_factors=True``), the layout of :mod:`testbed.kernels.ekf`:
-position error dr NED [m], velocity error dv NED [m/s], attitude error eps in n [rad] with
-C_nb_computed = (I + [eps x]) C_nb_true (the convention of :mod:`.base` and of the scoring),
-residual gyro bias [rad/s] and accelerometer bias [m/s^2] in b, baro height error
-(baro - truth) [m]; optionally residual gyro and accelerometer scale factors.  All errors are
-INS - truth.
+State (:mod:`testbed.kernels.ekf` layout), all errors INS - truth: position error dr NED
+[m], velocity error dv NED [m/s], attitude error eps in n [rad] with C_nb_computed =
+(I + [eps x]) C_nb_true (the convention of :mod:`.base` and of the scoring), residual gyro
+bias [rad/s] and accelerometer bias [m/s^2] in b, baro height error (baro - truth) [m]:
+16 states; + 3 GNSS position error states (``gnss_error_states=True``, default) + 6 gyro /
+accelerometer scale factors (``scale_factors=True``).
 
 Propagation (:func:`testbed.kernels.ekf.propagate`, per block): the strapdown integrates
 the block *without* the baro loop (baro is a measurement here), then the mean and P are
 propagated over the block's rows at sub-steps of ``dt_sub_s`` with F from the sub-step's
 mean specific force in n (C_nb of the solution rows times dv / dt), the solution's
-position and velocity, Phi = I + F dt + F^2 dt^2 / 2.  Q from the IMU grade
-(``ctx.config.grade``): ARW and VRW on attitude and velocity, biases first-order
-Gauss-Markov with the grade's tau and in-run sigma (random walk for a "random-walk" grade),
-plus rate random walk; without a grade, from ``ctx.prior`` with default noise densities.
-The unmodeled gyro / accelerometer scale factor and misalignment (the prior's figures)
-add (k |dtheta|)^2 and (k |dv|)^2 per sub-step to the attitude and velocity variances
-(with ``scale_factors`` only the misalignment part).
+position and velocity, Phi = I + F dt + F^2 dt^2 / 2.  Noise from the IMU grade
+(``ctx.config.grade``), else ``ctx.prior`` with default densities:
 
-Measurements at each tick (:meth:`aid`): for each fix, INS - GNSS at the antenna at the
-fix's *valid* time (:meth:`.base.Platform.antenna_at`, lever arm applied), with H
-including the lever-arm attitude coupling -[(C l) x] for position and -[(C (w x l)) x]
-for velocity.  Latency: the measurement is formed at ``fix.t_s`` from the stored solution
-and applied at the tick with P and the state of the tick, i.e. the INS error is assumed
-constant over the latency (0.11 s) apart from the known correction commands applied
-in that interval, which are added back.  Baro: the last baro sample of the block,
-h_ins - h_baro = -dr_D - b_baro.  Every scalar component is gated at ``gate_sigma``
-(5 sigma of its innovation); rejections are counted in :attr:`info`.  Sequential scalar
-updates, Joseph form.
+* ARW / VRW on attitude / velocity;
+* biases: ``bias_process="random-walk"`` (default) drives them with the Gauss-Markov's
+  white noise 2 sigma^2 / tau (+ rate random walk) but without its decay;
+  ``"gauss-markov"`` adds the decay -b / tau.  The residual bias in closed loop is mostly
+  the *constant* turn-on part the filter has not yet learned; a decaying model lets P fall
+  to the in-run sigma (a few deg/h, ~14 ug) within a few tau whether or not the bias was
+  observed, and the filter then trusts an unobserved heading / accelerometer bias (on the
+  maneuvering test: yaw RMS 0.67 deg vs 0.17, v_D inside 3 sigma 68 % vs 100 %);
+* the scale factors and misalignments the state does not hold (grade figures; with
+  ``scale_factors`` the misalignment only) as noise in proportion to the motion:
+  attitude variance k_g^2 |dtheta| x 0.5 rad per sub-step (coherent over half a radian
+  turned), velocity variance (k_a |a|)^2 x 0.5 s dt, a the non-gravitational acceleration.
+
+Measurements at each tick: for each fix (:meth:`aid`) INS - GNSS at the antenna at the
+fix's *valid* time (:meth:`.base.Platform.antenna_at`, lever arm applied), H with the
+lever-arm attitude coupling -[(C l) x] for position and -[(C (w x l)) x] for velocity and,
+with the GNSS error states, -I on them (a Gauss-Markov share ``gnss_corr_frac`` of the
+receiver's reported sigma, ``gnss_corr_tau_s``; the white rest in R): without them the
+filter averages the slowly varying GNSS error down and claims 0.5 m where it is 1.5 m.
+Latency: the measurement is formed at ``fix.t_s`` from the stored solution and applied
+at the tick with the tick's P and state, i.e. the INS error is assumed constant over the
+latency (0.11 s), apart from the known correction commands applied in that interval,
+which are added back.  Baro: the block's last baro sample, h_ins(t - baro_lag_s) -
+h_baro = -dr_D - b_baro (a tick without fixes still gets its baro update, in
+:meth:`report`).  Every scalar component is gated at ``gate_sigma`` (5 sigma of its
+innovation, |nu_i| > 5 sqrt(S_ii): rejected); used / rejected counts in :attr:`info`.
+Sequential scalar updates, Joseph form (:func:`testbed.kernels.ekf.update`).
 
 Closed loop: after the update the bias estimates go to the *shared* compensation
 (``ctx.comp.add``, which every platform's next block sees) and their states are zeroed;
-the scale factors (if estimated) go to this platform's own increment correction; the
-baro error stays a state.  Position is corrected in the strapdown state at once (lat, lon,
-h and the kernel's "prev" entries shifted alike, so the midpoint extrapolation sees no
-jump).  With ``spread_corrections=True`` (default) velocity and attitude are removed over
-the *next* block through the kernel's platform commands (corr: w_c = -eps / T,
-a_c = -dv / T, T the block length), which the propagation carries as a known input: the
-output has no steps in velocity or attitude (a 1 s block and 200 Hz: even a 10 deg
-correction is 0.05 deg per sample), at the price of a one-block lag of the correction.
+``ctx.bias_sigma`` gets the mean bias 1-sigmas; the scale factors (if estimated) go to
+this platform's own increment correction; the baro and GNSS errors stay states.  Position
+is corrected in the strapdown state at once (lat, lon, h and the kernel's "prev" entries
+shifted alike, so the midpoint extrapolation sees no jump).  With
+``spread_corrections=True`` (default) velocity and attitude are removed over the *next*
+block through the kernel's platform commands (w_c = -eps / T, a_c = -dv / T,
+T = max(block, ``spread_s``)), which the propagation carries as a known input: no steps in
+velocity or attitude (1 s and 200 Hz: even a 10 deg correction is 0.05 deg per sample;
+the convergence from a 5 deg heading error and a 0.2 deg/s bias stays below 0.01 deg per
+sample), at the price of a one-block lag of the correction (no accuracy cost measured).
 ``spread_corrections=False``: every state is reset at the tick (C <- (I - [eps x]) C).
 
 Reported accuracy: :attr:`sigma` per block from the second moment of the INS error
@@ -47,7 +61,7 @@ Reported accuracy: :attr:`sigma` per block from the second moment of the INS err
 roll/pitch from the horizontal attitude block rotated to the heading, yaw from eps_D.
 :meth:`covariance_record` gives at each tick the nav block of P + x x^T after the update
 (the error of the stored solution row at the tick: corrected position, pending velocity /
-attitude), for NEES against INS - truth.
+attitude; E[e^T M^-1 e] = 9 for a consistent filter), for NEES against INS - truth.
 """
 
 from __future__ import annotations
@@ -67,6 +81,8 @@ DEFAULT_ARW_RAD_SQRTS = 0.3 * DEG / 60.0          # 0.3 deg/sqrt(h)
 DEFAULT_VRW_MPS_SQRTS = 0.05 / 60.0               # 0.05 m/s/sqrt(h)
 DEFAULT_ACCEL_INRUN_MPS2 = 2e-4                   # ~20 ug
 DEFAULT_ACCEL_TAU_S = 300.0
+DEFAULT_GYRO_BIAS_RADPS = 0.5 * DEG               # initial sigmas where ctx gives none
+DEFAULT_ACCEL_BIAS_MPS2 = 10e-3 * 9.80665         # 10 mg
 
 
 def _skew(v):
@@ -85,41 +101,63 @@ def _sigma9(M, yaw):
 
 
 class EkfPlatform(Platform):
-    """Loosely coupled closed-loop error-state EKF (16 states, 22 with scale factors).
+    """Loosely coupled closed-loop error-state EKF (16 states; +3 GNSS errors; +6 scale factors).
 
     Parameters (keyword, via ``NavConfig.params["ekf"]``)
     ----------
     scale_factors : estimate gyro and accelerometer scale factors (6 more states)
+    gnss_error_states : hold the GNSS position error as 3 Gauss-Markov states, with
+        ``gnss_corr_frac`` of the receiver's reported sigma, correlation ``gnss_corr_tau_s`` [s]
     dt_sub_s : covariance propagation sub-step [s]
     gate_sigma : innovation gate per scalar component [sigma]
-    spread_corrections : remove velocity / attitude corrections over the next block
-    baro_sigma_m : baro measurement 1-sigma [m]; baro_bias_sigma_m : initial baro-error 1-sigma
+    spread_corrections : remove velocity / attitude corrections over the next block (at least
+        ``spread_s`` [s]) instead of resetting them at the tick
+    baro_sigma_m : baro measurement 1-sigma [m]; baro_bias_sigma_m : initial baro-error 1-sigma;
+        baro_lag_s : the baro's lag (INS height taken that much earlier) [s]
     baro_drift_m, baro_drift_tau_s : the baro error's random walk, sigma over tau
     q_scale : factor on every process-noise density (tuning)
+    bias_process : "random-walk" (default) or "gauss-markov" (see the module docstring)
     """
 
     name = "ekf"
     has_covariance = True
     uses_baro_loop = False
 
-    def __init__(self, init, t_s, ctx, scale_factors: bool = False, dt_sub_s: float = 0.1,
-                 gate_sigma: float = 5.0, spread_corrections: bool = True,
-                 baro_sigma_m: float = 0.5, baro_bias_sigma_m: float = 20.0,
+    def __init__(self, init, t_s, ctx, scale_factors: bool = False, gnss_error_states: bool = True,
+                 gnss_corr_frac: float = 0.5, gnss_corr_tau_s: float = 300.0,
+                 dt_sub_s: float = 0.1, gate_sigma: float = 5.0, spread_corrections: bool = True,
+                 spread_s: float = 1.0,
+                 baro_sigma_m: float = 0.5, baro_bias_sigma_m: float = 20.0, baro_lag_s: float = 0.1,
                  baro_drift_m: float = 1.0, baro_drift_tau_s: float = 600.0,
-                 q_scale: float = 1.0):
+                 q_scale: float = 1.0, bias_process: str = "random-walk"):
         super().__init__(init, t_s, ctx)
         self.scale_factors = bool(scale_factors)
-        self.n = K.NX_SF if self.scale_factors else K.NX
+        n = K.NX
+        self.i_gp = -1
+        if gnss_error_states:
+            self.i_gp, n = n, n + 3
+        self.i_sf = -1
+        if self.scale_factors:
+            self.i_sf, n = n, n + 6
+        self.n = n
+        self.gnss_frac = float(gnss_corr_frac) if gnss_error_states else 0.0
+        self.gnss_tau = float(gnss_corr_tau_s)
+        self._gnss_init = False
         self.dt_sub_s = float(dt_sub_s)
         self.gate = float(gate_sigma)
         self.spread = bool(spread_corrections)
+        self.spread_s = float(spread_s)
         self.baro_r = float(baro_sigma_m) ** 2
+        self.baro_lag_s = float(baro_lag_s)
         n = self.n
         self.x = np.zeros(n)
         self.u = np.zeros(n)
         self.Qc = np.zeros(n)
         self.tau = np.zeros(n)
         self.k_man = np.zeros(2)
+        if bias_process not in ("random-walk", "gauss-markov"):
+            raise ValueError(f"ekf: bias_process '{bias_process}' unknown (allowed: random-walk, gauss-markov)")
+        self._bias_process = bias_process
         p0 = self._noise_model(q_scale, baro_drift_m, baro_drift_tau_s)
         # initial covariance
         s_rpy = np.asarray(init.sigma_rpy_rad, float)
@@ -130,18 +168,27 @@ class EkfPlatform(Platform):
         d[K.I_R:K.I_R + 3] = np.asarray(init.sigma_pos_ned_m, float) ** 2
         d[K.I_V:K.I_V + 3] = np.asarray(init.sigma_v_n_mps, float) ** 2
         d[K.I_E:K.I_E + 3] = (tilt ** 2, tilt ** 2, s_rpy[2] ** 2)
-        d[K.I_BG:K.I_BG + 3] = max(bg, 1e-6) ** 2
-        d[K.I_BA:K.I_BA + 3] = max(ba, 1e-5) ** 2
+        # a zero figure means "not known" (ImuPrior's defaults): a MEMS-sized uncertainty
+        d[K.I_BG:K.I_BG + 3] = (bg if bg > 0.0 else DEFAULT_GYRO_BIAS_RADPS) ** 2
+        d[K.I_BA:K.I_BA + 3] = (ba if ba > 0.0 else DEFAULT_ACCEL_BIAS_MPS2) ** 2
         d[K.I_BB] = float(baro_bias_sigma_m) ** 2
-        if self.scale_factors:
-            d[K.I_SG:K.I_SG + 3] = p0["sf_g"] ** 2
-            d[K.I_SA:K.I_SA + 3] = p0["sf_a"] ** 2
+        if self.i_gp >= 0:
+            d[self.i_gp:self.i_gp + 3] = 1.0      # until the first fix gives its sigma
+        if self.i_sf >= 0:
+            d[self.i_sf:self.i_sf + 3] = p0["sf_g"] ** 2
+            d[self.i_sf + 3:self.i_sf + 6] = p0["sf_a"] ** 2
         self.P = np.diag(np.maximum(d, 1e-12))
         self.sf_g = np.zeros(3)          # this platform's own scale-factor correction
         self.sf_a = np.zeros(3)
         self._m2_start = self._second_moment()
         self._m2_end = self._m2_start
         self._updated = False
+        self._Hp0 = np.zeros((3, n))           # position rows, dr and (if held) e_gnss
+        self._Hp0[:, K.I_R:K.I_R + 3] = np.eye(3)
+        if self.i_gp >= 0:
+            self._Hp0[:, self.i_gp:self.i_gp + 3] = -np.eye(3)
+        self._Hv0 = np.zeros((3, n))           # velocity rows
+        self._Hv0[:, K.I_V:K.I_V + 3] = np.eye(3)
         self._rec_t: list[float] = []
         self._rec_P: list[np.ndarray] = []
         self.info = {"updates": 0, "gnss_pos_rejected": 0, "gnss_vel_rejected": 0,
@@ -191,12 +238,14 @@ class EkfPlatform(Platform):
         tau[:] = math.inf
         tau[K.I_BG:K.I_BG + 3] = tg
         tau[K.I_BA:K.I_BA + 3] = ta
-        if self.scale_factors:
-            Qc[K.I_SG:] = 1e-14
+        if self.i_sf >= 0:
+            Qc[self.i_sf:self.i_sf + 6] = 1e-14
             self.k_man[:] = (mis_g, mis_a)
         else:
             self.k_man[:] = (math.hypot(sf_g, mis_g), math.hypot(sf_a, mis_a))
         self.k_man *= math.sqrt(q_scale)
+        if self._bias_process == "random-walk":
+            tau[K.I_BG:K.I_BA + 3] = math.inf
         return {"sf_g": max(sf_g, 1e-6), "sf_a": max(sf_a, 1e-6)}
 
     # -- the interface -------------------------------------------------------------------
@@ -204,8 +253,9 @@ class EkfPlatform(Platform):
         T = blk.dt_s
         self.u[:] = 0.0
         if self.spread and T > 0.0:
-            self.u[K.I_V:K.I_V + 3] = -self.x[K.I_V:K.I_V + 3] / T
-            self.u[K.I_E:K.I_E + 3] = -self.x[K.I_E:K.I_E + 3] / T
+            Ts = max(T, self.spread_s)    # short blocks (5 Hz GNSS): a share now, the rest later
+            self.u[K.I_V:K.I_V + 3] = -self.x[K.I_V:K.I_V + 3] / Ts
+            self.u[K.I_E:K.I_E + 3] = -self.x[K.I_E:K.I_E + 3] / Ts
         self.sd.corr[0:3] = self.u[K.I_E:K.I_E + 3]
         self.sd.corr[3:6] = self.u[K.I_V:K.I_V + 3]
         dth, dv = blk.dtheta_rad, blk.dv_mps
@@ -218,9 +268,8 @@ class EkfPlatform(Platform):
         K.propagate(np.ascontiguousarray(blk.t_s), np.ascontiguousarray(dth),
                     np.ascontiguousarray(dv), s.q_nb[sl], s.lat_rad[sl], s.alt_m[sl],
                     s.v_n_mps[sl], self.x, self.P, self.Qc, self.tau, self.k_man, self.u,
-                    self.dt_sub_s, self.sd.gravity)
+                    self.dt_sub_s, self.sd.gravity, self.i_sf)
         self._m2_end = self._second_moment()
-        self._t_tick = float(blk.t_s[-1])
         self.end_block(blk)
 
     def aid(self, fixes: list, blk: Block) -> None:
@@ -233,21 +282,34 @@ class EkfPlatform(Platform):
         t_tick = float(blk.t_s[-1])
         rows_H, rows_z, rows_r, kinds = [], [], [], []
         lever = self.ctx.lever_arm_b_m
+        has_lever = bool(np.any(lever != 0.0))
         for fix in fixes:
+            sig_p = np.asarray(fix.sigma_pos_ned_m, float)
+            if self.i_gp >= 0 and not self._gnss_init:
+                # the correlated part of the receiver's error: a share of its reported sigma
+                g = self.i_gp
+                s2 = (self.gnss_frac * sig_p) ** 2
+                self.P[g:g + 3, :] = 0.0
+                self.P[:, g:g + 3] = 0.0
+                self.P[g:g + 3, g:g + 3] = np.diag(s2)
+                self.Qc[g:g + 3] = 2.0 * s2 / self.gnss_tau
+                self.tau[g:g + 3] = self.gnss_tau
+                self._gnss_init = True
             dr, dvel, C = self.antenna_at(fix, blk)
             # the correction commands applied between the fix's valid time and the tick
             pend = self.u * (t_tick - fix.t_s)
-            r_ant = C @ lever
-            v_arm = C @ np.cross(self.ctx.body_rate_at(fix.t_s), lever)
-            Hp = np.zeros((3, n))
-            Hp[:, K.I_R:K.I_R + 3] = np.eye(3)
-            Hp[:, K.I_E:K.I_E + 3] = -_skew(r_ant)
-            Hv = np.zeros((3, n))
-            Hv[:, K.I_V:K.I_V + 3] = np.eye(3)
-            Hv[:, K.I_E:K.I_E + 3] = -_skew(v_arm)
+            Hp = self._Hp0.copy()
+            Hv = self._Hv0.copy()
+            if has_lever:
+                # antenna = r + C l, v + C (w x l): d/d eps = -[(C l) x], -[(C (w x l)) x]
+                w = self.ctx.body_rate_at(fix.t_s)
+                wxl = np.array([w[1] * lever[2] - w[2] * lever[1], w[2] * lever[0] - w[0] * lever[2],
+                                w[0] * lever[1] - w[1] * lever[0]])
+                Hp[:, K.I_E:K.I_E + 3] = -_skew(C @ lever)
+                Hv[:, K.I_E:K.I_E + 3] = -_skew(C @ wxl)
             rows_H += [Hp, Hv]
             rows_z += [dr + Hp @ pend, dvel + Hv @ pend]
-            rows_r += [np.asarray(fix.sigma_pos_ned_m, float) ** 2,
+            rows_r += [(1.0 - self.gnss_frac ** 2) * sig_p ** 2,
                        np.asarray(fix.sigma_vel_ned_mps, float) ** 2]
             kinds += ["gnss_pos"] * 3 + ["gnss_vel"] * 3
         hb = blk.baro_alt_m
@@ -257,9 +319,11 @@ class EkfPlatform(Platform):
             Hb = np.zeros((1, n))
             Hb[0, K.I_R + 2] = -1.0
             Hb[0, K.I_BB] = -1.0
-            pend = self.u * (t_tick - float(blk.t_s[k]))
+            tb = float(blk.t_s[k]) - self.baro_lag_s     # the lagged sensor's effective epoch
+            pend = self.u * (t_tick - tb)
+            h_ins = float(np.interp(tb, blk.t_s, self.sol.alt_m[blk.a:blk.b + 1]))
             rows_H.append(Hb)
-            rows_z.append(np.array([self.sol.alt_m[blk.a + k] - hb[k]]) + Hb @ pend)
+            rows_z.append(np.array([h_ins - hb[k]]) + Hb @ pend)
             rows_r.append(np.array([self.baro_r]))
             kinds.append("baro")
         if rows_H:
@@ -302,12 +366,14 @@ class EkfPlatform(Platform):
         st = self.sd.state
         # position: at once, with the kernel's previous-step entries shifted alike
         dr = x[K.I_R:K.I_R + 3].copy()
-        lat, h = st[KS.S_LAT], st[KS.S_H]
-        rn, re = earth.radii(lat)
-        dlat = dr[0] / (float(rn) + h)
+        lat, h = float(st[KS.S_LAT]), float(st[KS.S_H])
+        sl2 = math.sin(lat) ** 2
+        re = earth.A_M / math.sqrt(1.0 - earth.E2 * sl2)
+        rn = re * (1.0 - earth.E2) / (1.0 - earth.E2 * sl2)
+        dlat = dr[0] / (rn + h)
         st[KS.S_LAT] -= dlat
         st[KS.S_LAT_PREV] -= dlat
-        st[KS.S_LON] -= dr[1] / ((float(re) + h) * math.cos(lat))
+        st[KS.S_LON] -= dr[1] / ((re + h) * math.cos(lat))
         st[KS.S_H] += dr[2]                       # dr_D = -dh
         st[KS.S_H_PREV] += dr[2]
         x[K.I_R:K.I_R + 3] = 0.0
@@ -332,10 +398,11 @@ class EkfPlatform(Platform):
         if d_bg.any() or d_ba.any():
             self.ctx.comp.add(t_s, d_bg, d_ba)
         x[K.I_BG:K.I_BA + 3] = 0.0
-        if self.scale_factors:
-            self.sf_g += x[K.I_SG:K.I_SG + 3]
-            self.sf_a += x[K.I_SA:K.I_SA + 3]
-            x[K.I_SG:] = 0.0
+        if self.i_sf >= 0:
+            f = self.i_sf
+            self.sf_g += x[f:f + 3]
+            self.sf_a += x[f + 3:f + 6]
+            x[f:f + 6] = 0.0
         P = self.P
         self.ctx.bias_sigma = (float(np.mean(np.sqrt(np.diag(P)[K.I_BG:K.I_BG + 3]))),
                                float(np.mean(np.sqrt(np.diag(P)[K.I_BA:K.I_BA + 3]))))
