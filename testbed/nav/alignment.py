@@ -78,7 +78,7 @@ per epoch, averaged), plus the track-vs-heading uncertainty (on the runway:
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 
 import numpy as np
 
@@ -806,7 +806,12 @@ def _align_ground(t, dth, dv, g, first_row, g_mag, window_s, min_static_s, max_s
 def _align_air(t, dth, dv, g, first_row, g_mag, window_s, level_window_s, min_speed, max_turn,
                air_slip, wind_sigma, *, prior, vs, lever, gravity, baro):
     # --- 1. first steady straight window at speed ----------------------------------------
-    iv = _quiet_intervals(t, dth, dv, first_row, window_s, STEADY_FLIGHT, g_mag, level_window_s)
+    # the mean-rate test cannot tell an unknown gyro bias from a slow turn: widen it by the
+    # prior's 3-sigma bias norm (1.9 deg/s for an uncalibrated book-mems part); the GNSS
+    # track test below is what rejects turns, whatever the gyro
+    th = replace(STEADY_FLIGHT, gyro_norm_radps=STEADY_FLIGHT.gyro_norm_radps
+                 + 3.0 * math.sqrt(3.0) * prior.gyro_bias_radps)
+    iv = _quiet_intervals(t, dth, dv, first_row, window_s, th, g_mag, level_window_s)
     tg = g["t_s"]
     win = None
     for a, b in iv:

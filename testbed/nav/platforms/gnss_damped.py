@@ -119,7 +119,8 @@ class GnssDampedPlatform(Platform):
         # the same force error psi a, integrated by the velocity loop (time constant 1/K1)
         vel = math.sqrt(vel_n ** 2 + float(np.mean(self.ctx.gnss_vel_sigma_mps[:2])) ** 2
                         + (yaw * acc / self.K1) ** 2)
-        pos = np.asarray(self.last_pos_sigma, float)
+        # the weak position loop integrates the velocity error over its time constant
+        pos = np.hypot(np.asarray(self.last_pos_sigma, float), vel / self.k_pos)
         sig = np.array([tilt, tilt, yaw, vel, vel, vel, pos[0], pos[1], pos[2]])
         if self.outage_start is not None:
             sig = free_inertial_sigma(self.init, self.ctx, float(blk.t_s[-1]) - self.outage_start,
