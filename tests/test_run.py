@@ -233,13 +233,14 @@ def test_run_bad_input_exits_2(args, message, capsys, tmp_path):
 
 @pytest.fixture(scope="module")
 def end_to_end(flights, tmp_path_factory):
-    """One `testbed run --json` (industrial-mems: see test_demo_defaults), truth from the cache."""
-    flights.get("maneuvering")                      # the session's cached truth (no turbulence)
+    """One `testbed run --json` with the defaults (book-mems, single, seed 1) and an outage; the
+    mission has no turbulence, so the flight is the session's seed-0 truth, from the cache."""
+    flights.get("maneuvering")
     out = tmp_path_factory.mktemp("run") / "maneuvering"
     buf = io.StringIO()
     with contextlib.redirect_stdout(buf):
-        rc = cli.main(["run", "missions/maneuvering.toml", "--imu", "industrial-mems", "--seed", "0",
-                       "--outage", "300:60", "--json", "--out", str(out)])
+        rc = cli.main(["run", "missions/maneuvering.toml", "--outage", "300:60", "--json",
+                       "--out", str(out)])
     return rc, buf.getvalue(), out
 
 
@@ -249,7 +250,7 @@ def test_end_to_end_json_and_files(end_to_end):
     s = json.loads(text)
     assert s == json.loads((out / "score.json").read_text())
     assert TOP_KEYS <= set(s) <= TOP_KEYS | OPTIONAL_TOP_KEYS
-    assert (s["mission"], s["aircraft"], s["imu"], s["seed"]) == ("maneuvering", "c172x", "industrial-mems", 0)
+    assert (s["mission"], s["aircraft"], s["imu"], s["seed"]) == ("maneuvering", "c172x", "book-mems", 1)
     for p in s["platforms"]:
         for m in s["modes"]:
             assert set(s["modes"][m][p]) == ENTRY_KEYS
@@ -273,19 +274,12 @@ def test_end_to_end_json_and_files(end_to_end):
     assert s["overall"]["master"]["pos_h_rms_m"] < 1e3
 
 
-#: why the demo's defaults cannot run yet (testbed/nav/alignment.py, not this stage)
-DEMO_XFAIL = ("air alignment's steady-flight detector tests the raw gyro norm against 0.025 rad/s; "
-              "book-mems turn-on biases (0.5 + 1 deg/s per axis) exceed it for most seeds "
-              "(1.6-2.4 deg/s), so maneuvering with book-mems cannot be aligned")
-
-
-def test_demo_defaults(capsys, tmp_path):
-    """The demo's run: maneuvering, c172x, book-mems, single GNSS, seed 1, end to end.  An
-    expected failure only while the air alignment refuses book-mems (any other failure fails)."""
+def test_demo_prints_the_table(capsys, tmp_path):
+    """The demo: testbed run on maneuvering, c172x, book-mems, single GNSS, seed 1."""
     rc = cli.main(["demo", "--out", str(tmp_path / "demo")])
     out, err = capsys.readouterr()
-    if rc != 0 and "air alignment: no steady straight window" in err:
-        pytest.xfail(DEMO_XFAIL)
     assert rc == 0, err
-    assert "mode detection" in out and "master" in out
-    assert (tmp_path / "demo" / "score.json").is_file()
+    assert out.startswith("maneuvering on c172x, IMU book-mems, seed 1")
+    assert "mode detection: accuracy" in out
+    s = json.loads((tmp_path / "demo" / "score.json").read_text())
+    assert s["imu"] == "book-mems" and s["seed"] == 1 and s["outages"] == []
