@@ -113,3 +113,64 @@ def apply_rotvec(rv, q_ref):
         out[k, 2] = qy * nn
         out[k, 3] = qz * nn
     return out
+
+
+@njit(cache=True)
+def track_attitude(q_tgt, dth, start, limit_rad):
+    """The master's own attitude: propagated with the body increments and pulled toward
+    the blend target by at most ``limit_rad`` per sample.
+
+    q[k] = exp(c_k) q[k-1] exp(dth[k]),  c_k = e_k * min(1, limit / |e_k|),
+    e_k = rotvec(q_tgt[k] (q[k-1] exp(dth[k]))^-1) (n-frame); q[start] = q_tgt[start].
+    The n-frame's own rotation (Earth and transport rate, ~1e-4 rad/s) is left to the pull,
+    which absorbs it within the limit.  NaN target rows: pure propagation."""
+    n = q_tgt.shape[0]
+    out = np.full((n, 4), np.nan)
+    if start >= n:
+        return out
+    qw, qx, qy, qz = q_tgt[start, 0], q_tgt[start, 1], q_tgt[start, 2], q_tgt[start, 3]
+    out[start, 0] = qw
+    out[start, 1] = qx
+    out[start, 2] = qy
+    out[start, 3] = qz
+    for k in range(start + 1, n):
+        # q <- q exp(dth)
+        x, y, z = dth[k, 0], dth[k, 1], dth[k, 2]
+        th = math.sqrt(x * x + y * y + z * z)
+        c = math.cos(0.5 * th)
+        s = 0.5 if th < 1e-12 else math.sin(0.5 * th) / th
+        bw, bx, by, bz = c, s * x, s * y, s * z
+        pw = qw * bw - qx * bx - qy * by - qz * bz
+        px = qw * bx + qx * bw + qy * bz - qz * by
+        py = qw * by - qx * bz + qy * bw + qz * bx
+        pz = qw * bz + qx * by - qy * bx + qz * bw
+        tw = q_tgt[k, 0]
+        if tw == tw:
+            # e = rotvec(q_tgt conj(p))
+            tx, ty, tz = q_tgt[k, 1], q_tgt[k, 2], q_tgt[k, 3]
+            ew = tw * pw + tx * px + ty * py + tz * pz
+            ex = -tw * px + tx * pw - ty * pz + tz * py
+            ey = -tw * py + tx * pz + ty * pw - tz * px
+            ez = -tw * pz - tx * py + ty * px + tz * pw
+            if ew < 0.0:
+                ew, ex, ey, ez = -ew, -ex, -ey, -ez
+            sn = math.sqrt(ex * ex + ey * ey + ez * ez)
+            ang = 2.0 * math.atan2(sn, ew)
+            if sn > 1e-15:
+                a = min(ang, limit_rad)
+                h = 0.5 * a
+                cw = math.cos(h)
+                cs = math.sin(h) / sn
+                cx, cy, cz = cs * ex, cs * ey, cs * ez
+                nw = cw * pw - cx * px - cy * py - cz * pz
+                nx = cw * px + cx * pw + cy * pz - cz * py
+                ny = cw * py - cx * pz + cy * pw + cz * px
+                nz = cw * pz + cx * py - cy * px + cz * pw
+                pw, px, py, pz = nw, nx, ny, nz
+        nn = 1.0 / math.sqrt(pw * pw + px * px + py * py + pz * pz)
+        qw, qx, qy, qz = pw * nn, px * nn, py * nn, pz * nn
+        out[k, 0] = qw
+        out[k, 1] = qx
+        out[k, 2] = qy
+        out[k, 3] = qz
+    return out

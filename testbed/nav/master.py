@@ -25,15 +25,15 @@ used again (its loop re-levels with tau ~ 100 s after the turn it coasted throug
 level is then still settling), and is dropped when it disagrees with the aided level by more
 than ``p1_max_disagree_rad`` (a tilt P1 took from a sustained acceleration its adaptive filter
 accepted).  Weights are inverse predicted variances (each platform's ``sigma``) over the
-eligible ones.  Attitudes blend as n-frame rotation vectors of q_i q_base^-1 about the
-``ekf`` (close to every good platform, so the level components from the level weights and
-the vertical one from the heading weights combine exactly to small-angle order); the
-blended attitude, velocity and NED position are then carried as offsets from a continuous
-*reference* platform (``gnss_damped``: its corrections act through rates, so it has no
-steps), the attitude offset as one whole rotation vector.  The offsets
-are rate-limited per sample (``att_step_rad`` etc.), so no switch or filter reset puts a
-step into the output: consecutive master attitudes differ by the reference's own motion
-plus at most ``att_step_rad``.
+eligible ones.  Attitudes blend as n-frame rotation vectors of q_i q_base^-1 about a *base*
+close to every good platform (the ``ekf``), where mixing the level components (level
+weights) with the vertical one (heading weights) is exact to small-angle order; velocity
+and NED position blend as differences from the base.  The output is continuous by
+construction: the master's attitude is its own propagation with the compensated gyro
+increments, pulled toward the blend by at most ``att_step_rad`` per sample
+(:func:`testbed.kernels.master.track_attitude`), so consecutive master attitudes differ by
+the body's measured motion plus at most that; the velocity and position offsets from the
+base are rate-limited per sample (``vel_step_mps``, ``pos_step_m``).
 """
 
 from __future__ import annotations
@@ -148,14 +148,13 @@ def run_master(run, baro_alt_m=None, cfg: MasterConfig | None = None) -> None:
     "none" before the navigator starts) and ``run.info["master"]``."""
     cfg = cfg or MasterConfig()
     sols, sigs = run.solutions, run.sigmas
-    names = [p for p in ("gnss_damped", "schuler", "ekf", "scalar", "self_damped") if p in sols]
+    names = [p for p in ("ekf", "scalar", "gnss_damped", "schuler", "self_damped") if p in sols]
     ref_name = names[0]
     ref = sols[ref_name]
     t, r0, n = run.t_s, run.row0, len(run.t_s)
     # the features need only the level (|f_h| and the vertical rate do not depend on the
     # heading): take it from the best-levelled platform available
-    feat_ref = next((sols[p] for p in ("ekf", "scalar", "gnss_damped", "self_damped") if p in sols), ref)
-    code, feat = detect_modes(run, feat_ref, cfg)
+    code, feat = detect_modes(run, ref, cfg)
     gnss_ok = feat["gnss_ok"]
     # level disagreement of P1 with the aided level, and its recovery timer
     since_calm_break = _since((code == MANEUVER) | ~gnss_ok, t)
@@ -163,10 +162,7 @@ def run_master(run, baro_alt_m=None, cfg: MasterConfig | None = None) -> None:
     R_N, R_E = earth.radii(np.nan_to_num(lat_ref))
     plats = [p for p in sols if p != "master"]
     rv, dvel, dpos = {}, {}, {}
-    # attitudes are blended as rotation vectors from a *base* close to every good platform
-    # (the EKF), where mixing level and vertical components is exact to small-angle order;
-    # the blend is then re-expressed against the continuous reference as one whole rotation
-    base = sols["ekf"] if "ekf" in sols else ref
+    base = ref
     for p in plats:
         s = sols[p]
         rv[p] = K.rel_rotvec(s.q_nb, base.q_nb)
@@ -224,10 +220,12 @@ def run_master(run, baro_alt_m=None, cfg: MasterConfig | None = None) -> None:
         sig[:, 3:6] += (v * sg[:, 3:6]) ** 2
         sig[:, 6:9] += (b * sg[:, 6:9]) ** 2
     tgt[:r0] = np.nan
-    tgt[:, 0:3] = K.rel_rotvec(K.apply_rotvec(tgt[:, 0:3], base.q_nb), ref.q_nb)
+    q_tgt = K.apply_rotvec(tgt[:, 0:3], base.q_nb)
+    tgt[:, 0:3] = 0.0
     lim = np.array([cfg.att_step_rad] * 3 + [cfg.vel_step_mps] * 3 + [cfg.pos_step_m] * 3)
     off = K.rate_limited(tgt, lim, r0)
-    q = K.apply_rotvec(off[:, 0:3], ref.q_nb)
+    q = K.track_attitude(q_tgt, np.ascontiguousarray(np.nan_to_num(run.dtheta_rad)), r0,
+                         cfg.att_step_rad)
     lat = lat_ref + off[:, 6] / (R_N + h_ref)
     lon = lon_ref + off[:, 7] / ((R_E + h_ref) * np.cos(np.nan_to_num(lat_ref)))
     alt = h_ref - off[:, 8]
