@@ -111,22 +111,24 @@ def _default_run_dir(mission: str, imu: str, seed: int) -> Path:
     return Path("runs") / f"{Path(mission).stem}-{Path(imu).stem}-s{seed}"
 
 
+def _outage_args(items) -> tuple:
+    """--outage strings -> (start_s, duration_s) pairs; InputError naming a malformed one."""
+    from testbed.errors import InputError
+    from testbed.sensors.gnss import parse_outages
+    for text in items:
+        try:
+            _, _ = (float(x) for x in text.split(":"))
+        except ValueError:
+            raise InputError(f"--outage: {text!r} is not START:DURATION (allowed: two numbers "
+                             f"in s, e.g. 300:60)") from None
+    return parse_outages(list(items), source="--outage")
+
+
 def _run(mission: str, aircraft, imu: str, gnss: str, outage, seed: int, out, as_json: bool) -> int:
     from testbed.pipeline import run_mission, write_run
     from testbed.scoring import format_score
-    from testbed.sensors.gnss import parse_outages
 
-    from testbed.errors import InputError
-    for text in outage or []:
-        parts = text.split(":")
-        try:
-            ok = len(parts) == 2 and all(float(x) == float(x) for x in parts)
-        except ValueError:
-            ok = False
-        if not ok:
-            raise InputError(f"--outage: {text!r} is not START:DURATION (allowed: two numbers in s, "
-                             f"e.g. 300:60)")
-    outages = parse_outages(list(outage or []), source="--outage")
+    outages = _outage_args(outage or [])
     r = run_mission(mission, aircraft=aircraft, imu=imu, gnss=gnss, outages=outages, seed=seed,
                     progress=_progress(sys.stdout.isatty() and not as_json))
     out = Path(out) if out else _default_run_dir(mission, imu, seed)

@@ -147,11 +147,6 @@ class RunResult:
     wall_s: dict = field(default_factory=dict)   # per stage
     skipped_platforms: tuple = ()
 
-    @property
-    def grade_label(self) -> str:
-        """The IMU for file names: the grade name, or a grade file's stem."""
-        return Path(self.imu).stem
-
 
 def run_mission(mission_path, aircraft: str | None = None, imu: str = "book-mems",
                 gnss: str = "single", outages=(), seed: int = 1, cache_dir=None,
@@ -169,19 +164,19 @@ def run_mission(mission_path, aircraft: str | None = None, imu: str = "book-mems
     exists (:func:`available_platforms`).  Raises :class:`testbed.errors.InputError` on bad
     input (mission, grade, spec, outages) and when the streams cannot be aligned.
     """
+    from testbed.flight.missions import load_mission
     from testbed.nav.alignment import ImuPrior
     from testbed.nav.navigator import NavConfig, navigate
+    from testbed.nav.platforms import PLATFORM_NAMES
     from testbed.scoring import score_run
     from testbed.sensors.gnss import parse_outages
     from testbed.sensors.grades import load_grade
     from testbed.sensors.sense import SensorSuite, gnss_spec, sense
 
     wall = {}
-    progress = progress or _silent
     extra = parse_outages(list(outages), source="outages")
     grade = load_grade(imu)          # bad input fails before the flight
     spec = gnss_spec(gnss)
-    from testbed.flight.missions import load_mission
     mission = load_mission(mission_path, aircraft)
     flight_seed = int(seed) if mission.wind is not None and mission.wind.turbulence != "none" else 0
 
@@ -196,12 +191,11 @@ def run_mission(mission_path, aircraft: str | None = None, imu: str = "book-mems
     wall["sense"] = time.perf_counter() - t0
 
     names, have_master = available_platforms()
-    from testbed.nav.platforms import PLATFORM_NAMES
     skipped = tuple(p for p in PLATFORM_NAMES if p not in names)
     cfg = NavConfig(prior=ImuPrior.from_grade(grade), grade=grade,
                     gnss_lever_arm_b_m=spec.lever_arm_b_m, platforms=names, master=have_master)
     t_end = float(truth["t_s"].iloc[-1])
-    cb, close = progress(f"navigating {mission.name}", t_end)
+    cb, close = (progress or _silent)(f"navigating {mission.name}", t_end)
     t0 = time.perf_counter()
     try:
         run = navigate(streams["imu"], streams["gnss"], streams["baro"], cfg, progress=cb)
