@@ -25,9 +25,11 @@ used again (its loop re-levels with tau ~ 100 s after the turn it coasted throug
 level is then still settling), and is dropped when it disagrees with the aided level by more
 than ``p1_max_disagree_rad`` (a tilt P1 took from a sustained acceleration its adaptive filter
 accepted).  Weights are inverse predicted variances (each platform's ``sigma``) over the
-eligible ones.  Attitudes blend as n-frame rotation vectors of q_i q_base^-1 about a *base*
-close to every good platform (the ``ekf``), where mixing the level components (level
-weights) with the vertical one (heading weights) is exact to small-angle order; velocity
+eligible ones.  Attitudes blend as Euler-angle differences from a *base* (the ``ekf``): roll and
+pitch with the level weights, heading with the heading weights, so that a platform's level
+enters the blend whatever its heading error (Euler angles are singular at +-90 deg pitch,
+which no mission here approaches; a vertical-attitude blend would need the tilt of the
+body z axis instead); velocity
 and NED position blend as differences from the base.  The output is continuous by
 construction: the master's attitude is its own propagation with the compensated gyro
 increments, pulled toward the blend by at most ``att_step_rad`` per sample
@@ -46,7 +48,7 @@ import numpy as np
 from testbed import earth
 from testbed.kernels import master as K
 from testbed.nav.strapdown import NavSolution
-from testbed.rotations import dcm_from_quat
+from testbed.rotations import dcm_from_quat, euler_from_quat, quat_from_euler
 
 CLASSES = ("smooth", "maneuver", "ground")
 SMOOTH, MANEUVER, GROUND = 0, 1, 2
@@ -163,9 +165,12 @@ def run_master(run, baro_alt_m=None, cfg: MasterConfig | None = None) -> None:
     plats = [p for p in sols if p != "master"]
     rv, dvel, dpos = {}, {}, {}
     base = ref
+    e_base = _euler(base.q_nb)
     for p in plats:
         s = sols[p]
-        rv[p] = K.rel_rotvec(s.q_nb, base.q_nb)
+        # Euler differences, not rotation vectors: a platform's level must not depend on
+        # how far its heading is off (P1's, unaided, can be tens of degrees)
+        rv[p] = np.where(np.isfinite(s.q_nb[:, :3]), _wrap(_euler(s.q_nb) - e_base), np.nan)
         dvel[p] = s.v_n_mps - ref.v_n_mps
         dpos[p] = np.stack([(s.lat_rad - lat_ref) * (R_N + h_ref),
                             (s.lon_rad - lon_ref) * (R_E + h_ref) * np.cos(np.nan_to_num(lat_ref)),
@@ -220,7 +225,9 @@ def run_master(run, baro_alt_m=None, cfg: MasterConfig | None = None) -> None:
         sig[:, 3:6] += (v * sg[:, 3:6]) ** 2
         sig[:, 6:9] += (b * sg[:, 6:9]) ** 2
     tgt[:r0] = np.nan
-    q_tgt = K.apply_rotvec(tgt[:, 0:3], base.q_nb)
+    eul = e_base + tgt[:, 0:3]
+    q_tgt = quat_from_euler(eul[:, 0], eul[:, 1], eul[:, 2])
+    q_tgt[:r0] = np.nan
     tgt[:, 0:3] = 0.0
     lim = np.array([cfg.att_step_rad] * 3 + [cfg.vel_step_mps] * 3 + [cfg.pos_step_m] * 3)
     off = K.rate_limited(tgt, lim, r0)
@@ -242,6 +249,16 @@ def run_master(run, baro_alt_m=None, cfg: MasterConfig | None = None) -> None:
                           "weights_position": {p: float(np.nanmean(wn[p][r0:])) for p in plats},
                           "gnss_ok_share": float(np.mean(gnss_ok[r0:]))}
     run.master_features = feat
+
+
+def _euler(q):
+    """(n, 3) roll, pitch, yaw [rad]; unset rows (NaN) read as level north."""
+    q = np.where(np.isfinite(q), q, [1.0, 0.0, 0.0, 0.0])
+    return np.stack(euler_from_quat(q), axis=-1)
+
+
+def _wrap(a):
+    return (a + np.pi) % (2.0 * np.pi) - np.pi
 
 
 def _inv_var(mask, sigma):

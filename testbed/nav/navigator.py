@@ -84,6 +84,9 @@ class Context:
     #: (gyro [rad/s], accelerometer [m/s^2]) 1-sigma of the shared bias estimates, set by
     #: the EKF after each update; None: the prior's figures apply
     bias_sigma: tuple | None = None
+    #: per body axis gyro-bias 1-sigma [rad/s] of the shared estimate (the EKF's), or None;
+    #: the z axis decides how fast an unaided heading drifts
+    gyro_bias_sigma_b_radps: np.ndarray | None = None
 
     def body_rate_at(self, t_s: float) -> np.ndarray:
         """Compensated body rate [rad/s] of the row covering t_s."""

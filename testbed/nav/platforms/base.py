@@ -138,7 +138,9 @@ class Platform:
         predicted level sigma (``yaw_sigma * accel_h_lp / g``)."""
         dt = blk.dt_s
         s = getattr(self.ctx, "bias_sigma", None)
-        sg = s[0] if s is not None else self.ctx.prior.gyro_bias_radps
+        sz = getattr(self.ctx, "gyro_bias_sigma_b_radps", None)
+        sg = (float(sz[2]) if sz is not None else s[0] if s is not None
+              else self.ctx.prior.gyro_bias_radps)
         self.yaw_sigma = min(self.yaw_sigma + sg * dt, math.pi)
         if dt > 0:
             v = self.sol.v_n_mps

@@ -406,3 +406,4 @@ class EkfPlatform(Platform):
         P = self.P
         self.ctx.bias_sigma = (float(np.mean(np.sqrt(np.diag(P)[K.I_BG:K.I_BG + 3]))),
                                float(np.mean(np.sqrt(np.diag(P)[K.I_BA:K.I_BA + 3]))))
+        self.ctx.gyro_bias_sigma_b_radps = np.sqrt(np.diag(P)[K.I_BG:K.I_BG + 3]).copy()
