@@ -114,14 +114,21 @@ def test_self_damped_bias_tilt_is_B_over_g(p1_bias):
 
 
 def test_self_damped_damping_matches_model(p1_bias):
+    """P1 runs as a sampled-data loop (1 s ticks, block-mean measurement, held command):
+    its code follows the exact discrete model, and that model keeps the design's zeta and
+    omega_n; a fit of the code's response within the discrete family recovers them."""
     t, eps, v, p = p1_bias
-    nominal = p.model()
-    zeta0, wn0 = nominal.damping()
-    tau_f = p.smoothing_tau_s
-    (tau, zeta), rms = _fit(lambda tau, z: D.self_damped(tau, z, LAT, H, smoothing_tau_s=tau_f),
+    model = p.model()                                   # damping.self_damped_discrete
+    zeta0, wn0 = model.damping()
+    design = model.design
+    assert abs(zeta0 - design["zeta"]) / design["zeta"] < 0.10
+    assert abs(wn0 - design["omega_n_radps"]) / design["omega_n_radps"] < 0.05
+    r = model.forced(np.concatenate([[0.0], t]), accel_bias=B)
+    assert np.max(np.abs(r["tilt"][1:] - eps[:, 1])) < 0.02 * np.max(np.abs(eps[:, 1]))
+    dt, K = p.nominal_dt_s, p.K_smooth
+    (tau, zeta), rms = _fit(lambda tau, z: D.self_damped_discrete(tau, z, dt, K, LAT, H),
                             [100.0, 0.5], t, eps[:, 1], "accel_bias", B)
-    fitted = D.self_damped(tau, zeta, LAT, H, smoothing_tau_s=tau_f)
-    zf, wf = fitted.damping()
+    zf, wf = D.self_damped_discrete(tau, zeta, dt, K, LAT, H).damping()
     assert rms < 0.02                                  # the family describes the response
     assert abs(zf - zeta0) / zeta0 < 0.10
     assert abs(wf - wn0) / wn0 < 0.05
@@ -131,7 +138,7 @@ def test_self_damped_absorbs_gyro_drift():
     """A gyro drift step: the integral absorbs it, the tilt returns to ~0 (peak ~ w/omega)."""
     t, eps, v, p = drive("self_damped", 1500.0, gyro_drift_b=(0.0, W, 0.0))
     peak = np.max(np.abs(eps[:, 1]))
-    r = p.model().step("gyro_drift", 1500.0, W)
+    r = p.model().forced(np.concatenate([[0.0], t]), gyro_drift=W)
     assert abs(peak - np.max(np.abs(r["tilt"]))) / np.max(np.abs(r["tilt"])) < 0.10
     assert abs(eps[-1, 1]) < 0.02 * peak
 

@@ -315,3 +315,82 @@ def discretize(model: DampingModel, dt_s: float) -> DampingModel:
     sysd = control.c2d(model.sys, dt_s, "zoh")
     return DampingModel(model.name, sysd, dict(model.gains), {**model.design, "dt_s": dt_s},
                         model.g_mps2, model.R_m, continuous=model.sys)
+
+
+def self_damped_discrete(tau_s: float, zeta: float, dt_s: float, smoothing_gain: float,
+                         lat_rad: float = DEFAULT_LAT_RAD, alt_m: float = 0.0,
+                         gains: dict | None = None) -> DampingModel:
+    """P1 exactly as the platform code runs it: a sampled-data loop at the tick dt_s [s].
+
+    Per tick k -> k+1: the plant (dV, Phi) is integrated exactly (ZOH) with the command u_k
+    held over the tick; the measurement is the tick's mean apparent acceleration
+    z = (dV_{k+1} - dV_k) / dt + a (a = true_accel); the smoothing filter at its steady gain
+    K = ``smoothing_gain`` gives e_{k+1} = (1 - K) e_k + K z; the integral
+    xi_{k+1} = xi_k + e_{k+1} dt; the command u_{k+1} = kp e_{k+1} + ki xi_{k+1}.  States
+    (dV, Phi, e, xi); same inputs and outputs as :func:`self_damped`, ``sys.dt`` = dt_s.
+    The continuous :func:`self_damped` with a lag ~ smoothing + one tick approximates it;
+    this one is what the tests hold the code to.  ``gains`` (kp_rad_s_per_m, ki_rad_per_m)
+    override the lag-free placement (see :func:`place_self_damped_discrete`).
+    """
+    import scipy.linalg
+
+    _check_positive(tau_s=tau_s, zeta=zeta, dt_s=dt_s, smoothing_gain=smoothing_gain)
+    g, R = earth_g_R(lat_rad, alt_m)
+    omega_n = 1.0 / (zeta * tau_s)
+    k = dict(gains) if gains is not None else self_damped_gains(omega_n, zeta, g, R)
+    kp, ki = k["kp_rad_s_per_m"], k["ki_rad_per_m"]
+    K, dt = smoothing_gain, dt_s
+    # plant: x = (dV, Phi), inputs (B, w = drift + command)
+    Ap = np.array([[0.0, -g], [1.0 / R, 0.0]])
+    Bp = np.array([[1.0, 0.0], [0.0, 1.0]])
+    M = scipy.linalg.expm(np.block([[Ap, Bp], [np.zeros((2, 4))]]) * dt)
+    Ad, Bd = M[:2, :2], M[:2, 2:]
+    # rows of the next plant state in terms of s = (dV, Phi, e, xi) and inputs
+    # u = kp e + ki xi enters like w
+    Xs = np.zeros((2, 4))
+    Xs[:, :2] = Ad
+    Xs[:, 2] = Bd[:, 1] * kp
+    Xs[:, 3] = Bd[:, 1] * ki
+    Xu = np.zeros((2, len(INPUTS)))
+    Xu[:, 0] = Bd[:, 0]           # accel_bias
+    Xu[:, 1] = Bd[:, 1]           # gyro_drift
+    # e_{k+1} = (1-K) e + K ((dV_{k+1} - dV_k)/dt + a)
+    Es = (K / dt) * (Xs[0] - np.array([1.0, 0.0, 0.0, 0.0]))
+    Es[2] += 1.0 - K
+    Eu = (K / dt) * Xu[0].copy()
+    Eu[2] += K                    # true_accel
+    A = np.vstack([Xs, Es, np.array([0.0, 0.0, 0.0, 1.0]) + dt * Es])
+    B = np.vstack([Xu, Eu, dt * Eu])
+    C = np.zeros((2, 4))
+    C[0, 0] = C[1, 1] = 1.0
+    sys = control.ss(A, B, C, np.zeros((2, len(INPUTS))), dt,
+                     states=["dV_E", "Phi_N", "accel_smoothed", "int_accel"],
+                     inputs=list(INPUTS), outputs=list(OUTPUTS), name="P1_self_damped_discrete")
+    return DampingModel("P1_self_damped", sys, k,
+                        {"tau_s": tau_s, "zeta": zeta, "omega_n_radps": omega_n, "dt_s": dt_s,
+                         "smoothing_gain": K}, g, R)
+
+
+def place_self_damped_discrete(tau_s: float, zeta: float, dt_s: float, smoothing_gain: float,
+                               lat_rad: float = DEFAULT_LAT_RAD, alt_m: float = 0.0) -> dict:
+    """PI gains that put the *sampled* P1 loop's dominant pair at the design point.
+
+    The smoothing lag and the tick shift the pair of the lag-free placement
+    (:func:`self_damped_gains`) by ~10 % in omega_n at tau = 60 s; this solves
+    (kp, ki) so that :func:`self_damped_discrete`'s dominant pair has zeta and
+    omega_n = 1/(zeta tau_s) exactly (Newton via least squares from the lag-free gains).
+    """
+    from scipy.optimize import least_squares
+
+    g, R = earth_g_R(lat_rad, alt_m)
+    wn = 1.0 / (zeta * tau_s)
+    k0 = self_damped_gains(wn, zeta, g, R)
+    x0 = np.array([k0["kp_rad_s_per_m"], k0["ki_rad_per_m"]])
+
+    def res(x):
+        m = self_damped_discrete(tau_s, zeta, dt_s, smoothing_gain, lat_rad, alt_m,
+                                 gains={"kp_rad_s_per_m": x[0] * x0[0], "ki_rad_per_m": x[1] * x0[1]})
+        z, w = m.damping()
+        return [(z - zeta) / zeta, (w - wn) / wn]
+    sol = least_squares(res, [1.0, 1.0], xtol=1e-12, ftol=1e-12)
+    return {"kp_rad_s_per_m": float(sol.x[0] * x0[0]), "ki_rad_per_m": float(sol.x[1] * x0[1])}

@@ -16,10 +16,11 @@ truth labels map onto these classes through :data:`testbed.scoring.MASTER_MODE_M
 
 Combination
 -----------
-Eligible platforms per (class, GNSS) (:data:`LEVEL_POLICY`, :data:`NAV_POLICY`; the
-book's policy: smooth + GNSS: P1/P2 (and the filters) for level; maneuver + GNSS: P2/EKF;
-outage + smooth: P1 level with the Schuler coast for position (the ``ekf``, free-inertial
-since its last fix: P0 started from the best state); outage + maneuver: the coasts).
+Eligible platforms per (class, GNSS) (:data:`LEVEL_POLICY`, :data:`NAV_POLICY`): the
+book's policy (smooth + GNSS: P1/P2 and the filters for level; maneuver + GNSS: P2/EKF;
+outage + smooth: P1 level with the Schuler coast for position, i.e. the ``ekf``,
+free-inertial since its last fix: P0 started from the best state; outage + maneuver: the
+coast), narrowed where the evidence says so (see :data:`LEVEL_POLICY`).
 ``self_damped`` also waits ``p1_recover_s`` after a maneuver or outage start before it is
 used again (its loop re-levels with tau ~ 100 s after the turn it coasted through, and its
 level is then still settling), and is dropped when it disagrees with the aided level by more
@@ -53,17 +54,26 @@ from testbed.rotations import dcm_from_quat, euler_from_quat, quat_from_euler
 CLASSES = ("smooth", "maneuver", "ground")
 SMOOTH, MANEUVER, GROUND = 0, 1, 2
 
-#: platforms eligible for the level (roll, pitch) per (class, GNSS available)
+#: platforms eligible for the level (roll, pitch) per (class, GNSS available).  The book's
+#: policy, narrowed by evidence (tuning seeds 100-102, maneuvering and smooth-cruise):
+#: ``gnss_damped`` and ``scalar`` have no heading aid, and a heading error psi turns every
+#: horizontal acceleration a into a level error ~ psi a / g (degrees in 45-60 deg banks:
+#: P2's turn pitch RMS 2.3 deg against the ekf's 0.7 with book-mems), which their predicted
+#: sigmas do not capture well enough for inverse-variance weights; with GNSS in maneuvers
+#: the ekf is the level, and in smooth flight the filters and P1 share it.  In an outage the
+#: coasting ekf (P0 started from the best state) and P1 share it by their sigmas: P1 wins
+#: when the gyro's in-run drift makes the free-inertial tilt grow faster than P1's loop
+#: error, the ekf when the gyro is good enough to coast.
 LEVEL_POLICY = {
-    (SMOOTH, True): ("self_damped", "gnss_damped", "ekf", "scalar"),
-    (MANEUVER, True): ("gnss_damped", "ekf", "scalar"),
-    (GROUND, True): ("gnss_damped", "ekf", "scalar"),
-    (SMOOTH, False): ("self_damped",),
-    (MANEUVER, False): ("ekf", "gnss_damped", "scalar"),
-    (GROUND, False): ("ekf", "gnss_damped", "scalar"),
+    (SMOOTH, True): ("self_damped", "ekf", "scalar"),
+    (MANEUVER, True): ("ekf",),
+    (GROUND, True): ("ekf",),
+    (SMOOTH, False): ("self_damped", "ekf"),
+    (MANEUVER, False): ("ekf",),
+    (GROUND, False): ("ekf",),
 }
 #: platforms eligible for heading, velocity and position per GNSS availability
-NAV_POLICY = {True: ("ekf", "gnss_damped", "scalar"), False: ("ekf",)}
+NAV_POLICY = {True: ("ekf", "scalar"), False: ("ekf",)}
 
 
 @dataclass

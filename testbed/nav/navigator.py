@@ -43,6 +43,7 @@ class NavConfig:
     gnss_vel_sigma_mps: tuple | None = None
     gravity: str = "j2"
     ground_speed_mps: float = 5.0
+    gnss_timeout_s: float = 2.5     # no fix for this long: aiding lost (Platform.aiding_lost)
     platforms: tuple = PLATFORM_NAMES
     params: dict = field(default_factory=dict)
     master: bool = True
@@ -218,6 +219,8 @@ def navigate(imu, gnss, baro=None, config: NavConfig | None = None, progress=Non
     dth[a] = 0.0
     dv[a] = 0.0
     j = 0
+    last_fix_t = -np.inf
+    lost = True                     # until the first fix
     for b in ticks:
         comp.apply(dts[a + 1:b + 1], dth_raw[a + 1:b + 1], dv_raw[a + 1:b + 1],
                    dth[a + 1:b + 1], dv[a + 1:b + 1])
@@ -231,6 +234,13 @@ def navigate(imu, gnss, baro=None, config: NavConfig | None = None, progress=Non
             if avail:
                 p.aid(avail, blk)
             p.report(blk)
+        if avail:
+            last_fix_t = avail[-1].t_avail_s
+            lost = False
+        elif not lost and t[b] - last_fix_t > cfg.gnss_timeout_s:
+            lost = True
+            for p in plats.values():
+                p.aiding_lost(plats, blk)
         a = b
         if progress is not None:
             progress(float(t[b]))

@@ -166,6 +166,10 @@ class Platform:
     def report(self, blk: Block) -> None:
         """Write :attr:`sigma` rows of the block (default: no claim)."""
 
+    def aiding_lost(self, platforms: dict, blk: Block) -> None:
+        """GNSS has just been lost (no fix for the navigator's timeout): a hook for a
+        platform that takes over from the aided ones (default: nothing)."""
+
     # -- helpers ------------------------------------------------------------------------
     def state_nav(self):
         """Current (lat [rad], lat, h [m], v_n [m/s] (3,), q_nb (4,)) of the strapdown."""

@@ -17,23 +17,31 @@ first-order lag of ``smoothing_tau_s`` on a~ and in a turn its gain collapses an
 holds: the platform coasts as P0 instead of erecting to the apparent vertical.  The
 damping law is the PI of :func:`testbed.nav.damping.self_damped` on e:
 
-    w_c = kp e + ki xi,   xi' = e
+    w_c = kp e + ki xi,   xi' = min(1, K_k / K_smooth) e
 
 placing the tilt loop at omega_n = 1/(zeta tau_s).  ``q`` follows from the lag wanted:
 the steady gain K of the random-walk filter at R = r_min satisfies K^2/(1-K) = q dt / r_min,
 K = 1 - exp(-dt / smoothing_tau_s).
 
+At the start of a GNSS outage P1 is re-seeded from the ``ekf`` (:meth:`aiding_lost`): the
+multiplatform hand-over, so that the self-damped loop starts from the best level there is.
+
 The velocity is slaved (see the damping model): P1 is a level reference; it claims no
 velocity or position accuracy (NaN sigma).  Predicted level 1-sigma:
-sqrt((B/g)^2 + P_e/g^2 + (sigma_w / omega_n)^2).
+sqrt((B/g)^2 + P_e/g^2 + sigma_drift^2 + (psi a / g)^2), with B the shared accelerometer
+bias uncertainty, sigma_drift the loop's steady response to the gyro's in-run drift
+(:meth:`_drift_tilt_sigma`) and psi a / g the heading-error coupling
+(:meth:`~testbed.nav.platforms.base.Platform.track_heading`).
 """
 
 from __future__ import annotations
 
 import math
+from dataclasses import replace
 
 import numpy as np
 
+from testbed.kernels import strapdown as K
 from testbed.nav import damping
 from testbed.nav.platforms.base import CHANNELS, Block, Platform
 from testbed.nav.platforms.schuler import ctx_bias_sigma
@@ -47,36 +55,77 @@ class SelfDampedPlatform(Platform):
 
     name = "self_damped"
 
-    def __init__(self, init, t_s, ctx, tau_s=120.0, zeta=0.7, smoothing_tau_s=5.0,
-                 accel_floor_mps2=0.1, release_tau_s=10.0, nominal_dt_s=1.0):
+    def __init__(self, init, t_s, ctx, tau_s=60.0, zeta=0.7, smoothing_tau_s=5.0,
+                 accel_floor_mps2=0.1, release_tau_s=10.0, nominal_dt_s=1.0, reseed=True):
         super().__init__(init, t_s, ctx)
         self.smoothing_tau_s = float(smoothing_tau_s)
-        m = damping.self_damped(tau_s, zeta, lat_rad=init.lat_rad, alt_m=init.alt_m)
-        self.kp = m.gains["kp_rad_s_per_m"]
-        self.ki = m.gains["ki_rad_per_m"]
-        self.omega_n = m.design["omega_n_radps"]
-        self.g = m.g_mps2
+        #: the lag the python-control model carries: the filter's own plus one tick, the
+        #: delay of forming a~ as a block mean (half a tick) and holding w_c over the next
+        #: block (half a tick)
+        self.model_lag_s = self.smoothing_tau_s + float(nominal_dt_s)
+        self.tau_s, self.zeta = float(tau_s), float(zeta)
         self.r_min = accel_floor_mps2 ** 2
         K = 1.0 - math.exp(-nominal_dt_s / self.smoothing_tau_s)
+        # gains placed on the sampled loop (lag and tick included), so that the platform as it
+        # runs has the design's zeta and omega_n
+        self.gains = damping.place_self_damped_discrete(tau_s, zeta, nominal_dt_s, K,
+                                                        lat_rad=init.lat_rad, alt_m=init.alt_m)
+        m = damping.self_damped(tau_s, zeta, lat_rad=init.lat_rad, alt_m=init.alt_m)
+        m = replace(m, gains=dict(self.gains))
+        self.kp = self.gains["kp_rad_s_per_m"]
+        self.ki = self.gains["ki_rad_per_m"]
+        self.omega_n = m.design["omega_n_radps"]
+        self.g = m.g_mps2
         self.q = self.r_min * K * K / (1.0 - K) / nominal_dt_s
+        self.K_smooth = K                  # the steady smooth-flight gain
+        self.nominal_dt_s = float(nominal_dt_s)
         self.release_tau_s = release_tau_s
         # filter state per channel: e [m/s^2], P_e [(m/s^2)^2], maneuver level m, xi [m/s]
         self.e = np.zeros(2)
-        self.P = np.full(2, self.r_min)
+        # start at the steady smooth-flight covariance (the gain is then K_smooth at once)
+        self.P_smooth = K * self.r_min / (1.0 - K) - self.q * nominal_dt_s
+        self.P = np.full(2, self.P_smooth)
         self.m = np.zeros(2)
         self.xi = np.zeros(2)
+        self.drift_tilt_sigma = self._drift_tilt_sigma(ctx, m)
         #: the filter's gain per tick (both channels), for the record
         self.gain_history = []
+        self.reseed = bool(reseed)
+        #: times [s] P1 was re-seeded from the ekf (outage starts)
+        self.reseeds = []
 
-    def model(self, lat_rad=None, alt_m=None):
-        """The python-control model of what this platform does in smooth flight."""
-        return damping.self_damped(1.0 / (self.omega_n * self._zeta()), self._zeta(),
-                                   lat_rad=self.init.lat_rad if lat_rad is None else lat_rad,
-                                   alt_m=self.init.alt_m if alt_m is None else alt_m,
-                                   smoothing_tau_s=self.smoothing_tau_s)
+    @staticmethod
+    def _drift_tilt_sigma(ctx, m) -> float:
+        """Steady level 1-sigma [rad] from the gyro's in-run drift (first-order Gauss-Markov,
+        sigma and tau of the prior) through P1's tilt loop, Phi/w = s / (s^2 + g kp s +
+        g (1/R + ki)) (the integral absorbs a constant drift; a wandering one leaves this)."""
+        from scipy.linalg import solve_continuous_lyapunov
+        p = ctx.prior
+        sig, tau = p.gyro_bias_instability_radps, max(p.gyro_bias_tau_s, 1.0)
+        if sig <= 0:
+            return 0.0
+        g, R = m.g_mps2, m.R_m
+        kp, ki = m.gains["kp_rad_s_per_m"], m.gains["ki_rad_per_m"]
+        w0sq, two_zw = g * (1.0 / R + ki), g * kp
+        beta = 1.0 / tau
+        # states: x1, x2 (canonical form of the loop, tilt = x2), w (the drift)
+        A = np.array([[0.0, 1.0, 0.0], [-w0sq, -two_zw, 1.0], [0.0, 0.0, -beta]])
+        G = np.array([[0.0], [0.0], [math.sqrt(2.0 * beta) * sig]])
+        X = solve_continuous_lyapunov(A, -G @ G.T)
+        return math.sqrt(max(X[1, 1], 0.0))
 
-    def _zeta(self):
-        return self.kp * self.g / (2.0 * self.omega_n)
+    def model(self, lat_rad=None, alt_m=None, discrete: bool = True):
+        """The python-control model of what this platform does in smooth flight: the exact
+        sampled-data loop at the nominal tick (:func:`testbed.nav.damping.self_damped_discrete`),
+        or with ``discrete=False`` the continuous approximation with the lag ``model_lag_s``."""
+        lat = self.init.lat_rad if lat_rad is None else lat_rad
+        alt = self.init.alt_m if alt_m is None else alt_m
+        if discrete:
+            return damping.self_damped_discrete(self.tau_s, self.zeta, self.nominal_dt_s,
+                                                self.K_smooth, lat_rad=lat, alt_m=alt,
+                                                gains=self.gains)
+        return damping.self_damped(self.tau_s, self.zeta, lat_rad=lat, alt_m=alt,
+                                   smoothing_tau_s=self.model_lag_s)
 
     def end_block(self, blk: Block) -> None:
         dt = blk.dt_s
@@ -96,14 +145,36 @@ class SelfDampedPlatform(Platform):
             self.e[ch] += K * nu
             self.P[ch] = (1.0 - K) * Pp
             gains[ch] = K
-            self.xi[ch] += self.e[ch] * dt
+            # integrate e only as far as the filter currently believes it (K / K_smooth): a
+            # held estimate in a maneuver must not ramp the command up
+            self.xi[ch] += min(K / self.K_smooth, 1.0) * self.e[ch] * dt
             c[it] = s * (self.kp * self.e[ch] + self.ki * self.xi[ch])
         self.gain_history.append((float(blk.t_s[-1]), gains))
+
+    def aiding_lost(self, platforms: dict, blk: Block) -> None:
+        """Take over from the aided solution: at the start of an outage P1 is re-seeded with
+        the ``ekf``'s attitude, velocity and position (the best state there is), keeping its
+        integral (its drift compensation) and restarting its smoothing filter.  From there the
+        self-damped loop bounds the level error that the coasting filter lets grow with the
+        gyro's in-run drift.  Without an ``ekf`` (or ``reseed=False``) P1 stays as it is."""
+        src = platforms.get("ekf")
+        if src is None or not self.reseed:
+            return
+        st, so = self.sd.state, src.sd.state
+        shift = so[:K.S_QZ + 1] - st[:K.S_QZ + 1]
+        st[:K.S_QZ + 1] = so[:K.S_QZ + 1]
+        for i_prev, i in ((K.S_VN_PREV, K.S_VN), (K.S_VE_PREV, K.S_VE), (K.S_VD_PREV, K.S_VD),
+                          (K.S_LAT_PREV, K.S_LAT), (K.S_H_PREV, K.S_H)):
+            st[i_prev] += shift[i]
+        self.e[:] = 0.0
+        self.m[:] = 0.0
+        self.P[:] = self.P_smooth
+        self.reseeds.append(float(blk.t_s[-1]))
 
     def report(self, blk: Block) -> None:
         sg, sa = ctx_bias_sigma(self.ctx)
         yaw, acc = self.track_heading(blk)
         tilt = math.sqrt((sa / self.g) ** 2 + float(np.max(self.P)) / self.g ** 2
-                         + (sg / self.omega_n) ** 2 + (yaw * acc / self.g) ** 2)
+                         + self.drift_tilt_sigma ** 2 + (yaw * acc / self.g) ** 2)
         nan = np.nan
         self.fill_sigma(blk, np.array([tilt, tilt, yaw, nan, nan, nan, nan, nan, nan]))
