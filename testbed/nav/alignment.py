@@ -466,6 +466,7 @@ class ImuPrior:
     gyro_bias_radps : total gyro bias (repeatable + turn-on + in-run) before any estimate,
         the navigator's initial uncertainty where no static window measured it
     accel_scale_misalignment : accelerometer scale-factor and misalignment (dimensionless)
+    gyro_arw_rad_per_sqrt_s : gyro angle random walk [rad/sqrt(s)] (= rate noise density)
     """
     accel_bias_mps2: float = 0.0
     accel_misalignment_rad: float = 0.0
@@ -474,6 +475,7 @@ class ImuPrior:
     gyro_scale_misalignment: float = 0.0
     gyro_bias_radps: float = 0.0
     accel_scale_misalignment: float = 0.0
+    gyro_arw_rad_per_sqrt_s: float = 0.0
 
     @classmethod
     def from_grade(cls, grade) -> "ImuPrior":
@@ -487,7 +489,8 @@ class ImuPrior:
                    gyro_bias_instability_radps=inrun(gy), gyro_bias_tau_s=gy.bias_tau_s,
                    gyro_scale_misalignment=math.hypot(gy.scale_factor, gy.misalignment),
                    gyro_bias_radps=math.sqrt(gy.bias_fixed ** 2 + gy.bias_rtr ** 2 + inrun(gy) ** 2),
-                   accel_scale_misalignment=math.hypot(a.scale_factor, a.misalignment))
+                   accel_scale_misalignment=math.hypot(a.scale_factor, a.misalignment),
+                   gyro_arw_rad_per_sqrt_s=gy.random_walk)
 
 
 @dataclass
@@ -654,6 +657,25 @@ def align(imu, gnss, baro=None, mode: str = "ground", t_align_s=None, *,
                       min_speed_mps, max_track_change_rad, air_sideslip_sigma_rad, wind_sigma_mps, **kw)
 
 
+def _widened(th: DetectorThresholds, prior: ImuPrior, g_mag: float,
+             window_s: float) -> DetectorThresholds:
+    """The mean-rate and |f| - g tests widened by the prior's 3-sigma gyro-bias norm and
+    accelerometer bias plus scale-factor error on g (an uncalibrated book-mems part: 1.9 deg/s
+    and 0.3 m/s^2): those tests cannot tell a sensor error from motion, the scatter and step
+    tests and the GNSS can."""
+    k = 3.0 * math.sqrt(3.0)
+    # the scatter of sub_s block means of white rate noise is arw / sqrt(sub_s); allow 3 x
+    # (book-mems: 0.004 rad/s, above the consumer-grade default)
+    std = max(th.gyro_std_radps, 3.0 * prior.gyro_arw_rad_per_sqrt_s / math.sqrt(th.sub_s))
+    # a window mean against the interval's running mean: 3-sigma of the norm of three axes'
+    # white-noise means over window_s
+    step = max(th.gyro_step_radps, k * prior.gyro_arw_rad_per_sqrt_s / math.sqrt(window_s))
+    return replace(th, gyro_std_radps=std, gyro_step_radps=step,
+                   gyro_norm_radps=th.gyro_norm_radps + k * prior.gyro_bias_radps,
+                   accel_norm_mps2=th.accel_norm_mps2 + k * prior.accel_bias_mps2
+                   + 3.0 * prior.accel_scale_misalignment * g_mag)
+
+
 def _tilt_prior(prior, g_mag):
     return math.hypot(prior.accel_bias_mps2 / g_mag, prior.accel_misalignment_rad)
 
@@ -662,7 +684,11 @@ def _align_ground(t, dth, dv, g, first_row, g_mag, window_s, min_static_s, max_s
                   min_speed, heading_window_s, min_heading_s, max_rate, ground_slip, air_slip,
                   wind_sigma, *, prior, vs, lever, gravity, baro):
     # --- 1. first static interval (IMU quiet, GNSS at rest) ---------------------------
-    iv = _quiet_intervals(t, dth, dv, first_row, window_s, STATIC, g_mag, min_static_s + 2 * window_s)
+    # at rest the mean rate is Earth rate plus the unknown gyro bias: widen that test by the
+    # prior's 3-sigma bias norm (book-mems: 1.9 deg/s); the scatter and step tests and the
+    # GNSS speed still tell rest from motion
+    th = _widened(STATIC, prior, g_mag, window_s)
+    iv = _quiet_intervals(t, dth, dv, first_row, window_s, th, g_mag, min_static_s + 2 * window_s)
     static_speed = max(0.5, 5.0 * float(np.hypot(vs[0], vs[1])))
     chosen = None
     for t0, t1 in iv:
@@ -809,8 +835,7 @@ def _align_air(t, dth, dv, g, first_row, g_mag, window_s, level_window_s, min_sp
     # the mean-rate test cannot tell an unknown gyro bias from a slow turn: widen it by the
     # prior's 3-sigma bias norm (1.9 deg/s for an uncalibrated book-mems part); the GNSS
     # track test below is what rejects turns, whatever the gyro
-    th = replace(STEADY_FLIGHT, gyro_norm_radps=STEADY_FLIGHT.gyro_norm_radps
-                 + 3.0 * math.sqrt(3.0) * prior.gyro_bias_radps)
+    th = _widened(STEADY_FLIGHT, prior, g_mag, window_s)
     iv = _quiet_intervals(t, dth, dv, first_row, window_s, th, g_mag, level_window_s)
     tg = g["t_s"]
     win = None

@@ -25,7 +25,9 @@ coast), narrowed where the evidence says so (see :data:`LEVEL_POLICY`).
 used again (its loop re-levels with tau ~ 100 s after the turn it coasted through, and its
 level is then still settling), and is dropped when it disagrees with the aided level by more
 than ``p1_max_disagree_rad`` (a tilt P1 took from a sustained acceleration its adaptive filter
-accepted).  Weights are inverse predicted variances (each platform's ``sigma``) over the
+accepted).  Every platform is also excluded wherever it disagrees with the base by more
+than ``gate_sigma`` times their combined predicted sigma (level; heading or velocity for
+the navigation weights): the disagreement between platforms is the master's fault detector.  Weights are inverse predicted variances (each platform's ``sigma``) over the
 eligible ones.  Attitudes blend as Euler-angle differences from a *base* (the ``ekf``): roll and
 pitch with the level weights, heading with the heading weights, so that a platform's level
 enters the blend whatever its heading error (Euler angles are singular at +-90 deg pitch,
@@ -91,7 +93,8 @@ class MasterConfig:
     gnss_timeout_s: float = 2.5
     p1_recover_s: float = 60.0
     p1_max_disagree_rad: float = math.radians(1.0)
-    att_step_rad: float = math.radians(0.005)
+    gate_sigma: float = 3.0
+    att_step_rad: float = math.radians(0.03)
     vel_step_mps: float = 0.02
     pos_step_m: float = 0.2
 
@@ -208,6 +211,22 @@ def run_master(run, baro_alt_m=None, cfg: MasterConfig | None = None) -> None:
         # after a maneuver or an outage start, P1 waits unless it is the only level source
         wait = since_calm_break < cfg.p1_recover_s
         w_level["self_damped"][wait & gnss_ok] = 0.0
+    # fault exclusion by disagreement: a platform whose level (heading, velocity, position)
+    # differs from the base's by more than gate_sigma x their combined predicted sigma is
+    # not what its sigma claims, and gets no weight there (the base itself is never gated)
+    sb = sigs[ref_name]
+    for p in plats:
+        if p == ref_name:
+            continue
+        sg = sigs[p]
+        lvl_d = np.linalg.norm(rv[p][:, :2], axis=1)
+        lvl_s = np.hypot(np.hypot(sg[:, 0], sg[:, 1]), np.hypot(sb[:, 0], sb[:, 1]))
+        w_level[p][~(lvl_d <= cfg.gate_sigma * lvl_s)] = 0.0
+        nav_bad = ~(np.abs(rv[p][:, 2]) <= cfg.gate_sigma * np.hypot(sg[:, 2], sb[:, 2]))
+        nav_bad |= ~(np.linalg.norm(dvel[p], axis=1)
+                     <= cfg.gate_sigma * np.hypot(np.linalg.norm(sg[:, 3:6], axis=1),
+                                                  np.linalg.norm(sb[:, 3:6], axis=1)))
+        w_nav[p][nav_bad] = 0.0
     for p in plats:
         sg = sigs[p]
         lvl = np.hypot(sg[:, 0], sg[:, 1]) / math.sqrt(2.0)

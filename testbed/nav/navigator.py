@@ -209,7 +209,8 @@ def navigate(imu, gnss, baro=None, config: NavConfig | None = None, progress=Non
     # the EKF first: its bias feedback at a tick applies to every platform's next block
     names = sorted(cfg.platforms, key=lambda p: p != "ekf")
     plats = {p: make_platform(p, init, t, ctx, **cfg.params.get(p, {})) for p in names}
-    fixes = [f for f in _fixes(gnss, gv) if f.t_s > t[row0]]
+    # fixes valid after the start and available before the last IMU sample
+    fixes = [f for f in _fixes(gnss, gv) if f.t_s > t[row0] and f.t_avail_s <= t[-1]]
     fix_rows = np.searchsorted(t, [f.t_avail_s for f in fixes])
     interval = float(np.median(np.diff([f.t_s for f in fixes]))) if len(fixes) > 2 else 1.0
     ticks = _tick_rows(t, row0, fix_rows, min(interval, 1.0))
