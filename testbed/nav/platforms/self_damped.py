@@ -28,9 +28,11 @@ multiplatform hand-over, so that the self-damped loop starts from the best level
 
 The velocity is slaved (see the damping model): P1 is a level reference; it claims no
 velocity or position accuracy (NaN sigma).  Predicted level 1-sigma:
-sqrt((B/g)^2 + P_e/g^2 + sigma_drift^2 + (psi a / g)^2), with B the shared accelerometer
-bias uncertainty, sigma_drift the loop's steady response to the gyro's in-run drift
-(:meth:`_drift_tilt_sigma`) and psi a / g the heading-error coupling
+sqrt((B/g)^2 + sigma_noise^2 + (P_e - P_smooth)/g^2 + sigma_drift^2 + (psi a / g)^2), with B
+the shared accelerometer bias uncertainty, sigma_noise the loop's response to smooth-flight
+acceleration noise (:meth:`_noise_tilt_sigma`), P_e - P_smooth what a maneuver left unfollowed,
+sigma_drift the loop's steady response to the gyro's in-run drift (:meth:`_drift_tilt_sigma`)
+and psi a / g the heading-error coupling
 (:meth:`~testbed.nav.platforms.base.Platform.track_heading`).
 """
 
@@ -88,6 +90,7 @@ class SelfDampedPlatform(Platform):
         self.m = np.zeros(2)
         self.xi = np.zeros(2)
         self.drift_tilt_sigma = self._drift_tilt_sigma(ctx, m)
+        self.noise_tilt_sigma = self._noise_tilt_sigma()
         #: the filter's gain per tick (both channels), for the record
         self.gain_history = []
         self.reseed = bool(reseed)
@@ -112,6 +115,18 @@ class SelfDampedPlatform(Platform):
         A = np.array([[0.0, 1.0, 0.0], [-w0sq, -two_zw, 1.0], [0.0, 0.0, -beta]])
         G = np.array([[0.0], [0.0], [math.sqrt(2.0 * beta) * sig]])
         X = solve_continuous_lyapunov(A, -G @ G.T)
+        return math.sqrt(max(X[1, 1], 0.0))
+
+    def _noise_tilt_sigma(self) -> float:
+        """Steady level 1-sigma [rad] from smooth-flight true acceleration (white, sigma
+        ``accel_floor_mps2`` per tick) through the sampled loop (discrete Lyapunov equation)."""
+        from scipy.linalg import solve_discrete_lyapunov
+        sys = self.model().sys
+        A = np.asarray(sys.A, float)
+        b = np.asarray(sys.B, float)[:, 2:3]           # true_accel
+        # the loop's velocity mode (a pole at z = 1, the slaved velocity) does not reach the
+        # tilt; keep the Lyapunov equation solvable by a hair of leakage on it
+        X = solve_discrete_lyapunov(A * (1.0 - 1e-9), (b @ b.T) * self.r_min)
         return math.sqrt(max(X[1, 1], 0.0))
 
     def model(self, lat_rad=None, alt_m=None, discrete: bool = True):
@@ -169,12 +184,19 @@ class SelfDampedPlatform(Platform):
         self.e[:] = 0.0
         self.m[:] = 0.0
         self.P[:] = self.P_smooth
+        # the heading is now the ekf's, and so is its uncertainty
+        ys = src.sigma[blk.b, 2]
+        if np.isfinite(ys):
+            self.yaw_sigma = float(ys)
         self.reseeds.append(float(blk.t_s[-1]))
 
     def report(self, blk: Block) -> None:
         sg, sa = ctx_bias_sigma(self.ctx)
         yaw, acc = self.track_heading(blk)
-        tilt = math.sqrt((sa / self.g) ** 2 + float(np.max(self.P)) / self.g ** 2
+        # P_e above its smooth-flight value: the acceleration error the filter has not been
+        # able to follow (held through a maneuver), as a tilt
+        held = max(float(np.max(self.P)) - self.P_smooth, 0.0) / self.g ** 2
+        tilt = math.sqrt((sa / self.g) ** 2 + self.noise_tilt_sigma ** 2 + held
                          + self.drift_tilt_sigma ** 2 + (yaw * acc / self.g) ** 2)
         nan = np.nan
         self.fill_sigma(blk, np.array([tilt, tilt, yaw, nan, nan, nan, nan, nan, nan]))

@@ -1,0 +1,92 @@
+"""The master filter on real flights: continuity of its output, its mode decisions against
+the truth labels, and its combination against the single platforms.
+
+One navigator run per (mission, grade) here (sensor seed 1, 1 Hz standalone GNSS); the
+flights come from the session's truth cache.  Bounds and why:
+
+* continuity: the issue's 0.05 deg between consecutive samples, measured on the master's
+  *error* (q_master q_truth^-1), so the aircraft's own motion does not count;
+* mode detection >= 90 % of the flight time through MASTER_MODE_MAPPING;
+* in every truth mode, the master's roll and pitch RMS <= 1.1 x the best single
+  platform's (industrial-mems, where every platform's sigma is consistent);
+* in a 120 s outage on a straight smooth leg, the master's level RMS is no worse than
+  1.1 x the better of its two sources there (P1 and the coasting ekf): it picks by sigma.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from testbed.nav.alignment import ImuPrior
+from testbed.nav.navigator import NavConfig, navigate
+from testbed.rotations import quat_conj, quat_mult, quat_to_rotvec
+from testbed.scoring import nav_errors, score_run
+from testbed.sensors.gnss import GNSS_SPECS
+from testbed.sensors.grades import load_grade
+from testbed.sensors.sense import SensorSuite, sense
+
+SINGLE = ("schuler", "self_damped", "gnss_damped", "ekf", "scalar")
+
+
+def _run(flights, mission, grade_name, seed=1, outages=()):
+    truth, _ = flights.get(mission)
+    grade = load_grade(grade_name)
+    streams, _ = sense(truth, SensorSuite(imu=grade, gnss=GNSS_SPECS["single"]), seed=seed,
+                       outages=list(outages))
+    run = navigate(streams["imu"], streams["gnss"], streams["baro"],
+                   NavConfig(prior=ImuPrior.from_grade(grade), grade=grade))
+    applied = [(float(s), float(d)) for s, d in streams["gnss"].attrs.get("outages", [])]
+    score = score_run(truth, run, applied, mission=mission, aircraft="c172x", imu=grade_name,
+                      seed=seed)
+    return truth, run, score
+
+
+@pytest.fixture(scope="module")
+def maneuvering(flights):
+    return _run(flights, "maneuvering", "industrial-mems")
+
+
+@pytest.fixture(scope="module")
+def cruise_outage(flights):
+    return _run(flights, "smooth-cruise", "book-mems", outages=[(1000.0, 120.0)])
+
+
+@pytest.mark.parametrize("case", ["maneuvering", "cruise_outage"])
+def test_master_output_has_no_steps(case, request):
+    truth, run, _ = request.getfixturevalue(case)
+    r0 = run.row0
+    qm = run.solutions["master"].q_nb[r0:]
+    qt = truth[["qw", "qx", "qy", "qz"]].to_numpy()[r0:]
+    err = quat_mult(qm, quat_conj(qt))
+    step = np.degrees(np.linalg.norm(quat_to_rotvec(quat_mult(err[1:], quat_conj(err[:-1]))), axis=1))
+    assert np.max(step) <= 0.05
+
+
+@pytest.mark.parametrize("case", ["maneuvering", "cruise_outage"])
+def test_mode_detection_accuracy(case, request):
+    _, _, score = request.getfixturevalue(case)
+    assert score["mode_detection"]["accuracy"] >= 0.90
+
+
+def test_master_level_within_1p1_of_best_per_mode(maneuvering):
+    _, _, score = maneuvering
+    for mode, row in score["modes"].items():
+        for axis in ("roll", "pitch"):
+            best = min(row[p][f"{axis}_rms_deg"] for p in SINGLE)
+            assert row["master"][f"{axis}_rms_deg"] <= 1.1 * best, (mode, axis)
+
+
+def test_outage_level_source(cruise_outage):
+    truth, run, _ = cruise_outage
+    r0 = run.row0
+    t = truth["t_s"].to_numpy()[r0:]
+    k = (t >= 1000.0) & (t < 1120.0)
+    rms = {}
+    for p in ("self_damped", "ekf", "master"):
+        s = run.solutions[p]
+        e = nav_errors(truth.iloc[r0:].reset_index(drop=True), s.lat_rad[r0:], s.lon_rad[r0:],
+                       s.alt_m[r0:], s.v_n_mps[r0:], s.q_nb[r0:])
+        rms[p] = float(np.sqrt(np.mean(e.rpy_rad[k, 0] ** 2 + e.rpy_rad[k, 1] ** 2)))
+    assert run.mode[r0:][k].tolist().count("smooth") > 0.9 * k.sum()
+    assert rms["master"] <= 1.1 * min(rms["self_damped"], rms["ekf"])
