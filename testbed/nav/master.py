@@ -94,6 +94,11 @@ class MasterConfig:
     p1_recover_s: float = 60.0
     p1_max_disagree_rad: float = math.radians(1.0)
     gate_sigma: float = 3.0
+    blend_step_s: float = 0.05
+    hat_tau_s: float = 0.0               # > 0: N-cornered-hat level sigmas (hat_level_sigma)
+    hat_platforms: tuple = ("ekf", "scalar", "gnss_damped", "self_damped")
+    hat_step_s: float = 1.0
+    hat_floor_rad: float = math.radians(0.005)
     att_step_rad: float = math.radians(0.03)
     vel_step_mps: float = 0.02
     pos_step_m: float = 0.2
@@ -173,9 +178,59 @@ def run_master(run, baro_alt_m=None, cfg: MasterConfig | None = None) -> None:
     gnss_ok = feat["gnss_ok"]
     # level disagreement of P1 with the aided level, and its recovery timer
     since_calm_break = _since((code == MANEUVER) | ~gnss_ok, t)
+    # the blend (eligibility, gates, weights, offsets) changes slowly: platform sigmas are
+    # held per tick and their differences from the base are errors, not motion; it is formed
+    # on a 20 Hz grid and interpolated to every row, where the base's own attitude, velocity
+    # and position (and the master's gyro propagation) carry the motion
+    dt_row = float(np.median(np.diff(t[r0:r0 + 100])))
+    dec = max(1, int(round(cfg.blend_step_s / dt_row)))
+    rows_d = np.unique(np.r_[np.arange(r0, n, dec), n - 1])
+    blend = _blend({p: _rows(sols[p], rows_d) for p in sols if p != "master"},
+                   {p: sigs[p][rows_d] for p in sigs if p != "master"}, code[rows_d],
+                   gnss_ok[rows_d], since_calm_break[rows_d], t[rows_d], ref_name, cfg)
+    tgt = np.stack([np.interp(np.arange(n), rows_d, blend["tgt"][:, j]) for j in range(9)], axis=1)
+    sig = np.stack([np.interp(np.arange(n), rows_d, blend["var"][:, j]) for j in range(9)], axis=1)
     lat_ref, lon_ref, h_ref = ref.lat_rad, ref.lon_rad, ref.alt_m
     R_N, R_E = earth.radii(np.nan_to_num(lat_ref))
-    plats = [p for p in sols if p != "master"]
+    e_base = _euler(ref.q_nb)
+    tgt[:r0] = np.nan
+    eul = e_base + tgt[:, 0:3]
+    q_tgt = quat_from_euler(eul[:, 0], eul[:, 1], eul[:, 2])
+    q_tgt[:r0] = np.nan
+    tgt[:, 0:3] = 0.0
+    lim = np.array([cfg.att_step_rad] * 3 + [cfg.vel_step_mps] * 3 + [cfg.pos_step_m] * 3)
+    off = K.rate_limited(tgt, lim, r0)
+    q = K.track_attitude(q_tgt, np.ascontiguousarray(np.nan_to_num(run.dtheta_rad)), r0,
+                         cfg.att_step_rad)
+    lat = lat_ref + off[:, 6] / (R_N + h_ref)
+    lon = lon_ref + off[:, 7] / ((R_E + h_ref) * np.cos(np.nan_to_num(lat_ref)))
+    alt = h_ref - off[:, 8]
+    sols["master"] = NavSolution(t, lat, lon, alt, ref.v_n_mps + off[:, 3:6], q)
+    sm = np.sqrt(sig)
+    sm[:r0] = np.nan
+    sigs["master"] = sm
+    labels = np.array(CLASSES + ("none",))
+    run.mode = labels[np.where(code >= 0, code, len(CLASSES))]
+    run.info["master"] = {"reference": ref_name, **blend["weights"],
+                          "gnss_ok_share": float(np.mean(gnss_ok[r0:]))}
+    run.master_features = feat
+
+
+def _rows(sol: NavSolution, rows) -> NavSolution:
+    return NavSolution(sol.t_s[rows], sol.lat_rad[rows], sol.lon_rad[rows], sol.alt_m[rows],
+                       sol.v_n_mps[rows], sol.q_nb[rows])
+
+
+def _blend(sols, sigs, code, gnss_ok, since_calm_break, t, ref_name, cfg):
+    """The blend on the rows given: {"tgt": (m, 9) offsets from the base (Euler roll, pitch,
+    yaw [rad], NED velocity [m/s], NED position [m]), "var": (m, 9) their variances,
+    "weights": mean weights per quantity and platform}."""
+    ref = sols[ref_name]
+    lat_ref, lon_ref, h_ref = ref.lat_rad, ref.lon_rad, ref.alt_m
+    n = len(t)
+    r0 = 0
+    R_N, R_E = earth.radii(np.nan_to_num(lat_ref))
+    plats = list(sols)
     rv, dvel, dpos = {}, {}, {}
     base = ref
     e_base = _euler(base.q_nb)
@@ -227,9 +282,13 @@ def run_master(run, baro_alt_m=None, cfg: MasterConfig | None = None) -> None:
                      <= cfg.gate_sigma * np.hypot(np.linalg.norm(sg[:, 3:6], axis=1),
                                                   np.linalg.norm(sb[:, 3:6], axis=1)))
         w_nav[p][nav_bad] = 0.0
+    hat = hat_level_sigma(rv, [p for p in cfg.hat_platforms if p in rv], t, r0,
+                          cfg.hat_tau_s) if cfg.hat_tau_s > 0 else {}
     for p in plats:
         sg = sigs[p]
         lvl = np.hypot(sg[:, 0], sg[:, 1]) / math.sqrt(2.0)
+        if p in hat:
+            lvl = np.where(np.isfinite(hat[p]), hat[p], lvl)
         w_level[p] = _inv_var(w_level[p], lvl)
         w_head[p] = _inv_var(w_nav[p], sg[:, 2])
         w_vel[p] = _inv_var(w_nav[p], np.linalg.norm(sg[:, 3:6], axis=1))
@@ -238,7 +297,6 @@ def run_master(run, baro_alt_m=None, cfg: MasterConfig | None = None) -> None:
     wh = _normalize(w_head, n)
     wv = _normalize(w_vel, n)
     wn = _normalize(w_pos, n)
-    # weights change rate-limited too: the offsets are, and they carry the blend
     tgt = np.zeros((n, 9))
     sig = np.zeros((n, 9))
     for p in plats:
@@ -253,31 +311,51 @@ def run_master(run, baro_alt_m=None, cfg: MasterConfig | None = None) -> None:
         sig[:, 2:3] += (h * sg[:, 2:3]) ** 2
         sig[:, 3:6] += (v * sg[:, 3:6]) ** 2
         sig[:, 6:9] += (b * sg[:, 6:9]) ** 2
-    tgt[:r0] = np.nan
-    eul = e_base + tgt[:, 0:3]
-    q_tgt = quat_from_euler(eul[:, 0], eul[:, 1], eul[:, 2])
-    q_tgt[:r0] = np.nan
-    tgt[:, 0:3] = 0.0
-    lim = np.array([cfg.att_step_rad] * 3 + [cfg.vel_step_mps] * 3 + [cfg.pos_step_m] * 3)
-    off = K.rate_limited(tgt, lim, r0)
-    q = K.track_attitude(q_tgt, np.ascontiguousarray(np.nan_to_num(run.dtheta_rad)), r0,
-                         cfg.att_step_rad)
-    lat = lat_ref + off[:, 6] / (R_N + h_ref)
-    lon = lon_ref + off[:, 7] / ((R_E + h_ref) * np.cos(np.nan_to_num(lat_ref)))
-    alt = h_ref - off[:, 8]
-    sols["master"] = NavSolution(t, lat, lon, alt, ref.v_n_mps + off[:, 3:6], q)
-    sm = np.sqrt(sig)
-    sm[:r0] = np.nan
-    sigs["master"] = sm
-    labels = np.array(CLASSES + ("none",))
-    run.mode = labels[np.where(code >= 0, code, len(CLASSES))]
-    run.info["master"] = {"reference": ref_name,
-                          "weights_level": {p: float(np.nanmean(wl[p][r0:])) for p in plats},
-                          "weights_heading": {p: float(np.nanmean(wh[p][r0:])) for p in plats},
-                          "weights_velocity": {p: float(np.nanmean(wv[p][r0:])) for p in plats},
-                          "weights_position": {p: float(np.nanmean(wn[p][r0:])) for p in plats},
-                          "gnss_ok_share": float(np.mean(gnss_ok[r0:]))}
-    run.master_features = feat
+    return {"tgt": tgt, "var": sig,
+            "weights": {"weights_level": {p: float(np.nanmean(wl[p])) for p in plats},
+                        "weights_heading": {p: float(np.nanmean(wh[p])) for p in plats},
+                        "weights_velocity": {p: float(np.nanmean(wv[p])) for p in plats},
+                        "weights_position": {p: float(np.nanmean(wn[p])) for p in plats}}}
+
+
+def hat_level_sigma(rv, names, t, r0, tau_s, step_s=1.0, floor_rad=math.radians(0.005)):
+    """Each platform's level-error 1-sigma [rad] from the platforms' disagreements alone:
+    the N-cornered hat.
+
+    For independent errors Var(e_i - e_j) = s_i^2 + s_j^2; with N >= 3 platforms the N(N-1)/2
+    pair variances (causal exponential averages over ``tau_s`` of the squared level
+    differences, roll and pitch pooled, sampled every ``step_s``) give every s_i^2 by least
+    squares.  Errors the platforms share (the common bias compensation) cancel in every
+    difference and are not seen; they do not change which platform is better.  Returns
+    {name: (n,) sigma, NaN before the averages exist}; {} with fewer than 3 platforms."""
+    from itertools import combinations
+
+    from scipy.signal import lfilter
+
+    n = len(t)
+    if len(names) < 3:
+        return {}
+    step = max(1, int(round(step_s / float(np.median(np.diff(t[r0:r0 + 100]))))))
+    rows = np.arange(r0, n, step)
+    pairs = list(combinations(range(len(names)), 2))
+    A = np.zeros((len(pairs), len(names)))
+    D = np.empty((len(rows), len(pairs)))
+    for k, (i, j) in enumerate(pairs):
+        A[k, i] = A[k, j] = 1.0
+        d = rv[names[i]][rows, :2] - rv[names[j]][rows, :2]
+        D[:, k] = 0.5 * np.nansum(d * d, axis=1)
+    a = min(step_s / tau_s, 1.0)
+    V = lfilter([a], [1.0, a - 1.0], D, axis=0)
+    V /= (1.0 - (1.0 - a) ** np.arange(1, len(rows) + 1))[:, None]   # unbiased start
+    S2 = V @ np.linalg.pinv(A).T
+    S = np.sqrt(np.maximum(S2, floor_rad ** 2))
+    idx = np.clip(np.searchsorted(rows, np.arange(n), side="right") - 1, 0, len(rows) - 1)
+    out = {}
+    for i, p in enumerate(names):
+        s = S[idx, i]
+        s[:r0] = np.nan
+        out[p] = s
+    return out
 
 
 def _euler(q):
