@@ -30,7 +30,7 @@ The velocity is slaved (see the damping model): P1 is a level reference; it clai
 velocity or position accuracy (NaN sigma).  Predicted level 1-sigma:
 sqrt((B/g)^2 + sigma_noise^2 + (P_e - P_smooth)/g^2 + sigma_drift^2 + (psi a / g)^2), with B
 the shared accelerometer bias uncertainty, sigma_noise the loop's response to smooth-flight
-acceleration noise (:meth:`_noise_tilt_sigma`), P_e - P_smooth what a maneuver left unfollowed,
+acceleration noise (:func:`_noise_tilt_sigma`), P_e - P_smooth what a maneuver left unfollowed,
 sigma_drift the loop's steady response to the gyro's in-run drift (:meth:`_drift_tilt_sigma`)
 and psi a / g the heading-error coupling
 (:meth:`~testbed.nav.platforms.base.Platform.track_heading`).
@@ -38,6 +38,7 @@ and psi a / g the heading-error coupling
 
 from __future__ import annotations
 
+import functools
 import math
 from dataclasses import replace
 
@@ -70,8 +71,8 @@ class SelfDampedPlatform(Platform):
         K = 1.0 - math.exp(-nominal_dt_s / self.smoothing_tau_s)
         # gains placed on the sampled loop (lag and tick included), so that the platform as it
         # runs has the design's zeta and omega_n
-        self.gains = damping.place_self_damped_discrete(tau_s, zeta, nominal_dt_s, K,
-                                                        lat_rad=init.lat_rad, alt_m=init.alt_m)
+        self.gains = _placed_gains(float(tau_s), float(zeta), float(nominal_dt_s), K,
+                                   round(float(init.lat_rad), 3), round(float(init.alt_m), -1))
         m = damping.self_damped(tau_s, zeta, lat_rad=init.lat_rad, alt_m=init.alt_m)
         m = replace(m, gains=dict(self.gains))
         self.kp = self.gains["kp_rad_s_per_m"]
@@ -90,7 +91,7 @@ class SelfDampedPlatform(Platform):
         self.m = np.zeros(2)
         self.xi = np.zeros(2)
         self.drift_tilt_sigma = self._drift_tilt_sigma(ctx, m)
-        self.noise_tilt_sigma = self._noise_tilt_sigma()
+        self.noise_tilt_sigma = _noise_tilt_sigma(self.model().sys, self.r_min)
         #: the filter's gain per tick (both channels), for the record
         self.gain_history = []
         self.reseed = bool(reseed)
@@ -115,18 +116,6 @@ class SelfDampedPlatform(Platform):
         A = np.array([[0.0, 1.0, 0.0], [-w0sq, -two_zw, 1.0], [0.0, 0.0, -beta]])
         G = np.array([[0.0], [0.0], [math.sqrt(2.0 * beta) * sig]])
         X = solve_continuous_lyapunov(A, -G @ G.T)
-        return math.sqrt(max(X[1, 1], 0.0))
-
-    def _noise_tilt_sigma(self) -> float:
-        """Steady level 1-sigma [rad] from smooth-flight true acceleration (white, sigma
-        ``accel_floor_mps2`` per tick) through the sampled loop (discrete Lyapunov equation)."""
-        from scipy.linalg import solve_discrete_lyapunov
-        sys = self.model().sys
-        A = np.asarray(sys.A, float)
-        b = np.asarray(sys.B, float)[:, 2:3]           # true_accel
-        # the loop's velocity mode (a pole at z = 1, the slaved velocity) does not reach the
-        # tilt; keep the Lyapunov equation solvable by a hair of leakage on it
-        X = solve_discrete_lyapunov(A * (1.0 - 1e-9), (b @ b.T) * self.r_min)
         return math.sqrt(max(X[1, 1], 0.0))
 
     def model(self, lat_rad=None, alt_m=None, discrete: bool = True):
@@ -200,3 +189,23 @@ class SelfDampedPlatform(Platform):
                          + self.drift_tilt_sigma ** 2 + (yaw * acc / self.g) ** 2)
         nan = np.nan
         self.fill_sigma(blk, np.array([tilt, tilt, yaw, nan, nan, nan, nan, nan, nan]))
+
+
+@functools.lru_cache(maxsize=64)
+def _placed_gains(tau_s, zeta, dt_s, K, lat_rad, alt_m) -> dict:
+    """:func:`testbed.nav.damping.place_self_damped_discrete`, cached: the placement (a small
+    least-squares solve) depends on the start only through g and R, so it takes the latitude
+    to 1e-3 rad and the height to 10 m (a change of R by ~1e-6)."""
+    return damping.place_self_damped_discrete(tau_s, zeta, dt_s, K, lat_rad=lat_rad, alt_m=alt_m)
+
+
+def _noise_tilt_sigma(sys, r_min) -> float:
+    """Steady level 1-sigma [rad] from smooth-flight true acceleration (white, variance r_min
+    per tick) through the sampled loop ``sys`` (discrete Lyapunov equation)."""
+    from scipy.linalg import solve_discrete_lyapunov
+    A = np.asarray(sys.A, float)
+    b = np.asarray(sys.B, float)[:, 2:3]           # true_accel
+    # the loop's velocity mode (a pole at z = 1, the slaved velocity) does not reach the
+    # tilt; keep the Lyapunov equation solvable by a hair of leakage on it
+    X = solve_discrete_lyapunov(A * (1.0 - 1e-9), (b @ b.T) * r_min)
+    return math.sqrt(max(X[1, 1], 0.0))
