@@ -87,7 +87,7 @@ class MasterConfig:
     body_rate_radps: float = math.radians(10.0)
     load_mps2: float = 2.0             # | |f| - g |
     f_std_mps2: float = 1.5
-    ground_speed_mps: float = 25.0
+    ground_speed_mps: float = 10.0     # below any airframe's flying speed here (tb-uav, tb-aero fly at 20-30 m/s)
     enter_s: float = 0.2
     exit_s: float = 1.0
     gnss_timeout_s: float = 2.5

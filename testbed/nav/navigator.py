@@ -44,6 +44,9 @@ class NavConfig:
     gravity: str = "j2"
     ground_speed_mps: float = 5.0
     gnss_timeout_s: float = 2.5     # no fix for this long: aiding lost (Platform.aiding_lost)
+    #: air alignment window [s]: 15 s of steady straight flight (aerobatic and UAV missions
+    #: have few straights of 30 s; the EKF refines the level within a minute anyway)
+    air_level_window_s: float = 15.0
     platforms: tuple = PLATFORM_NAMES
     params: dict = field(default_factory=dict)
     master: bool = True
@@ -191,7 +194,8 @@ def navigate(imu, gnss, baro=None, config: NavConfig | None = None, progress=Non
     g_speed = float(np.hypot(*gnss[["vn_mps", "ve_mps"]].dropna().to_numpy(float)[0]))
     mode = "ground" if g_speed < cfg.ground_speed_mps else "air"
     al = align(imu, gnss, baro, mode=mode, prior=cfg.prior, vel_sigma_mps=gv,
-               gnss_lever_arm_b_m=cfg.gnss_lever_arm_b_m, gravity=cfg.gravity)
+               gnss_lever_arm_b_m=cfg.gnss_lever_arm_b_m, gravity=cfg.gravity,
+               level_window_s=cfg.air_level_window_s)
     row0 = al.imu_index
     comp = Compensation(al.gyro_bias_b_radps)
     n = len(t)
