@@ -126,6 +126,101 @@ def test_outage_holds_drift_and_stops_corrections():
 
 
 # ---------------------------------------------------------------------------------------
+# synthetic: the shared compensation (the EKF's bias feedback) changed under the platform
+# ---------------------------------------------------------------------------------------
+
+def _drive_comp(t, dth_raw, dv_raw, prior, steps, **params):
+    """Like :func:`_drive`, with the navigator's shared compensation: each block's increments
+    are compensated with ``ctx.comp``, and at the tick covering each step time ts of
+    ``steps`` [(ts, d_b_g, d_b_a)] the compensation changes after the block's increments
+    were formed (where the EKF's feedback comes in a run).  Returns the platform."""
+    dth = np.zeros_like(dth_raw)
+    dv = np.zeros_like(dv_raw)
+    comp = Compensation()
+    ctx = Context(t, dth, dv, comp, NavConfig(prior=prior), np.zeros(3), "j2",
+                  np.full(3, 0.05), prior)
+    q = quat_from_euler(0.0, 0.0, YAW)
+    init = InitState(0, LAT, LON, H, np.zeros(3), q, np.radians([0.3, 0.3, 1.0]),
+                     np.full(3, 0.1), np.full(3, 3.0))
+    p = ScalarPlatform(init, t, ctx, **params)
+    a, step = 0, int(RATE)
+    for b in range(step, len(t), step):
+        comp.apply(np.full(b - a, 1.0 / RATE), dth_raw[a + 1:b + 1], dv_raw[a + 1:b + 1],
+                   dth[a + 1:b + 1], dv[a + 1:b + 1])
+        for ts, d_bg, d_ba in steps:
+            if t[a] < ts <= t[b]:
+                comp.add(t[b], np.asarray(d_bg, float), np.asarray(d_ba, float))
+        blk = Block(a, b, t[a:b + 1], dth[a:b + 1], dv[a:b + 1], np.full(b - a + 1, H))
+        p.advance(blk)
+        p.aid([Fix(t[b] - 0.11, t[b], LAT, LON, H, np.zeros(3), np.full(3, 3.0),
+                   np.full(3, 0.05))], blk)
+        p.report(blk)
+        a = b
+    return p
+
+
+@pytest.mark.parametrize("k_gate", [0.0, 2.0])
+def test_shared_gyro_compensation_step_leaves_solution_unchanged(k_gate):
+    """A static IMU with an uncalibrated MEMS gyro bias (2, -1, 1 deg/s body) and the shared
+    compensation stepped by 90 % of it at 5 s and the rest at 60 s, as the EKF does on
+    book-mems: this platform's drift estimate is its own (d_b + b_g unchanged), so its
+    solution is the one without the steps to first order.  Roll and pitch within 0.1 deg
+    of it over 300 s (measured 0.06; the transients themselves reach 5 deg), heading, which
+    nothing observes at rest, within 0.5 deg (0.21), the same number of drift updates.  Before the fix the manoeuvre
+    gate read the 5 s step as a rotation of about twice the bias (it compared the
+    old-compensation block with the new d_b), held the drift learning off for 10 s, and the
+    roll differed by 1.4-4.4 deg (on book-mems flights with the EKF the platform diverged to
+    50-100 deg RMS).  The bare rate gate (k_gate = 0) shows it; the default gate, raised by
+    the drift's sigma, hides such a step early in a run, not the bookkeeping."""
+    T = 300.0
+    n = int(T * RATE) + 1
+    t = np.arange(n) / RATE
+    q = quat_from_euler(0.0, 0.0, YAW)
+    dth, dv = stationary_increments(LAT, H, q, n, 1.0 / RATE)
+    bg = np.radians([2.0, -1.0, 1.0])
+    dth[1:] += bg / RATE
+    prior = ImuPrior(accel_bias_mps2=0.1, gyro_bias_radps=math.radians(1.1),
+                     gyro_bias_instability_radps=math.radians(0.03))
+    pa = _drive_comp(t, dth, dv, prior, [], k_gate=k_gate)
+    pb = _drive_comp(t, dth, dv, prior, [(5.0, 0.9 * bg, np.zeros(3)),
+                                         (60.0, 0.1 * bg, np.zeros(3))], k_gate=k_gate)
+    ea = np.array(euler_from_quat(pa.sol.q_nb[1:]))
+    eb = np.array(euler_from_quat(pb.sol.q_nb[1:]))
+    d = np.abs(np.remainder(ea - eb + math.pi, 2.0 * math.pi) - math.pi)
+    assert np.max(np.abs(ea[:2])) > math.radians(1.0)      # a real transient, not a no-op
+    assert d[0].max() < math.radians(0.1) and d[1].max() < math.radians(0.1)
+    assert d[2].max() < math.radians(0.5)
+    assert pa.info["drift_updates"] == pb.info["drift_updates"]
+    np.testing.assert_allclose(np.array(pb.d_b) + pb.ctx.comp.b_g, pa.d_b,
+                               atol=math.radians(0.05))
+
+
+def test_shared_accel_compensation_step_moves_level_to_the_new_floor():
+    """The accelerometer part moves the apparent tilt: with the body-x bias B_X and the
+    shared compensation stepped by B_X at 600 s, the pitch leaves B/g for the new floor 0
+    without overshoot (between -2 % and 100 % of B/g after the step; measured -1.2 %, the
+    wrong sign of the bookkeeping gives 198 %) and ends within 1 % of B/g of it; the
+    velocity error stays below 0.03 m/s (0.012; no bookkeeping 0.07, wrong sign 0.14)."""
+    T = 1200.0
+    n = int(T * RATE) + 1
+    t = np.arange(n) / RATE
+    q = quat_from_euler(0.0, 0.0, YAW)
+    dth, dv = stationary_increments(LAT, H, q, n, 1.0 / RATE)
+    dv[1:, 0] += B_X / RATE
+    prior = ImuPrior(accel_bias_mps2=0.02, gyro_bias_radps=50.0 * DPH,
+                     gyro_bias_instability_radps=5.0 * DPH)
+    p = _drive_comp(t, dth, dv, prior, [(600.0, np.zeros(3), np.array([B_X, 0.0, 0.0]))])
+    _, pitch, _ = euler_from_quat(p.sol.q_nb[1:])
+    g = float(earth.gravity_j2_n(LAT, H)[2])
+    tt = t[1:]
+    assert abs(pitch[np.searchsorted(tt, 599.0)] - B_X / g) < 0.01 * B_X / g
+    after = tt > 600.0
+    assert -0.02 * B_X / g < pitch[after].min() and pitch[after].max() < B_X / g
+    assert abs(pitch[-1]) < 0.01 * B_X / g
+    assert np.abs(p.sol.v_n_mps[1:][after]).max() < 0.03
+
+
+# ---------------------------------------------------------------------------------------
 # a real flight: maneuvering on c172x, industrial MEMS, single-point GNSS
 # ---------------------------------------------------------------------------------------
 
@@ -184,15 +279,15 @@ def test_flight_level_is_the_accelerometer_floor(flight):
 
 
 def test_flight_accuracy(flight):
-    """Whole run (air start at 15 s, uncalibrated 0.2 deg/s-class gyro biases, 45-60 deg
+    """Whole run (air start at 7 s, uncalibrated 0.2 deg/s-class gyro biases, 45-60 deg
     turns, pull-ups).  Bounds, with the measured seed-1 figures and the worst of seeds 1-10:
-    roll/pitch RMS about the accelerometer floor < 0.25 deg (0.14/0.15; worst 0.25: turn
+    roll/pitch RMS about the accelerometer floor < 0.25 deg (0.13/0.17; worst 0.20/0.23: turn
     transients of the scalar filters, which keep no cross covariances); roll/pitch RMS
-    < 0.35 deg (0.195/0.145; the floor itself is |B|/g ~ 0.17 deg 1-sigma for this grade);
-    heading RMS < 1.2 deg (0.74; worst 0.74: it is observable only in horizontal
-    acceleration and from the track rate in straight flight); horizontal position RMS
-    < 3.5 m (1.47; worst 3.2: the receiver's 1.5 m / 600 s Gauss-Markov error passes any
-    GNSS-following filter); velocity RMS per axis < 0.12 m/s (0.05/0.07)."""
+    < 0.35 deg (0.19/0.16; the floor itself is |B|/g ~ 0.17 deg 1-sigma for this grade, and
+    seed 6 draws 0.6 deg of it); heading RMS < 1.2 deg (0.60; worst 0.67: it is observable
+    only in horizontal acceleration and from the track rate in straight flight); horizontal
+    position RMS < 3.5 m (1.41; worst 3.2: the receiver's 1.5 m / 600 s Gauss-Markov error
+    passes any GNSS-following filter); velocity RMS per axis < 0.12 m/s (0.06/0.06)."""
     _, _, errors, _, run, r0, e = flight
     roll0, pitch0 = _level_floor(errors)
     assert _rms(e.rpy_rad[:, 0] - roll0) < math.radians(0.25)
@@ -206,7 +301,7 @@ def test_flight_accuracy(flight):
 
 def test_flight_attitude_is_continuous(flight):
     """Corrections enter through the kernel's rate input, rate-limited: the attitude output's
-    per-sample change exceeds the truth's by less than 0.01 deg (measured 0.004; the limit
+    per-sample change exceeds the truth's by less than 0.01 deg (measured 0.006; the limit
     is 1 deg/s = 0.005 deg per 200 Hz sample)."""
     truth, _, _, _, run, r0, _ = flight
     q = run.solutions["scalar"].q_nb[r0:]
@@ -218,14 +313,15 @@ def test_flight_attitude_is_continuous(flight):
 
 def test_flight_predicted_sigma(flight):
     """The reported 1-sigma holds the errors: roll, pitch inside 3 sigma >= 99 % of the time
-    (measured 100 %), heading >= 90 % (94 %), horizontal position >= 99 % (100 %)."""
+    (measured 100 %), heading >= 97 % (100 %; 91 % before its sigma kept the heading error
+    the drift left and the floor of the turns), horizontal position >= 99 % (100 %)."""
     _, _, _, _, run, r0, e = flight
     sig = run.sigmas["scalar"][r0:]
     assert np.all(np.isfinite(sig))
     inside = np.abs(np.c_[e.rpy_rad, e.pos_ned_m[:, :2]]) < 3.0 * sig[:, [0, 1, 2, 6, 7]]
     share = inside.mean(axis=0)
     assert share[0] >= 0.99 and share[1] >= 0.99
-    assert share[2] >= 0.90
+    assert share[2] >= 0.97
     assert share[3] >= 0.99 and share[4] >= 0.99
 
 
@@ -242,3 +338,51 @@ def test_flight_low_sensitivity_to_the_model(flight):
         assert abs(alt[0] / base[0] - 1.0) < 0.10
         assert abs(alt[1] / base[1] - 1.0) < 0.10
         assert abs(alt[2] / base[2] - 1.0) < 0.30
+
+
+# ---------------------------------------------------------------------------------------
+# a real flight with the EKF's bias feedback: maneuvering on c172x, book-mems (uncalibrated:
+# gyro biases 1.1 deg/s per axis, 14 mg, 1 % scale factors, 10 mrad misalignment), seed 100
+# ---------------------------------------------------------------------------------------
+
+@pytest.fixture(scope="module")
+def book_flight(flights):
+    from testbed.scoring import nav_errors
+    from testbed.sensors.gnss import GNSS_SPECS
+    from testbed.sensors.grades import load_grade
+    from testbed.sensors.sense import SensorSuite, sense
+    truth, _ = flights.get("maneuvering", "c172x")
+    grade = load_grade("book-mems")
+    streams, _ = sense(truth, SensorSuite(imu=grade, gnss=GNSS_SPECS["single"]), seed=100)
+    cfg = NavConfig(prior=ImuPrior.from_grade(grade), grade=grade, platforms=("ekf", "scalar"),
+                    master=False)
+    run = navigate(streams["imu"], streams["gnss"], streams["baro"], cfg)
+    sol = run.solutions["scalar"]
+    r0 = run.row0 + 1
+    e = nav_errors(truth.iloc[r0:], sol.lat_rad[r0:], sol.lon_rad[r0:], sol.alt_m[r0:],
+                   sol.v_n_mps[r0:], sol.q_nb[r0:])
+    return e, run.sigmas["scalar"][r0:]
+
+
+def test_book_mems_with_ekf_feedback_holds_the_attitude(book_flight):
+    """With the EKF moving the shared gyro compensation by 2.3 deg/s at its first fix, the
+    platform is as good as alone (roll/pitch/heading RMS 0.99/0.96/1.9 deg; alone
+    1.3/0.87/1.6): bounds 1.5 deg level, 5 deg heading.  Before it diverged, 37/57/100 deg
+    (and, since the air alignment starts at 7 s, alone as well: its 3.2 deg/s drift read as
+    a manoeuvre and was never learned)."""
+    e, _ = book_flight
+    assert _rms(e.rpy_rad[:, 0]) < math.radians(1.5)
+    assert _rms(e.rpy_rad[:, 1]) < math.radians(1.5)
+    assert _rms(e.rpy_rad[:, 2]) < math.radians(5.0)
+
+
+def test_book_mems_predicted_sigma_is_honest(book_flight):
+    """The master weights by the predicted sigma: roll, pitch and heading inside 3 sigma
+    >= 97 % of the rows (measured 99.9/100/100 %; before 14/9/6 %), and not uselessly
+    large: RMS error / RMS sigma between 0.3 and 1.5 (0.87/0.88/0.60)."""
+    e, sig = book_flight
+    assert np.all(np.isfinite(sig[:, :3]))
+    share = np.mean(np.abs(e.rpy_rad) <= 3.0 * sig[:, :3], axis=0)
+    assert np.all(share >= 0.97), share
+    ratio = np.sqrt(np.mean(e.rpy_rad ** 2, axis=0) / np.mean(sig[:, :3] ** 2, axis=0))
+    assert np.all((ratio > 0.3) & (ratio < 1.5)), ratio

@@ -43,8 +43,9 @@ recursion's fixed point is the steady-state Kalman gain, K^2 R / (1 - K) = Q.
    velocity innovations nu_c = F_D e_Phi,c + H_c e_psi + n_c, each component with its own
    scalar prior variance (adapted as above from nu_c / F_D, resp. H.nu / |H|^2), n_c of
    variance r_c = P_v + VRW^2 dt + R.  Gains M h^T S^-1 with the 2x2 S = h M h^T + diag(r);
-   no cross covariances are kept.  The heading enters only while |F_h| / dt >=
-   ``a_min_mps2`` (horizontal acceleration: the cross coupling); otherwise it is held.
+   no cross covariances are kept.  The heading enters only while the GNSS horizontal
+   acceleration |dV_gnss,h| / dt >= ``a_min_mps2`` (the cross coupling; GNSS, not the INS's
+   F_h, which carries g times the tilt error); otherwise it is held.
    M_Phi = P_Phi + P_w dt^2 + ARW^2 dt + (s_g theta)^2, s_g the prior's gyro scale-factor
    and misalignment figure, theta the body rotation over the interval (likewise M_psi).
 3. Gyro drift, observable through the tilt rate: the tilt correction of step 2 per unit time
@@ -53,8 +54,9 @@ recursion's fixed point is the steady-state Kalman gain, K^2 R / (1 - K) = Q.
    (a) the INS heading minus the GNSS track (the crab, constant on a straight leg in a steady
    wind) in steady straight flight, and (b) the heading corrections over the first
    ``psi_window_s`` of a heading-observable run that follows >= ``psi_gap_s`` without one,
-   divided by the gap.  Drift is learned only in steady flight (body rate below
-   ``rate_gate_dps`` and no heading update for ``settle_s``): in a turn the error a z-gyro
+   divided by the gap.  Drift is learned only in steady flight (body rate, drift estimate
+   removed, below ``rate_gate_dps`` plus ``k_gate`` sigmas of that estimate, and no heading
+   update for ``settle_s``): in a turn the error a z-gyro
    drift makes lies along the specific force, invisible until the turn rotates it, and the
    attitude the correction belongs to is no longer the current one.  The estimate is kept
    in the body frame, d_b += C_bn dw_n (a gyro bias is body-fixed), and not adapted from
@@ -72,18 +74,36 @@ longitude (and height), the previous-sample entries shifted with them.  In outag
 drift compensation runs (held estimates); velocity and position corrections stop.  The
 vertical channel is the base class's baro loop; GNSS height is an option.  When the shared
 compensation changes (the EKF's bias feedback), the estimates follow what it leaves: the
-gyro change leaves d_b, the accelerometer change C_nb db_a / g enters the apparent tilt
-(which the removal then takes out: with the EKF running the level is no longer held at B/g).
+gyro change leaves d_b (the sum d_b + b_g, this platform's own drift estimate, is unchanged:
+to first order its solution does not depend on the EKF's gyro feedback), the accelerometer
+change C_nb db_a / g enters the apparent tilt (which the removal then takes out: with the
+EKF running the level is no longer held at B/g).  The manoeuvre gate's body rate uses the
+d_b the block was compensated with (the block's increments carry the old compensation):
+with the synced one the EKF's first bias step (2.3 deg/s on book-mems) read as a rotation
+and held the drift learning off (with the air start at 15 s that alone made the platform
+diverge on book-mems with the EKF; the rate gate raised by the drift's sigma now covers such
+a step early in a run as well).
 Fixes closer than ``min_interval_s`` to the last one used are skipped (~1 Hz processing).
 
 Predicted accuracy (:meth:`ScalarPlatform.report`, computed before the tick's aid, as the
 block's rows were): the filters' variances grown since the last fix (tilt with P_w t^2,
-velocity with g^2 P_Phi t^2, position with the velocity and tilt terms); level adds the
-accelerometer-bias prior B/g, which no GNSS-velocity scheme separates from tilt, and is
-rotated to roll and pitch by the heading; horizontal position is at least the receiver's
-reported sigma (its correlated part passes any low-gain filter); v_D and D are the baro
-loop's, measured against GNSS (running mean of the squared difference minus the receiver's
-variance).
+velocity with g^2 P_Phi t^2, position with the velocity and tilt terms) plus the square of
+the estimates still pending removal (the second moment of the output's error).  Heading:
+its filter's variance at the last heading update, at least the floor that update's run
+leaves unseen (:meth:`ScalarPlatform._psi_floor`), plus the heading drift since, summed as
+a bias: s_wd = sum sqrt(P_wD) dt, so the error that accrued while the drift was unknown
+stays when the drift is learned (the filter's prior M_psi uses it too; with P_wD t^2 it
+forgot it: 7 deg 1-sigma for a 29 deg error before the first turn, book-mems smooth-cruise
+seed 100 with the air start at 15 s).  Level adds the accelerometer-bias prior B/g, which no
+GNSS-velocity scheme separates from tilt, and is rotated to roll and pitch by the heading.
+Horizontal position is at least the receiver's reported sigma (its correlated part passes
+any low-gain filter); v_D and D are the baro loop's, measured against GNSS (running mean of
+the squared difference minus the receiver's variance).  Measured (seeds 100-102, c172x,
+single-point GNSS, with and without the EKF's feedback): roll, pitch and heading inside
+3 sigma >= 97.5 % of the rows on maneuvering and smooth-cruise for industrial-mems and
+book-mems; RMS error / RMS sigma, pooled over the seeds, 0.3-1.3 (the heading of
+industrial-mems maneuvering with the EKF 0.25: its drift sigma, summed over the long
+straight legs, is pessimistic there).
 """
 
 from __future__ import annotations
@@ -109,6 +129,9 @@ class ScalarPlatform(Platform):
         variance alone: the drift is the slowest state and the most easily misled)
     a_min_mps2 : horizontal specific force that enables the heading filter [m/s^2]
     rate_gate_dps : body rotation rate above which an interval is a manoeuvre [deg/s]
+    k_gate : the rate gate is raised by k_gate times the drift estimate's sigma (the rate
+        with the drift removed carries its error: an uncalibrated MEMS bias of 3 deg/s,
+        above the gate, would otherwise read as a permanent manoeuvre and never be learned)
     settle_s : drift learning resumes this long after the last manoeuvre [s]
     c_w : drift gain cap as a fraction of its angle's gain (c_w = 1/4: critical damping
         of the angle-drift loop)
@@ -137,8 +160,9 @@ class ScalarPlatform(Platform):
                  max_att_rate_dps: float = 1.0, q_scale: float = 1.0, q_pos_m2ps: float = 0.01,
                  gnss_height: bool = False, crab_walk_deg_rts: float = 0.05,
                  v_min_mps: float = 10.0, a_track_mps2: float = 0.3, c_sig: float = 2.0,
-                 min_interval_s: float = 0.9):
+                 min_interval_s: float = 0.9, k_gate: float = 2.0):
         super().__init__(init, t_s, ctx)
+        self.k_gate = float(k_gate)
         self.t_ewma = float(t_ewma_s)
         self.t_ewma_w = math.inf if t_ewma_drift_s is None else float(t_ewma_drift_s)
         self.a_min = float(a_min_mps2)
@@ -184,6 +208,14 @@ class ScalarPlatform(Platform):
         self.psi = 0.0
         self.Ppsi = float(init.sigma_rpy_rad[2]) ** 2        # at the last heading update
         self.PwD = sg ** 2
+        # heading error the drift left since the last heading update, 1-sigma [rad]: the sum
+        # of the drift sigma over time (fully correlated: a bias), so what accrued while the
+        # drift was unknown stays when the drift is learned later
+        self.s_wd = 0.0
+        # what a heading-observable run leaves that the heading filter does not see (report
+        # only, see _psi_floor): variance [rad^2], and the run's statistics
+        self.psi_fl = 0.0
+        self.run_h2 = self.run_rot = self.run_M = 0.0
         self.d_b = [0.0, 0.0, 0.0]                           # body-frame drift estimate, rad/s
         self.p = [0.0, 0.0, 0.0]
         self.Pp = [float(x) ** 2 for x in sp]
@@ -203,6 +235,7 @@ class ScalarPlatform(Platform):
         self.sess = None                                     # heading-drift measurement
         self.chi = None                                      # heading - track filter
         self.v_prev = [float(x) for x in init.v_n_mps]
+        self.vg_prev = None                                  # GNSS velocity at the last fix
         self.C_level = dcm_from_quat(np.asarray(init.q_nb, float)).tolist()
         # removal corrections: rate (6,) held over the current block; their integral at
         # block boundaries [(t, [6])], for the predictions
@@ -285,18 +318,20 @@ class ScalarPlatform(Platform):
         self.tau += 0.1 * (min(max(d, 0.05), 5.0) - self.tau)
         # a removal lasts one block; an aid at this tick plans the next one
         self.rate = [0.0] * 6
+        # mean body rotation rate over the block, with the drift estimate the block was
+        # compensated with (before the sync: the block's increments carry the old shared
+        # compensation, and the synced d_b is for the next block's)
+        w = blk.dtheta_rad[1:].sum(axis=0).tolist()
+        T = max(d, 1e-9)
+        db = self.d_b
+        self.w_blk = math.sqrt((w[0] / T - db[0]) ** 2 + (w[1] / T - db[1]) ** 2
+                               + (w[2] / T - db[2]) ** 2)
         self._sync_compensation()
         self._set_corr()
         self._sig = self._predicted_sigma(t_b)
 
     def aid(self, fixes: list, blk: Block) -> None:
         n = self.info["fixes"]
-        # mean body rotation rate over the block, drift estimate removed
-        w = blk.dtheta_rad[1:].sum(axis=0).tolist()
-        T = max(blk.dt_s, 1e-9)
-        d = self.d_b
-        self.w_blk = math.sqrt((w[0] / T - d[0]) ** 2 + (w[1] / T - d[1]) ** 2
-                               + (w[2] / T - d[2]) ** 2)
         for fx in fixes:
             self._update(fx, blk)
         if self.info["fixes"] > n:
@@ -326,10 +361,20 @@ class ScalarPlatform(Platform):
         alpha_w = min(1.0, dt / self.t_ewma_w)
         # the level is seen through f_D (lost near zero g: then held, like the heading)
         level = abs(FD) >= 0.2 * self.g * dt
-        use_psi = level and H[0] * H[0] + H[1] * H[1] >= (self.a_min * dt) ** 2
+        # the horizontal acceleration of the gates from GNSS: the INS's F_h carries g times
+        # its tilt error, and an unlearned MEMS drift tilts the platform by degrees (which
+        # then reads as a manoeuvre and keeps the drift unlearned)
+        if self.vg_prev is not None:
+            GN, GE = vg[0] - self.vg_prev[0], vg[1] - self.vg_prev[1]
+        else:
+            GN, GE = FN, FE
+        use_psi = level and GN * GN + GE * GE >= (self.a_min * dt) ** 2
         # manoeuvre: horizontal acceleration or body rotation over the interval
         rot = self.w_blk * dt                       # body rotation over the interval
-        if use_psi or self.w_blk > self.rate_gate:
+        # the body rate with the drift estimate removed still carries the drift's error: a
+        # manoeuvre is a rate beyond the gate plus k_gate sigmas of it
+        gate = self.rate_gate + self.k_gate * math.sqrt(self.Pw[0] + self.Pw[1] + self.PwD)
+        if use_psi or self.w_blk > gate:
             self.t_man = ts
         else:
             self.C_level = C
@@ -341,7 +386,8 @@ class ScalarPlatform(Platform):
         # scale-factor / misalignment error of the rotation over the interval
         q_rot = (self.sf * rot) ** 2
         self.Ppsi += q_rot
-        Mpsi = self.Ppsi + self.PwD * du * du + self.q_phi * du
+        self.s_wd += math.sqrt(self.PwD) * dt
+        Mpsi = self.Ppsi + self.s_wd * self.s_wd + self.q_phi * du
         nu = [0.0, 0.0]
         v_m = [0.0, 0.0]
         phi_m = [0.0, 0.0]
@@ -414,6 +460,8 @@ class ScalarPlatform(Platform):
                 # heading drift accumulated over the gap
                 self.sess = [self.t_psi, ts, 0.0, self.Ppsi]
             self.Ppsi = (1.0 - g_eff) * Mpsi
+            self._psi_floor(h2, FD, rot, Mpsi)
+            self.s_wd = 0.0
             self.t_psi = ts
             if self.sess is not None:
                 self.sess[2] += corr
@@ -425,7 +473,7 @@ class ScalarPlatform(Platform):
         # (the crab, constant over a straight leg in a steady wind) drifts at the residual
         # heading drift
         vh = math.hypot(vg[0], vg[1])
-        steady = FN * FN + FE * FE < (self.a_track * dt) ** 2     # speed change moves the crab
+        steady = GN * GN + GE * GE < (self.a_track * dt) ** 2     # speed change moves the crab
         if learn and steady and vh >= self.v_min:
             crab = math.atan2(C[1][0], C[0][0]) - math.atan2(vg[1], vg[0])
             if self.chi is None:
@@ -465,6 +513,7 @@ class ScalarPlatform(Platform):
         self.rx2 = [sp[0] ** 2, sp[1] ** 2, sp[2] ** 2]
         self.t_prev = ts
         self.v_prev = v_ins
+        self.vg_prev = vg
         self.info["fixes"] += 1
 
     def _psi_drift(self, ts):
@@ -480,6 +529,24 @@ class ScalarPlatform(Platform):
         # the gap was level flight: its n-down drift is the body z gyro's
         self._add_drift(self.C_level, [0.0, 0.0, Kw * m])
         self.info["psi_drift_updates"] += 1
+
+    def _psi_floor(self, h2, FD, rot, Mpsi):
+        """The heading error a heading-observable run leaves unseen by the heading filter
+        (its variance assumes the tilt errors independent of the heading's; they are not):
+        an apparent-tilt error e reads as a heading error e F_D / |H|, and the filter takes
+        it for one.  Two such tilt errors the scalar model does not follow: the accelerometer
+        error B/g (``tilt_b``), which a turn rotates in n, and the gyro scale-factor and
+        misalignment error of the run's rotation (s_g theta, systematic, not a random walk),
+        which enters the heading directly as well.  Kept as a floor of the reported
+        heading variance (not of the filter's: a larger heading gain only passes more tilt
+        error into the heading); the first term is at most the run's prior."""
+        if self.t_psi < self.t_prev:                # a new heading-observable run
+            self.run_h2, self.run_rot, self.run_M = h2, 0.0, Mpsi
+        self.run_h2 = max(self.run_h2, h2)
+        self.run_rot += rot
+        amp = FD * FD / self.run_h2
+        self.psi_fl = (min(self.tilt_b ** 2 * amp, self.run_M)
+                       + (self.sf * self.run_rot) ** 2 * max(amp, 1.0))
 
     def _pos(self, i, pm, z, R, Q, alpha):
         nu = z - pm
@@ -533,8 +600,15 @@ class ScalarPlatform(Platform):
         dt = max(tb - self.t_prev, 0.0)
         du = max(tb - self.t_psi, 0.0)
         g = self.g
+        # the estimates not yet removed are errors of the output too (second moment)
+        D = [a - b for a, b in zip(self.cum[-1][1], self._cum_at(self.t_prev))]
+        pend = [self.phi[c] + CHANNELS[c][2] * D[CHANNELS[c][1]] for c in range(2)]
+        pend_psi = self.psi + D[2]
+        s_wd = self.s_wd + math.sqrt(self.PwD) * dt
+        var_psi = (max(self.Ppsi, self.psi_fl) + s_wd * s_wd + self.q_phi * du
+                   + pend_psi * pend_psi)
         var_ch = [self.Pphi[c] + self.Pw[c] * dt * dt + self.q_phi * dt + self.tilt_b ** 2
-                  for c in range(2)]
+                  + pend[c] * pend[c] for c in range(2)]
         var_n, var_e = var_ch[1], var_ch[0]          # eps_N = -Phi_E, eps_E = Phi_N
         w, x, y, z = self.sd.state[K.S_QW:K.S_QZ + 1].tolist()
         cy, sy = 1.0 - 2.0 * (y * y + z * z), 2.0 * (x * y + w * z)     # C_nb[0, 0], [1, 0]
@@ -542,7 +616,7 @@ class ScalarPlatform(Platform):
         cy, sy = cy / n, sy / n                                          # cos, sin of yaw
         roll = math.sqrt(cy * cy * var_n + sy * sy * var_e)
         pitch = math.sqrt(sy * sy * var_n + cy * cy * var_e)
-        yaw_s = math.sqrt(self.Ppsi + self.PwD * du * du + self.q_phi * du)
+        yaw_s = math.sqrt(var_psi)
         vel = [math.sqrt(self.Pv[c] + g * g * (self.Pphi[c] * dt * dt + 0.25 * self.Pw[c] * dt ** 4)
                          + self.q_v * dt) for c in range(2)]
         pos = [math.sqrt(max(self.Pp[c], self.rx2[c]) + self.Pv[c] * dt * dt + self.q_p * dt
