@@ -8,7 +8,7 @@ flights come from the session's truth cache.  Bounds and why:
   *error* (q_master q_truth^-1), so the aircraft's own motion does not count;
 * mode detection >= 90 % of the flight time through MASTER_MODE_MAPPING;
 * in every truth mode, the master's roll and pitch RMS <= 1.1 x the best single
-  platform's (industrial-mems, where every platform's sigma is consistent);
+  platform's, means over the scoring seeds 1-5 (industrial-mems maneuvering);
 * in a 120 s outage on a straight smooth leg, the master's level RMS is no worse than
   1.1 x the better of its two sources there (P1 and the coasting ekf): it picks by sigma.
 """
@@ -69,12 +69,18 @@ def test_mode_detection_accuracy(case, request):
     assert score["mode_detection"]["accuracy"] >= 0.90
 
 
-def test_master_level_within_1p1_of_best_per_mode(maneuvering):
-    _, _, score = maneuvering
-    for mode, row in score["modes"].items():
+def test_master_level_within_1p1_of_best_per_mode(flights, maneuvering):
+    """The issue's multiplatform claim in its own form: per truth mode, the mean over the
+    scoring seeds 1-5 of the master's roll and pitch RMS against the best single platform's
+    mean (one seed alone can favour a platform the master cannot know is better)."""
+    scores = [maneuvering[2]] + [_run(flights, "maneuvering", "industrial-mems", seed=s)[2]
+                                 for s in (2, 3, 4, 5)]
+    for mode in scores[0]["modes"]:
         for axis in ("roll", "pitch"):
-            best = min(row[p][f"{axis}_rms_deg"] for p in SINGLE)
-            assert row["master"][f"{axis}_rms_deg"] <= 1.1 * best, (mode, axis)
+            mean = {p: np.mean([sc["modes"][mode][p][f"{axis}_rms_deg"] for sc in scores])
+                    for p in SINGLE + ("master",)}
+            best = min(mean[p] for p in SINGLE)
+            assert mean["master"] <= 1.1 * best, (mode, axis, mean)
 
 
 def test_outage_level_source(cruise_outage):
