@@ -326,3 +326,19 @@ def test_plot_flight_decimates_long_flight(tmp_path):
     df, meta = synthetic_truth(duration_s=600.0, rate_hz=200.0)     # 120k samples
     p = plot_flight(df, meta, tmp_path / "long.png")
     assert mpimg.imread(p).shape[:2] == (1000, 1600)
+
+
+def test_atomic_output_permissions_follow_umask(tmp_path):
+    """mkstemp's 0600 must not leak into the result: run outputs are shared files."""
+    import os
+    import stat
+
+    from testbed.io.rundir import atomic_output
+    old = os.umask(0o022)
+    try:
+        p = tmp_path / "x.txt"
+        with atomic_output(p, "w") as f:
+            f.write("hi")
+        assert stat.S_IMODE(p.stat().st_mode) == 0o644
+    finally:
+        os.umask(old)

@@ -57,7 +57,7 @@ def atomic_output(path: str | os.PathLike, mode: str = "wb") -> Iterator[Any]:
     Yields an open file object (``mode`` "wb" or "w"; text mode writes UTF-8
     with ``\\n`` line ends).  The data are flushed and fsync'ed before
     :func:`os.replace`; on an exception the temporary file is removed and
-    ``path`` is left untouched.
+    ``path`` is left untouched.  The file gets mode 0666 minus the umask, as open() would.
     """
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
@@ -68,11 +68,19 @@ def atomic_output(path: str | os.PathLike, mode: str = "wb") -> Iterator[Any]:
             yield f
             f.flush()
             os.fsync(f.fileno())
+        # mkstemp creates 0600; give the result the permissions a plain open() would
+        os.chmod(tmp, 0o666 & ~_umask())
         os.replace(tmp, path)
     except BaseException:
         with contextlib.suppress(FileNotFoundError):
             os.unlink(tmp)
         raise
+
+
+def _umask() -> int:
+    m = os.umask(0)
+    os.umask(m)
+    return m
 
 
 def _json_default(obj: Any) -> Any:
