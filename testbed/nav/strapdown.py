@@ -60,10 +60,12 @@ class Strapdown:
         self.corr = np.zeros(6)
 
     def run(self, t_s, dtheta_rad, dv_mps, baro_alt_m=None, out: NavSolution | None = None,
-            out_offset: int = 0) -> NavSolution:
+            out_offset: int = 0, validated: bool = False) -> NavSolution:
         """Advance through a block; row 0 of the block is the current epoch (its increments unused).
 
         Returns the solution at every row of the block (row 0 = the state on entry).
+        ``validated``: the caller has checked the whole stream's times once (the navigator),
+        so the per-block check is skipped.
         """
         t = np.ascontiguousarray(t_s, dtype=float)
         dth = np.ascontiguousarray(dtheta_rad, dtype=float)
@@ -71,7 +73,7 @@ class Strapdown:
         n = len(t)
         if dth.shape != (n, 3) or dv.shape != (n, 3):
             raise ValueError(f"increments must be ({n}, 3); got {dth.shape} and {dv.shape}")
-        if n > 1 and not np.all(np.diff(t) > 0):
+        if not validated and n > 1 and not np.all(np.diff(t) > 0):
             k = int(np.argmax(np.diff(t) <= 0)) + 1
             raise ValueError(f"sample times must increase: t[{k}] = {t[k]:.6f} s after {t[k-1]:.6f} s")
         baro = np.full(n, np.nan) if baro_alt_m is None else np.ascontiguousarray(baro_alt_m, float)

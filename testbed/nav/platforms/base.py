@@ -154,7 +154,7 @@ class Platform:
     def advance(self, blk: Block) -> None:
         """Integrate rows blk.a..blk.b with the corrections the law holds, then update it."""
         self.sd.run(blk.t_s, blk.dtheta_rad, blk.dv_mps, baro_alt_m=blk.baro_alt_m,
-                    out=self.sol, out_offset=blk.a)
+                    out=self.sol, out_offset=blk.a, validated=True)
         self.end_block(blk)
 
     def end_block(self, blk: Block) -> None:

@@ -262,7 +262,7 @@ class EkfPlatform(Platform):
         if self.scale_factors and (self.sf_g.any() or self.sf_a.any()):
             dth = dth / (1.0 + self.sf_g)
             dv = dv / (1.0 + self.sf_a)
-        self.sd.run(blk.t_s, dth, dv, out=self.sol, out_offset=blk.a)
+        self.sd.run(blk.t_s, dth, dv, out=self.sol, out_offset=blk.a, validated=True)
         sl = slice(blk.a, blk.b + 1)
         s = self.sol
         K.propagate(np.ascontiguousarray(blk.t_s), np.ascontiguousarray(dth),
