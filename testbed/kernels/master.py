@@ -174,3 +174,20 @@ def track_attitude(q_tgt, dth, start, limit_rad):
         out[k, 2] = qy
         out[k, 3] = qz
     return out
+
+
+@njit(cache=True)
+def rotate(q, v):
+    """C_nb v per row: (n, 4) scalar-first q_nb, (n, 3) body vectors -> (n, 3) n-frame."""
+    n = q.shape[0]
+    out = np.empty((n, 3))
+    for k in range(n):
+        w, x, y, z = q[k, 0], q[k, 1], q[k, 2], q[k, 3]
+        a, b, c = v[k, 0], v[k, 1], v[k, 2]
+        tx = 2.0 * (y * c - z * b)
+        ty = 2.0 * (z * a - x * c)
+        tz = 2.0 * (x * b - y * a)
+        out[k, 0] = a + w * tx + (y * tz - z * ty)
+        out[k, 1] = b + w * ty + (z * tx - x * tz)
+        out[k, 2] = c + w * tz + (x * ty - y * tx)
+    return out

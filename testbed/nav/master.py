@@ -51,7 +51,7 @@ import numpy as np
 from testbed import earth
 from testbed.kernels import master as K
 from testbed.nav.strapdown import NavSolution
-from testbed.rotations import dcm_from_quat, euler_from_quat, quat_from_euler
+from testbed.rotations import euler_from_quat, quat_from_euler
 
 CLASSES = ("smooth", "maneuver", "ground")
 SMOOTH, MANEUVER, GROUND = 0, 1, 2
@@ -124,9 +124,8 @@ def detect_modes(run, ref: NavSolution, cfg: MasterConfig):
     w_b = dth / dt[:, None]
     f_b = dv / dt[:, None]
     q = np.where(np.isfinite(ref.q_nb), ref.q_nb, np.array([1.0, 0.0, 0.0, 0.0]))
-    C = dcm_from_quat(q)
-    f_n = np.einsum("nij,nj->ni", C, f_b)
-    w_n = np.einsum("nij,nj->ni", C, w_b)
+    f_n = K.rotate(np.ascontiguousarray(q), np.ascontiguousarray(f_b))
+    w_n = K.rotate(np.ascontiguousarray(q), np.ascontiguousarray(w_b))
     m = max(1, int(round(cfg.window_s / float(np.median(dt[r0 + 1:])))))
     f_n_m = _moving_mean(f_n, m)
     fmag = np.linalg.norm(f_b, axis=1)
