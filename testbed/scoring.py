@@ -14,14 +14,14 @@ off (rad).
 
 from __future__ import annotations
 
+
 from dataclasses import dataclass
 
 import numpy as np
 import pandas as pd
 
-from testbed import earth
 from testbed.io.schema import MODES
-from testbed.rotations import quat_conj, quat_mult, quat_to_rotvec, euler_from_quat
+from testbed.rotations import euler_from_quat
 
 
 @dataclass
@@ -50,10 +50,12 @@ class NavErrors:
 
 
 def position_error_ned(lat_rad, lon_rad, alt_m, lat_true_rad, lon_true_rad, alt_true_m):
-    """Position error (n, 3) in the true local NED frame, m (exact, via ECEF)."""
-    d_e = (earth.geodetic_to_ecef(lat_rad, lon_rad, alt_m)
-           - earth.geodetic_to_ecef(lat_true_rad, lon_true_rad, alt_true_m))
-    return np.einsum("nij,nj->ni", earth.C_en(lat_true_rad, lon_true_rad), d_e)
+    """Position error (n, 3) in the true local NED frame, m (exact, via ECEF; compiled in
+    :mod:`testbed.kernels.scoring`)."""
+    from testbed.kernels import scoring as KS
+    arrs = np.broadcast_arrays(*(np.asarray(x, dtype=float) for x in
+                                 (lat_rad, lon_rad, alt_m, lat_true_rad, lon_true_rad, alt_true_m)))
+    return KS.position_error_ned(*(np.ascontiguousarray(x.reshape(-1)) for x in arrs))
 
 
 def nav_errors(truth, lat_rad, lon_rad, alt_m, v_n_mps, q_nb) -> NavErrors:
@@ -64,17 +66,16 @@ def nav_errors(truth, lat_rad, lon_rad, alt_m, v_n_mps, q_nb) -> NavErrors:
     Rows whose attitude quaternion is not finite (a platform not yet started, or lost)
     get NaN attitude errors; the other errors follow the NaNs of their inputs.
     """
-    lt, ln, ht = (truth[c].to_numpy() for c in ("lat_rad", "lon_rad", "alt_m"))
-    pos = position_error_ned(lat_rad, lon_rad, alt_m, lt, ln, ht)
+    from testbed.kernels import scoring as KS
+
+    def col(x):
+        return np.ascontiguousarray(np.broadcast_to(np.asarray(x, dtype=float), (len(truth),)))
+    lt, ln, ht = (col(truth[c].to_numpy()) for c in ("lat_rad", "lon_rad", "alt_m"))
+    pos = position_error_ned(col(lat_rad), col(lon_rad), col(alt_m), lt, ln, ht)
     vel = np.asarray(v_n_mps) - truth[["vn_mps", "ve_mps", "vd_mps"]].to_numpy()
-    q_true = truth[["qw", "qx", "qy", "qz"]].to_numpy()
-    q_nb = np.asarray(q_nb, dtype=float)
-    ok = np.isfinite(q_nb).all(axis=1)
-    att = np.full((len(q_nb), 3), np.nan)
-    rpy_nav = np.full((len(q_nb), 3), np.nan)
-    if ok.any():
-        att[ok] = quat_to_rotvec(quat_mult(q_nb[ok], quat_conj(q_true[ok])))
-        rpy_nav[ok] = np.column_stack(euler_from_quat(q_nb[ok]))
+    q_true = np.ascontiguousarray(truth[["qw", "qx", "qy", "qz"]].to_numpy(float))
+    q_nb = np.ascontiguousarray(np.asarray(q_nb, dtype=float))
+    att, rpy_nav = KS.attitude_errors(q_nb, q_true)
     rpy = np.stack([_wrap_rad(rpy_nav[:, 0] - truth["roll_rad"].to_numpy()),
                     rpy_nav[:, 1] - truth["pitch_rad"].to_numpy(),
                     _wrap_rad(rpy_nav[:, 2] - truth["yaw_rad"].to_numpy())], axis=1)
@@ -101,7 +102,8 @@ METRIC_COLS = ["platform", "mode", "metric", "rms", "p95", "max", "n_samples", "
 
 
 def _wrap_rad(a):
-    return np.angle(np.exp(1j * np.asarray(a, dtype=float)))
+    """Angle wrapped to [-pi, pi) [rad]."""
+    return (np.asarray(a, dtype=float) + np.pi) % (2.0 * np.pi) - np.pi
 
 
 def error_series(errors: NavErrors) -> dict[str, np.ndarray]:
@@ -134,8 +136,22 @@ def _mode_labels(modes, n: int) -> np.ndarray:
     return m.astype(str)
 
 
+def _mode_selector(labels):
+    """mode -> boolean row mask (``"all"``: every row), comparing integer codes (string
+    comparisons over every row for every mode and platform were the scoring's main cost)."""
+    codes, uniq = pd.factorize(np.asarray(labels))       # hashing, not sorting strings
+    index = {str(u): i for i, u in enumerate(uniq)}
+
+    def sel(mode):
+        if mode == "all":
+            return np.ones(codes.size, bool)
+        i = index.get(mode)
+        return codes == i if i is not None else np.zeros(codes.size, bool)
+    return sel
+
+
 def _ordered_modes(labels) -> list[str]:
-    present = set(np.unique(np.asarray(labels).astype(str)).tolist())
+    present = {str(x) for x in pd.unique(np.asarray(labels).ravel())}
     return [m for m in MODES if m in present] + sorted(present - set(MODES))
 
 
@@ -154,8 +170,9 @@ def per_mode_metrics(errors: NavErrors, modes, platform: str) -> pd.DataFrame:
     labels = _mode_labels(modes, len(errors.t_s))
     dt = sample_intervals(errors.t_s)
     rows = []
+    sel_of = _mode_selector(labels)
     for mode in _ordered_modes(labels) + ["all"]:
-        sel = np.ones(labels.size, bool) if mode == "all" else labels == mode
+        sel = sel_of(mode)
         for name, x in series.items():
             x = x[sel]
             a = np.abs(x[np.isfinite(x)])
@@ -486,8 +503,9 @@ def sigma_consistency(errors: NavErrors, sigma, labels) -> dict:
     ok = np.isfinite(s) & np.isfinite(e) & (s > 0)
     inside = np.abs(e) <= 3.0 * np.where(ok, s, np.inf)
     out = {}
+    sel_of = _mode_selector(labels)
     for mode in _ordered_modes(labels) + ["all"]:
-        sel = np.ones(len(labels), bool) if mode == "all" else labels == mode
+        sel = sel_of(mode)
         d = {}
         for i, c in enumerate(SIGMA_NAMES):
             m = sel & ok[:, i]
