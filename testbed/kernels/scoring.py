@@ -9,6 +9,7 @@ import numpy as np
 from numba import njit
 
 from testbed.earth import A_M, E2
+from testbed.kernels.master import rel_rotvec
 
 
 @njit(cache=True, inline="always")
@@ -41,24 +42,12 @@ def attitude_errors(q, q_t):
     """(rotation vector of q q_t^-1 (n, 3) [rad], Euler roll, pitch, yaw of q (n, 3) [rad]);
     NaN rows where q is not finite."""
     n = q.shape[0]
-    att = np.full((n, 3), np.nan)
+    att = rel_rotvec(q, q_t)
     rpy = np.full((n, 3), np.nan)
     for k in range(n):
         aw, ax, ay, az = q[k, 0], q[k, 1], q[k, 2], q[k, 3]
         if not (math.isfinite(aw) and math.isfinite(ax) and math.isfinite(ay) and math.isfinite(az)):
             continue
-        bw, bx, by, bz = q_t[k, 0], -q_t[k, 1], -q_t[k, 2], -q_t[k, 3]
-        w = aw * bw - ax * bx - ay * by - az * bz
-        x = aw * bx + ax * bw + ay * bz - az * by
-        y = aw * by - ax * bz + ay * bw + az * bx
-        z = aw * bz + ax * by - ay * bx + az * bw
-        if w < 0.0:
-            w, x, y, z = -w, -x, -y, -z
-        s = math.sqrt(x * x + y * y + z * z)
-        f = 2.0 * math.atan2(s, w) / s if s > 1e-15 else 2.0
-        att[k, 0] = f * x
-        att[k, 1] = f * y
-        att[k, 2] = f * z
         # Euler 3-2-1 of q, as testbed.rotations.euler_from_dcm (atan2 pitch, gimbal lock,
         # (-pi, pi] folding)
         c20 = 2.0 * (ax * az - aw * ay)
