@@ -155,7 +155,7 @@ def _ordered_modes(labels) -> list[str]:
     return [m for m in MODES if m in present] + sorted(present - set(MODES))
 
 
-def per_mode_metrics(errors: NavErrors, modes, platform: str) -> pd.DataFrame:
+def per_mode_metrics(errors: NavErrors, modes, platform: str, metrics=None) -> pd.DataFrame:
     """Long-format error statistics per motion mode, plus mode ``"all"``.
 
     ``modes``: one label per error sample (strings of :data:`MODES`, or their integer
@@ -164,9 +164,12 @@ def per_mode_metrics(errors: NavErrors, modes, platform: str) -> pd.DataFrame:
     of |error| (units of the metric: deg, m/s or m), ``n_samples`` and ``duration_s``
     (s, the sum of :func:`sample_intervals` of the mode's samples).  Statistics are
     plain sample statistics (the truth rows are uniformly sampled).  Modes follow the
-    order of :data:`MODES`; non-finite samples are left out of a metric.
+    order of :data:`MODES`; non-finite samples are left out of a metric.  ``metrics``: a
+    subset of :data:`METRICS` names (None: all).
     """
     series = error_series(errors)
+    if metrics is not None:
+        series = {k: series[k] for k in metrics}
     labels = _mode_labels(modes, len(errors.t_s))
     dt = sample_intervals(errors.t_s)
     rows = []
@@ -502,15 +505,20 @@ def sigma_consistency(errors: NavErrors, sigma, labels) -> dict:
     s = np.asarray(sigma, dtype=float)
     ok = np.isfinite(s) & np.isfinite(e) & (s > 0)
     inside = np.abs(e) <= 3.0 * np.where(ok, s, np.inf)
+    # per mode and component at once: counts by integer mode code (bincount), not masks
+    codes, uniq = pd.factorize(np.asarray(labels))
+    nm = len(uniq)
+    n_ok = np.stack([np.bincount(codes, weights=ok[:, i], minlength=nm) for i in range(9)], axis=1)
+    n_in = np.stack([np.bincount(codes, weights=ok[:, i] & inside[:, i], minlength=nm)
+                     for i in range(9)], axis=1)
+    index = {str(u): j for j, u in enumerate(uniq)}
     out = {}
-    sel_of = _mode_selector(labels)
     for mode in _ordered_modes(labels) + ["all"]:
-        sel = sel_of(mode)
-        d = {}
-        for i, c in enumerate(SIGMA_NAMES):
-            m = sel & ok[:, i]
-            if m.any():
-                d[c] = float(np.mean(inside[m, i]))
+        if mode == "all":
+            a, b = n_ok.sum(axis=0), n_in.sum(axis=0)
+        else:
+            a, b = n_ok[index[mode]], n_in[index[mode]]
+        d = {c: float(b[i] / a[i]) for i, c in enumerate(SIGMA_NAMES) if a[i] > 0}
         if d:
             out[mode] = d
     return out
@@ -640,7 +648,7 @@ def score_run(truth: pd.DataFrame, run, outages, mission: str, aircraft: str, im
     T, errs = run_errors(truth, run)
     labels = T["mode"].astype(str).to_numpy()
     platforms = list(errs)
-    frames = {p: per_mode_metrics(e, labels, p) for p, e in errs.items()}
+    frames = {p: per_mode_metrics(e, labels, p, metrics=SCORE_METRICS) for p, e in errs.items()}
     modes = _ordered_modes(labels)
     score = {"mission": mission, "aircraft": aircraft, "imu": imu, "seed": int(seed),
              "platforms": platforms,
