@@ -191,6 +191,7 @@ def parse_outages(items, source: str = "outages") -> tuple[tuple[float, float], 
         field = f"outages[{i}]"
         if isinstance(it, np.ndarray):
             it = it.tolist()
+        given = it
         if isinstance(it, str):
             try:
                 it = [float(x) for x in it.split(":")]
@@ -198,7 +199,7 @@ def parse_outages(items, source: str = "outages") -> tuple[tuple[float, float], 
                 it = None
         if (not isinstance(it, (list, tuple)) or len(it) != 2 or not all(is_number(x) for x in it)
                 or not all(math.isfinite(x) for x in it)):
-            problems.add(field, f"expected [start_s, duration_s] or 'START:DURATION', got {show(it)}")
+            problems.add(field, f"expected [start_s, duration_s] or 'START:DURATION', got {show(given)}")
         elif it[1] <= 0:
             problems.add(field, f"duration {it[1]:g} s is out of range", "duration_s > 0")
         else:

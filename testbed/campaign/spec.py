@@ -1,0 +1,287 @@
+"""Campaign files: missions x aircraft x IMU grades x GNSS specs x outage schedules x draws.
+
+A campaign file (TOML, in ``campaigns/``)::
+
+    [campaign]
+    name = "example"
+    description = "..."
+    draws = 12                 # Monte Carlo draws per cell, 1..10000
+    base_seed = 1              # every draw's seeds derive from it
+
+    [matrix]
+    missions = ["maneuvering", "smooth-cruise"]   # names in missions/, or paths to .toml
+    aircraft = ["c172x"]       # optional: each mission's own airframe when absent
+    imu = ["book-mems", "industrial-mems"]        # grade names or grade files
+    gnss = ["single"]          # receiver names or spec files
+
+    [[outage_schedules]]       # optional: one schedule "none" (no outage) when absent
+    name = "none"
+    outages = []
+    [[outage_schedules]]
+    name = "mid-60"
+    outages = ["300:60"]       # START:DURATION [s], as testbed run --outage
+
+    [dispersions]
+    outage_start_sigma_s = 20.0   # each outage start ~ N(start, sigma) per draw, >= 0
+    flight = "per-draw"           # "per-draw": the flight seed is the draw's (wind
+                                  # turbulence differs per draw); "fixed": seed 0 for all
+
+Dispersions per draw, and where each comes from: the run-to-run sensor errors of the grade
+(turn-on biases, scale factors, noise realizations) and hence the initial alignment errors
+are drawn by the sensor seed; the wind/turbulence realization by the flight seed (a mission
+without turbulence flies the same truth whatever the seed, so every draw shares one flight);
+the outage timing by the jitter above.  Draw d uses the same seeds in every cell (common
+random numbers: grades and schedules are compared on the same draws), all derived from
+``base_seed`` with numpy's SeedSequence, so a campaign is reproducible on any engine.
+
+Each run's ``run_id`` is a hash of its parameters: stable across re-reads and processes,
+the key a resumable store uses.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+from dataclasses import asdict, dataclass
+from pathlib import Path
+
+import numpy as np
+
+from testbed.errors import InputError
+from testbed.tomlcheck import Problems, Table, read_toml, show
+
+REPO = Path(__file__).resolve().parents[2]
+FLIGHT_DISPERSIONS = ("per-draw", "fixed")
+MAX_DRAWS = 10000
+
+
+@dataclass(frozen=True)
+class RunSpec:
+    """One run of a campaign.  ``outages`` are the jittered (start_s, duration_s) pairs."""
+    run_id: str
+    index: int
+    mission: str            # mission file path
+    aircraft: str | None    # None: the mission's own
+    imu: str
+    gnss: str
+    schedule: str           # outage schedule name
+    outages: tuple
+    draw: int
+    seed: int               # sensor seed
+    flight_seed: int        # wind/turbulence seed (used by missions with turbulence)
+
+    def params(self) -> dict:
+        """The run's parameters (JSON-ready, ``run_id`` and ``index`` left out)."""
+        d = asdict(self)
+        d.pop("run_id")
+        d.pop("index")
+        d["outages"] = [list(o) for o in self.outages]
+        return d
+
+
+@dataclass(frozen=True)
+class Campaign:
+    """A parsed campaign file: its settings and the expanded runs (in a fixed order)."""
+    path: str
+    name: str
+    description: str
+    draws: int
+    base_seed: int
+    missions: tuple
+    aircraft: tuple
+    imu: tuple
+    gnss: tuple
+    schedules: tuple        # ((name, ((start_s, duration_s), ...)), ...)
+    outage_start_sigma_s: float
+    flight: str
+    runs: tuple
+
+    def manifest(self) -> dict:
+        """JSON-ready description of the campaign (what a store records beside the runs)."""
+        return {"name": self.name, "description": self.description, "path": self.path,
+                "draws": self.draws, "base_seed": self.base_seed,
+                "missions": list(self.missions), "aircraft": list(self.aircraft),
+                "imu": list(self.imu), "gnss": list(self.gnss),
+                "outage_schedules": {n: [list(o) for o in s] for n, s in self.schedules},
+                "dispersions": {"outage_start_sigma_s": self.outage_start_sigma_s,
+                                "flight": self.flight},
+                "n_runs": len(self.runs),
+                "run_ids": [r.run_id for r in self.runs]}
+
+
+def draw_seeds(base_seed: int, draw: int) -> tuple[int, int, np.random.Generator]:
+    """(sensor seed, flight seed, generator for the outage jitter) of draw ``draw``."""
+    ss = np.random.SeedSequence(int(base_seed), spawn_key=(int(draw),))
+    sensor, flight = (int(x) for x in ss.generate_state(2, dtype=np.uint32))
+    jitter = np.random.default_rng(np.random.SeedSequence(int(base_seed), spawn_key=(int(draw), 1)))
+    return sensor, flight, jitter
+
+
+def run_id(params: dict) -> str:
+    """12 hex digits of the SHA-256 of the canonical JSON of a run's parameters."""
+    text = json.dumps(params, sort_keys=True, separators=(",", ":"))
+    return hashlib.sha256(text.encode()).hexdigest()[:12]
+
+
+def _resolve_mission(name: str, base: Path) -> Path | None:
+    cands = []
+    p = Path(name)
+    if p.suffix == ".toml":
+        cands += [p] if p.is_absolute() else [base / p, base.parent / p, Path.cwd() / p, REPO / p]
+    else:
+        cands += [base.parent / "missions" / f"{name}.toml", REPO / "missions" / f"{name}.toml"]
+    for c in cands:
+        if c.is_file():
+            return c.resolve()
+    return None
+
+
+def _string_list(t: Table, key: str, required: bool, problems: Problems) -> list | None:
+    v = t.raw.get(key)
+    t.known.add(key)
+    if v is None:
+        if required:
+            t.add(key, "missing required field", "a list of strings")
+        return None
+    if not isinstance(v, list) or not all(isinstance(x, str) and x.strip() for x in v):
+        t.add(key, f"expected a list of non-empty strings, got {show(v)}")
+        return None
+    if required and not v:
+        t.add(key, "must not be empty", "a list of strings")
+        return None
+    if len(set(v)) != len(v):
+        t.add(key, f"duplicate entries in {show(v)}")
+        return None
+    return list(v)
+
+
+def load_campaign(path) -> Campaign:
+    """Parse and validate a campaign file, expanding it into its runs.
+
+    Raises InputError with one "FILE: FIELD: PROBLEM (allowed: ...)" line per problem:
+    unknown keys, bad types and ranges, missions, airframes, grades and GNSS specs that do
+    not exist, malformed outages.
+    """
+    from testbed.flight.missions import load_mission
+    from testbed.sensors.gnss import GNSS_SPECS, parse_outages
+    from testbed.sensors.grades import list_grades, load_grade
+    from testbed.sensors.sense import gnss_spec
+
+    path = Path(path)
+    problems = Problems(path)
+    raw = read_toml(path, problems)
+    if raw is None:
+        raise InputError(problems.lines)
+    top = Table(raw, "", problems)
+    c = top.table("campaign", required=True)
+    m = top.table("matrix", required=True)
+    scheds = top.tables("outage_schedules")
+    disp = top.table("dispersions")
+    top.finish()
+    name = description = None
+    draws = base_seed = None
+    if c is not None:
+        name = c.string("name", required=True)
+        description = c.string("description", default="")
+        draws = c.integer("draws", required=True, lo=1, hi=MAX_DRAWS)
+        base_seed = c.integer("base_seed", default=1, lo=0, hi=2**63 - 1)
+        c.finish()
+    missions, aircraft, imus, gnsss = [], [], [], []
+    if m is not None:
+        base = path.parent
+        for s in _string_list(m, "missions", True, problems) or []:
+            p = _resolve_mission(s, base)
+            if p is None:
+                m.add("missions", f"mission {s!r} not found (a name in missions/ or a path to a .toml file)")
+            else:
+                missions.append(str(p))
+        aircraft = _string_list(m, "aircraft", False, problems) or []
+        for s in _string_list(m, "imu", True, problems) or []:
+            try:
+                load_grade(s)
+                imus.append(s)
+            except InputError:
+                m.add("imu", f"unknown IMU grade {s!r}", ", ".join(list_grades()) + ", or a grade .toml file")
+        for s in _string_list(m, "gnss", True, problems) or []:
+            try:
+                gnss_spec(s)
+                gnsss.append(s)
+            except InputError:
+                m.add("gnss", f"unknown GNSS spec {s!r}", ", ".join(GNSS_SPECS) + ", or a spec .toml file")
+        m.finish()
+        # every (mission, aircraft) pair must load: the airframe exists and may fly the mission
+        for mp in missions:
+            for ac in aircraft or [None]:
+                try:
+                    load_mission(mp, ac)
+                except InputError as e:
+                    lines = e.args[0] if isinstance(e.args[0], list) else [str(e)]
+                    for line in lines:
+                        m.add("aircraft" if ac else "missions", f"{Path(mp).name}"
+                              + (f" on {ac}" if ac else "") + f": {line}")
+    schedules = []
+    if scheds:
+        seen = set()
+        for st in scheds:
+            if st is None:
+                continue
+            n = st.string("name", required=True)
+            raw_out = st.raw.get("outages", [])
+            st.known.add("outages")
+            try:
+                outs = parse_outages(raw_out, source=f"{path}: {st.path}")
+            except InputError as e:
+                problems.extend(e.args[0] if isinstance(e.args[0], list) else [str(e)])
+                outs = None
+            st.finish()
+            if n is not None and n in seen:
+                st.add("name", f"duplicate schedule name {n!r}")
+            if n is not None and outs is not None:
+                seen.add(n)
+                schedules.append((n, tuple((float(a), float(b)) for a, b in outs)))
+    else:
+        schedules = [("none", ())]
+    sigma = flight = None
+    if disp is not None:
+        sigma = disp.number("outage_start_sigma_s", default=0.0, lo=0.0, hi=3600.0)
+        flight = disp.string("flight", default="per-draw", choices=FLIGHT_DISPERSIONS,
+                             noun="flight dispersion")
+        disp.finish()
+    if len(problems):
+        raise InputError(problems.lines)
+    runs = []
+    for d in range(draws):
+        sensor, fseed, jitter = draw_seeds(base_seed, d)
+        # one jitter per scheduled outage, drawn in schedule order, the same for every cell
+        jit = {n: tuple((max(0.0, s + (float(jitter.normal(0.0, sigma)) if sigma > 0 else 0.0)), du)
+                        for s, du in outs) for n, outs in schedules}
+        for mp in missions:
+            for ac in aircraft or [None]:
+                for g in imus:
+                    for gs in gnsss:
+                        for n, _ in schedules:
+                            outs = tuple((round(s, 6), du) for s, du in jit[n])
+                            p = {"mission": _rel(mp), "aircraft": ac, "imu": g, "gnss": gs,
+                                 "schedule": n, "outages": [list(o) for o in outs], "draw": d,
+                                 "seed": sensor, "flight_seed": fseed if flight == "per-draw" else 0}
+                            runs.append(RunSpec(run_id(p), len(runs), mp, ac, g, gs, n, outs, d,
+                                                sensor, p["flight_seed"]))
+    ids = [r.run_id for r in runs]
+    if len(set(ids)) != len(ids):      # identical cells (e.g. duplicate grade files)
+        raise InputError(f"{path}: two runs have the same parameters; make the matrix entries distinct")
+    return Campaign(str(path), name, description, draws, base_seed, tuple(missions),
+                    tuple(aircraft), tuple(imus), tuple(gnsss), tuple(schedules), sigma, flight,
+                    tuple(runs))
+
+
+def _rel(p: str) -> str:
+    """A mission path as recorded in run ids: relative to the repository when inside it, so
+    a campaign has the same ids in every clone."""
+    pp = Path(p)
+    try:
+        return str(pp.relative_to(REPO))
+    except ValueError:
+        return str(pp)
+
+
+__all__ = ["Campaign", "RunSpec", "draw_seeds", "load_campaign", "run_id"]
