@@ -62,6 +62,17 @@ def read_toml(path: Path, problems: Problems) -> dict | None:
         return None
 
 
+def read_top(path, error=InputError) -> "Table":
+    """The top-level :class:`Table` of a TOML file, its problems collected in a fresh
+    :class:`Problems` (``table.problems``); raises ``error`` with the parse problem if the
+    file cannot be read or parsed."""
+    problems = Problems(path)
+    raw = read_toml(Path(path), problems)
+    if raw is None:
+        raise error(problems.lines)
+    return Table(raw, "", problems)
+
+
 def show(value: Any) -> str:
     """A value with its TOML type, for messages: ``string '50'``, ``float 2.5``."""
     if isinstance(value, bool):

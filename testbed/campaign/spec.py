@@ -48,7 +48,7 @@ from pathlib import Path
 import numpy as np
 
 from testbed.errors import InputError
-from testbed.tomlcheck import Problems, Table, read_toml, show
+from testbed.tomlcheck import Problems, Table, read_top, show
 
 REPO = Path(__file__).resolve().parents[2]
 FLIGHT_DISPERSIONS = ("per-draw", "fixed")
@@ -168,11 +168,8 @@ def load_campaign(path) -> Campaign:
     from testbed.sensors.sense import gnss_spec
 
     path = Path(path)
-    problems = Problems(path)
-    raw = read_toml(path, problems)
-    if raw is None:
-        raise InputError(problems.lines)
-    top = Table(raw, "", problems)
+    top = read_top(path)
+    problems = top.problems
     c = top.table("campaign", required=True)
     m = top.table("matrix", required=True)
     scheds = top.tables("outage_schedules")

@@ -33,7 +33,7 @@ from typing import ClassVar
 
 from testbed.errors import InputError
 from testbed.flight import _segments
-from testbed.tomlcheck import Problems, Table, fmt, read_toml
+from testbed.tomlcheck import Table, fmt, read_top
 from testbed.flight.airframes import (Airframe, AirframeError, UnknownAirframeError,
                                        list_airframes, load_airframe)
 
@@ -277,11 +277,8 @@ def load_mission(path: str | Path, aircraft: str | None = None) -> Mission:
     Raises :class:`MissionError` listing every problem found.
     """
     path = Path(path)
-    problems = Problems(path)
-    raw = read_toml(path, problems)
-    if raw is None:
-        raise MissionError(problems.lines)
-    top = Table(raw, "", problems)
+    top = read_top(path, MissionError)
+    problems = top.problems
 
     name = top.string("name", required=True)
     description = top.string("description", default="")

@@ -27,7 +27,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 from testbed.errors import InputError
-from testbed.tomlcheck import Problems, Table, read_toml
+from testbed.tomlcheck import Table, read_top
 
 GRADES_DIR = Path(__file__).resolve().parent / "grades"
 G0 = 9.80665
@@ -141,11 +141,8 @@ def load_grade(name_or_path: str | Path) -> Grade:
         if not p.is_file():
             raise InputError(f"unknown IMU grade '{name_or_path}' (allowed: {', '.join(list_grades())}, "
                              f"or a path to a grade .toml file)")
-    problems = Problems(p)
-    raw = read_toml(p, problems)
-    if raw is None:
-        raise InputError(problems.lines)
-    top = Table(raw, "", problems)
+    top = read_top(p)
+    problems = top.problems
     g = top.table("grade", required=True)
     name = g.string("name", required=True) if g else None
     desc = g.string("description", default="") if g else ""
