@@ -313,6 +313,16 @@ def build_parser() -> argparse.ArgumentParser:
     sp.add_argument("--json", action="store_true", help="print score.json's object")
     sp.set_defaults(func=cmd_run)
 
+    sp = sub.add_parser("campaign", help="run a Monte Carlo campaign file into a resumable Parquet store")
+    sp.add_argument("file", metavar="FILE", help="campaign file (TOML), e.g. campaigns/example.toml")
+    sp.add_argument("--out", metavar="DIR", required=True,
+                    help="campaign directory (created; rerunning the command resumes it)")
+    sp.add_argument("--engine", choices=["local"], default="local",
+                    help="local: a process pool on this machine (default)")
+    sp.add_argument("--workers", metavar="N", type=int, help="worker processes (default: all cores)")
+    sp.add_argument("--json", action="store_true", help="print the summary as JSON")
+    sp.set_defaults(func=cmd_campaign)
+
     sp = sub.add_parser("demo", help="testbed run missions/maneuvering.toml (c172x, book-mems, single "
                                      "GNSS, seed 1) and print the per-mode error table")
     sp.add_argument("--mission", default=str(_repo_file("missions/maneuvering.toml")), help=argparse.SUPPRESS)
@@ -321,6 +331,25 @@ def build_parser() -> argparse.ArgumentParser:
     sp.add_argument("--out", metavar="DIR", default="runs/demo", help="run directory (default runs/demo)")
     sp.set_defaults(func=cmd_demo)
     return p
+
+
+def cmd_campaign(a) -> int:
+    from testbed.campaign.engines import run_campaign
+    from testbed.campaign.spec import load_campaign
+    from testbed.errors import InputError
+
+    if a.workers is not None and a.workers < 1:
+        raise InputError(f"--workers: {a.workers} is out of range (allowed: N >= 1)")
+    c = load_campaign(a.file)
+    r = run_campaign(c, a.out, engine=a.engine, workers=a.workers,
+                     progress=sys.stderr.isatty() and not a.json)
+    if a.json:
+        print(json.dumps(r))
+    else:
+        print(f"campaign {c.name}: {r['n_runs']} runs, {r['skipped']} already stored, "
+              f"{r['ok']} ok, {r['failed']} failed (recorded with their error), "
+              f"{r['flights']} flights, {r['wall_s']:.1f} s -> {a.out}/results")
+    return 0
 
 
 def _repo_file(rel: str) -> Path:

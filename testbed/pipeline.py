@@ -150,7 +150,7 @@ class RunResult:
 
 def run_mission(mission_path, aircraft: str | None = None, imu: str = "book-mems",
                 gnss: str = "single", outages=(), seed: int = 1, cache_dir=None,
-                progress=None) -> RunResult:
+                progress=None, flight_seed: int | None = None) -> RunResult:
     """Fly (from the truth cache when there), sense, navigate and score one mission.
 
     mission_path : mission TOML; aircraft : airframe override; imu : IMU grade name or
@@ -158,7 +158,9 @@ def run_mission(mission_path, aircraft: str | None = None, imu: str = "book-mems
     TOML (:func:`testbed.sensors.sense.gnss_spec`); outages : extra GNSS outages
     ((start_s, duration_s) pairs or "START:DURATION" strings, added to the mission's
     ``[[gnss_outages]]``); seed : the run's seed (see the module docstring); cache_dir :
-    truth cache directory; progress : a progress factory (see the module) or None.
+    truth cache directory; progress : a progress factory (see the module) or None;
+    flight_seed : the wind/turbulence seed (None: ``seed``); either way it is used only by a
+    mission with turbulence, any other flies with seed 0.
 
     Every platform whose module exists runs, and the master when ``testbed.nav.master``
     exists (:func:`available_platforms`).  Raises :class:`testbed.errors.InputError` on bad
@@ -178,7 +180,8 @@ def run_mission(mission_path, aircraft: str | None = None, imu: str = "book-mems
     grade = load_grade(imu)          # bad input fails before the flight
     spec = gnss_spec(gnss)
     mission = load_mission(mission_path, aircraft)
-    flight_seed = int(seed) if mission.wind is not None and mission.wind.turbulence != "none" else 0
+    fs = int(seed) if flight_seed is None else int(flight_seed)
+    flight_seed = fs if mission.wind is not None and mission.wind.turbulence != "none" else 0
 
     t0 = time.perf_counter()
     truth, meta, cached = fly_truth(mission, None, flight_seed, progress=progress, cache_dir=cache_dir)

@@ -1,0 +1,98 @@
+"""The local campaign runner and its store: results, a failing run recorded, resume, and
+the same results whatever the worker count."""
+
+from __future__ import annotations
+
+import pandas as pd
+import pytest
+
+from testbed.campaign import store
+from testbed.campaign.engines import run_campaign
+from testbed.campaign.spec import load_campaign
+from testbed.scoring import SCORE_KEYS
+
+CAMPAIGN = """
+[campaign]
+name = "tiny"
+draws = 2
+base_seed = 7
+[matrix]
+missions = ["maneuvering"]
+imu = ["industrial-mems"]
+gnss = ["single"]
+[[outage_schedules]]
+name = "none"
+outages = []
+[[outage_schedules]]
+name = "blackout"           # no GNSS at all: the air alignment cannot start -> a failed run
+outages = ["0:800"]
+"""
+
+
+@pytest.fixture(scope="module")
+def campaign(tmp_path_factory, flights):
+    flights.get("maneuvering")                    # the truth cache holds the flight
+    p = tmp_path_factory.mktemp("camp") / "tiny.toml"
+    p.write_text(CAMPAIGN)
+    return load_campaign(p)
+
+
+@pytest.fixture(scope="module")
+def two_workers(campaign, tmp_path_factory):
+    out = tmp_path_factory.mktemp("out2")
+    return out, run_campaign(campaign, out, workers=2)
+
+
+def test_runs_stored_and_failure_recorded(campaign, two_workers):
+    out, summary = two_workers
+    assert summary == {**summary, "n_runs": 4, "skipped": 0, "ok": 2, "failed": 2}
+    df = pd.read_parquet(out / "results")          # the dataset as pandas reads it
+    assert set(df["run_id"]) == {r.run_id for r in campaign.runs}
+    ok = df[df["status"] == "ok"]
+    assert set(ok["schedule"]) == {"none"}
+    assert set(SCORE_KEYS) <= set(df.columns)
+    # every ok run has an "all" row per platform with finite RMS figures
+    allrows = ok[ok["mode"] == "all"]
+    assert len(allrows) == 2 * 6 and allrows["roll_rms_deg"].notna().all()
+    bad = df[df["status"] == "failed"]
+    assert len(bad) == 2 and bad["error"].str.contains("Alignment").all()
+
+
+def test_resume_skips_finished_runs(campaign, two_workers):
+    out, _ = two_workers
+    mtimes = {p.name: p.stat().st_mtime_ns for p in (out / "results").glob("*.parquet")}
+    again = run_campaign(campaign, out, workers=2)
+    assert again["skipped"] == 4 and again["ok"] == again["failed"] == 0
+    assert {p.name: p.stat().st_mtime_ns for p in (out / "results").glob("*.parquet")} == mtimes
+
+
+def test_same_results_with_one_worker(campaign, two_workers, tmp_path):
+    out2, _ = two_workers
+    run_campaign(campaign, tmp_path, workers=1)
+    key = ["run_id", "mode", "platform"]
+    a = store.read_results(out2).drop(columns=["wall_s", "error"]).sort_values(key, na_position="first")
+    b = store.read_results(tmp_path).drop(columns=["wall_s", "error"]).sort_values(key, na_position="first")
+    pd.testing.assert_frame_equal(a.reset_index(drop=True), b.reset_index(drop=True))
+
+
+def test_other_campaign_in_the_directory_is_refused(campaign, two_workers, tmp_path):
+    from testbed.errors import InputError
+    out, _ = two_workers
+    other = tmp_path / "other.toml"
+    other.write_text(CAMPAIGN.replace("draws = 2", "draws = 3"))
+    with pytest.raises(InputError, match="different campaign"):
+        run_campaign(load_campaign(other), out)
+
+
+def test_cli_campaign_json_and_bad_input(campaign, two_workers, capsys, tmp_path):
+    import json
+
+    from testbed import cli
+    out, _ = two_workers
+    assert cli.main(["campaign", campaign.path, "--out", str(out), "--json"]) == 0
+    r = json.loads(capsys.readouterr().out)
+    assert r["skipped"] == 4 and r["n_runs"] == 4
+    bad = tmp_path / "bad.toml"
+    bad.write_text(CAMPAIGN.replace("industrial-mems", "no-such-grade"))
+    assert cli.main(["campaign", str(bad), "--out", str(tmp_path / "o")]) == 2
+    assert "no-such-grade" in capsys.readouterr().err
