@@ -10,6 +10,7 @@ import numpy as np
 from numba import njit
 
 from testbed.earth import A_M, E2
+from testbed.kernels.ekf import dcm_into
 
 
 @njit(cache=True)
@@ -26,17 +27,8 @@ def antenna_error(t, lat, lon, alt, v, q, k, t_fix, lever, w_b, f_lat, f_lon, f_
     lo = (1.0 - w) * lon[k - 1] + w * lon[k]
     h = (1.0 - w) * alt[k - 1] + w * alt[k]
     kq = k if w >= 0.5 else k - 1
-    qw, qx, qy, qz = q[kq, 0], q[kq, 1], q[kq, 2], q[kq, 3]
     C = np.empty((3, 3))
-    C[0, 0] = 1 - 2 * (qy * qy + qz * qz)
-    C[0, 1] = 2 * (qx * qy - qw * qz)
-    C[0, 2] = 2 * (qx * qz + qw * qy)
-    C[1, 0] = 2 * (qx * qy + qw * qz)
-    C[1, 1] = 1 - 2 * (qx * qx + qz * qz)
-    C[1, 2] = 2 * (qy * qz - qw * qx)
-    C[2, 0] = 2 * (qx * qz - qw * qy)
-    C[2, 1] = 2 * (qy * qz + qw * qx)
-    C[2, 2] = 1 - 2 * (qx * qx + qy * qy)
+    dcm_into(q[kq, 0], q[kq, 1], q[kq, 2], q[kq, 3], C)
     wl = np.empty(3)
     wl[0] = w_b[1] * lever[2] - w_b[2] * lever[1]
     wl[1] = w_b[2] * lever[0] - w_b[0] * lever[2]

@@ -144,7 +144,8 @@ def build_F(F, f_n, C, w_b, f_b, lat, h, vn, ve, vd, tau, gravity_model, i_sf):
 
 
 @njit(cache=True, inline="always")
-def _dcm(q0, q1, q2, q3, C):
+def dcm_into(q0, q1, q2, q3, C):
+    """C_nb of the scalar-first quaternion (q0..q3), written into C (3, 3)."""
     C[0, 0] = 1.0 - 2.0 * (q2 * q2 + q3 * q3)
     C[0, 1] = 2.0 * (q1 * q2 - q0 * q3)
     C[0, 2] = 2.0 * (q1 * q3 + q0 * q2)
@@ -222,7 +223,7 @@ def propagate(t, dth, dv, q, lat, h, v, x, P, Qc, tau, k_man, u, dt_sub, gravity
     sf0 = sf1 = sf2 = 0.0
     for k in range(1, m):
         dt = t[k] - t[k - 1]
-        _dcm(q[k, 0], q[k, 1], q[k, 2], q[k, 3], C)
+        dcm_into(q[k, 0], q[k, 1], q[k, 2], q[k, 3], C)
         a0, a1, a2 = dv[k, 0], dv[k, 1], dv[k, 2]
         sf0 += C[0, 0] * a0 + C[0, 1] * a1 + C[0, 2] * a2
         sf1 += C[1, 0] * a0 + C[1, 1] * a1 + C[1, 2] * a2

@@ -90,32 +90,6 @@ def rel_rotvec(q, q_ref):
 
 
 @njit(cache=True)
-def apply_rotvec(rv, q_ref):
-    """q = exp(rv) q_ref per row (n, 4), normalized; NaN rows stay NaN."""
-    n = q_ref.shape[0]
-    out = np.full((n, 4), np.nan)
-    for k in range(n):
-        x, y, z = rv[k, 0], rv[k, 1], rv[k, 2]
-        if x != x or q_ref[k, 0] != q_ref[k, 0]:
-            continue
-        th = math.sqrt(x * x + y * y + z * z)
-        c = math.cos(0.5 * th)
-        s = 0.5 if th < 1e-12 else math.sin(0.5 * th) / th
-        aw, ax, ay, az = c, s * x, s * y, s * z
-        bw, bx, by, bz = q_ref[k, 0], q_ref[k, 1], q_ref[k, 2], q_ref[k, 3]
-        w = aw * bw - ax * bx - ay * by - az * bz
-        qx = aw * bx + ax * bw + ay * bz - az * by
-        qy = aw * by - ax * bz + ay * bw + az * bx
-        qz = aw * bz + ax * by - ay * bx + az * bw
-        nn = 1.0 / math.sqrt(w * w + qx * qx + qy * qy + qz * qz)
-        out[k, 0] = w * nn
-        out[k, 1] = qx * nn
-        out[k, 2] = qy * nn
-        out[k, 3] = qz * nn
-    return out
-
-
-@njit(cache=True)
 def track_attitude(q_tgt, dth, start, limit_rad):
     """The master's own attitude: propagated with the body increments and pulled toward
     the blend target by at most ``limit_rad`` per sample.

@@ -162,7 +162,7 @@ def _since(flag, t):
     return np.where(last >= 0, t - t[np.maximum(last, 0)], np.inf)
 
 
-def run_master(run, baro_alt_m=None, cfg: MasterConfig | None = None) -> None:
+def run_master(run, cfg: MasterConfig | None = None) -> None:
     """Add ``run.solutions["master"]``, ``run.sigmas["master"]``, ``run.mode`` (str per row,
     "none" before the navigator starts) and ``run.info["master"]``."""
     cfg = cfg or MasterConfig()
@@ -196,15 +196,16 @@ def run_master(run, baro_alt_m=None, cfg: MasterConfig | None = None) -> None:
     eul = e_base + tgt[:, 0:3]
     q_tgt = quat_from_euler(eul[:, 0], eul[:, 1], eul[:, 2])
     q_tgt[:r0] = np.nan
-    tgt[:, 0:3] = 0.0
-    lim = np.array([cfg.att_step_rad] * 3 + [cfg.vel_step_mps] * 3 + [cfg.pos_step_m] * 3)
-    off = K.rate_limited(tgt, lim, r0)
+    # velocity and position are carried as rate-limited offsets from the base; the attitude
+    # by the master's own propagation (track_attitude)
+    lim = np.array([cfg.vel_step_mps] * 3 + [cfg.pos_step_m] * 3)
+    off = K.rate_limited(np.ascontiguousarray(tgt[:, 3:9]), lim, r0)
     q = K.track_attitude(q_tgt, np.ascontiguousarray(np.nan_to_num(run.dtheta_rad)), r0,
                          cfg.att_step_rad)
-    lat = lat_ref + off[:, 6] / (R_N + h_ref)
-    lon = lon_ref + off[:, 7] / ((R_E + h_ref) * np.cos(np.nan_to_num(lat_ref)))
-    alt = h_ref - off[:, 8]
-    sols["master"] = NavSolution(t, lat, lon, alt, ref.v_n_mps + off[:, 3:6], q)
+    lat = lat_ref + off[:, 3] / (R_N + h_ref)
+    lon = lon_ref + off[:, 4] / ((R_E + h_ref) * np.cos(np.nan_to_num(lat_ref)))
+    alt = h_ref - off[:, 5]
+    sols["master"] = NavSolution(t, lat, lon, alt, ref.v_n_mps + off[:, 0:3], q)
     sm = np.sqrt(sig)
     sm[:r0] = np.nan
     sigs["master"] = sm

@@ -257,5 +257,5 @@ def navigate(imu, gnss, baro=None, config: NavConfig | None = None, progress=Non
                  info={"align_mode": mode, "ticks": int(len(ticks)), "gnss_interval_s": interval})
     if cfg.master:
         from testbed.nav.master import run_master
-        run_master(run, baro_alt_m=hb)
+        run_master(run)
     return run

@@ -35,7 +35,6 @@ import numpy as np
 
 from testbed.kernels.aiding import antenna_error
 from testbed.nav.strapdown import NavSolution, Strapdown
-from testbed.rotations import dcm_from_quat
 
 #: (velocity axis, tilt axis, sign s): Phi = s * eps[tilt axis]; the law's w_c goes to
 #: corr[tilt axis] as s * w_c.  North channel first.
@@ -175,19 +174,6 @@ class Platform:
         """Current (lat [rad], lat, h [m], v_n [m/s] (3,), q_nb (4,)) of the strapdown."""
         s = self.sd.state
         return s[0], s[1], s[2], s[3:6].copy(), s[6:10].copy()
-
-    def nav_at(self, t_s: float, blk: Block):
-        """Solution at time t_s inside the block (linear in position and velocity; attitude
-        of the nearer row): (lat, lon, alt, v_n (3,), q_nb (4,), C_nb (3, 3))."""
-        k = int(np.clip(np.searchsorted(blk.t_s, t_s), 1, len(blk.t_s) - 1)) + blk.a
-        t0, t1 = self.t[k - 1], self.t[k]
-        w = min(max((t_s - t0) / (t1 - t0), 0.0), 1.0)
-        s = self.sol
-
-        def lerp(x):
-            return (1.0 - w) * x[k - 1] + w * x[k]
-        q = s.q_nb[k if w >= 0.5 else k - 1]
-        return lerp(s.lat_rad), lerp(s.lon_rad), lerp(s.alt_m), lerp(s.v_n_mps), q, dcm_from_quat(q)
 
     def antenna_at(self, fix: Fix, blk: Block):
         """The platform's position error and velocity error at the antenna against a fix:
