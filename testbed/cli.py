@@ -317,11 +317,38 @@ def build_parser() -> argparse.ArgumentParser:
     sp.add_argument("file", metavar="FILE", help="campaign file (TOML), e.g. campaigns/example.toml")
     sp.add_argument("--out", metavar="DIR", required=True,
                     help="campaign directory (created; rerunning the command resumes it)")
-    sp.add_argument("--engine", choices=["local"], default="local",
-                    help="local: a process pool on this machine (default)")
-    sp.add_argument("--workers", metavar="N", type=int, help="worker processes (default: all cores)")
+    sp.add_argument("--engine", choices=["local", "dask"], default="local",
+                    help="local: a process pool on this machine (default); dask: dask.distributed, "
+                         "a LocalCluster or the cluster of --scheduler")
+    sp.add_argument("--workers", metavar="N", type=int,
+                    help="worker processes (default: all cores; with --scheduler: the cluster's)")
+    sp.add_argument("--scheduler", metavar="ADDRESS",
+                    help="an existing dask scheduler, e.g. tcp://host:8786 (with --engine dask)")
     sp.add_argument("--json", action="store_true", help="print the summary as JSON")
     sp.set_defaults(func=cmd_campaign)
+
+    sp = sub.add_parser("summarize", help="statistics of a campaign directory: summary.json, summary.md, "
+                                          "plots/ and a self-contained report.html")
+    sp.add_argument("dir", metavar="DIR", help="campaign directory (testbed campaign --out DIR)")
+    sp.add_argument("--json", action="store_true", help="print summary.json instead of the tables")
+    sp.add_argument("--no-plots", action="store_true", help="tables only (faster)")
+    sp.set_defaults(func=cmd_summarize)
+
+    sp = sub.add_parser("regress", help="run the regression campaign fresh and compare its accuracy "
+                                        "with the committed baseline (exit 1 when worse)")
+    sp.add_argument("--baseline", metavar="FILE", default=str(_repo_file("campaigns/regression-baseline.json")),
+                    help="baseline figures (default campaigns/regression-baseline.json)")
+    sp.add_argument("--update", action="store_true",
+                    help="write the baseline from this run instead of comparing (after an intended change)")
+    sp.add_argument("--campaign", metavar="FILE", default=str(_repo_file("campaigns/regression.toml")),
+                    help="regression campaign (default campaigns/regression.toml)")
+    sp.add_argument("--out", metavar="DIR",
+                    help="keep the campaign's results here (a new or empty directory; default: a "
+                         "temporary one, removed)")
+    sp.add_argument("--engine", choices=["local", "dask"], default="local", help="as testbed campaign")
+    sp.add_argument("--workers", metavar="N", type=int, help="worker processes (default: all cores)")
+    sp.add_argument("--json", action="store_true", help="print the comparison as JSON")
+    sp.set_defaults(func=cmd_regress)
 
     sp = sub.add_parser("demo", help="testbed run missions/maneuvering.toml (c172x, book-mems, single "
                                      "GNSS, seed 1) and print the per-mode error table")
@@ -341,7 +368,7 @@ def cmd_campaign(a) -> int:
     if a.workers is not None and a.workers < 1:
         raise InputError(f"--workers: {a.workers} is out of range (allowed: N >= 1)")
     c = load_campaign(a.file)
-    r = run_campaign(c, a.out, engine=a.engine, workers=a.workers,
+    r = run_campaign(c, a.out, engine=a.engine, workers=a.workers, scheduler=a.scheduler,
                      progress=sys.stderr.isatty() and not a.json)
     if a.json:
         print(json.dumps(r))
@@ -350,6 +377,68 @@ def cmd_campaign(a) -> int:
               f"{r['ok']} ok, {r['failed']} failed (recorded with their error), "
               f"{r['flights']} flights, {r['wall_s']:.1f} s -> {a.out}/results")
     return 0
+
+
+def cmd_summarize(a) -> int:
+    from testbed.campaign.summary import format_summary, write_summary
+
+    paths = write_summary(a.dir, plots=not a.no_plots)
+    text = paths["summary.json"].read_text()
+    if a.json:
+        print(text, end="" if text.endswith("\n") else "\n")
+    else:
+        print(format_summary(json.loads(text)))
+        print(f"\nwrote {', '.join(sorted(k for k in paths if '/' not in k))} and "
+              f"{sum('/' in k for k in paths)} plots in {a.dir}")
+    return 0
+
+
+def cmd_regress(a) -> int:
+    import tempfile
+
+    from testbed.campaign import regress, store
+    from testbed.campaign.engines import run_campaign
+    from testbed.campaign.spec import load_campaign
+    from testbed.errors import InputError
+    from testbed.io.rundir import atomic_output
+
+    if a.workers is not None and a.workers < 1:
+        raise InputError(f"--workers: {a.workers} is out of range (allowed: N >= 1)")
+    c = load_campaign(a.campaign)
+    base = None
+    if not a.update:
+        base = regress.load_baseline(a.baseline)
+        if base.get("run_ids") != [r.run_id for r in c.runs]:
+            raise InputError(f"{a.baseline}: taken from another campaign than {a.campaign} "
+                             f"(its run ids differ); compare with its own campaign or --update")
+    if a.out and store.finished_ids(a.out):
+        raise InputError(f"--out: {a.out} already holds results; regress runs fresh "
+                         f"(use a new directory)")
+    with tempfile.TemporaryDirectory(prefix="testbed-regress-") as tmp:
+        out = a.out or tmp
+        r = run_campaign(c, out, engine=a.engine, workers=a.workers,
+                         progress=sys.stderr.isatty() and not a.json)
+        df = store.read_results(out)
+    failed = df[df["status"] != "ok"]
+    if a.update:
+        doc = regress.baseline_from(df, c.manifest())
+        with atomic_output(Path(a.baseline), "w") as f:
+            json.dump(doc, f, indent=1)
+            f.write("\n")
+        print(f"baseline {a.baseline}: {len(doc['figures'])} figures from {r['n_runs']} runs "
+              f"({r['wall_s']:.0f} s)")
+        return 0
+    cmp = regress.compare(df, base)
+    if a.json:
+        print(json.dumps({**regress.comparison_json(cmp), "campaign": r}))
+    else:
+        print(f"regression campaign {c.name}: {r['n_runs']} runs ({r['ok']} ok, {r['failed']} failed) "
+              f"in {r['wall_s']:.0f} s, against {a.baseline}")
+        for _, row in failed.iterrows():
+            print(f"  failed run {row['run_id']}: {str(row['error']).splitlines()[0]}")
+        print(regress.format_comparison(cmp))
+        print("PASS" if cmp.passed else "FAIL: accuracy regressed (see WORSE above)")
+    return 0 if cmp.passed else EXIT_CHECK_FAILED
 
 
 def _repo_file(rel: str) -> Path:

@@ -69,10 +69,7 @@ def test_resume_skips_finished_runs(campaign, two_workers):
 def test_same_results_with_one_worker(campaign, two_workers, tmp_path):
     out2, _ = two_workers
     run_campaign(campaign, tmp_path, workers=1)
-    key = ["run_id", "mode", "platform"]
-    a = store.read_results(out2).drop(columns=["wall_s", "error"]).sort_values(key, na_position="first")
-    b = store.read_results(tmp_path).drop(columns=["wall_s", "error"]).sort_values(key, na_position="first")
-    pd.testing.assert_frame_equal(a.reset_index(drop=True), b.reset_index(drop=True))
+    pd.testing.assert_frame_equal(_rows(tmp_path), _rows(out2))
 
 
 def test_other_campaign_in_the_directory_is_refused(campaign, two_workers, tmp_path):
@@ -96,3 +93,69 @@ def test_cli_campaign_json_and_bad_input(campaign, two_workers, capsys, tmp_path
     bad.write_text(CAMPAIGN.replace("industrial-mems", "no-such-grade"))
     assert cli.main(["campaign", str(bad), "--out", str(tmp_path / "o")]) == 2
     assert "no-such-grade" in capsys.readouterr().err
+
+
+def _rows(out) -> pd.DataFrame:
+    key = ["run_id", "mode", "platform"]
+    df = store.read_results(out).drop(columns=["wall_s", "error"])
+    return df.sort_values(key, na_position="first").reset_index(drop=True)
+
+
+def test_dask_local_cluster_gives_the_local_results(campaign, two_workers, tmp_path):
+    """A real dask.distributed LocalCluster with 2 worker processes, not a mock."""
+    out2, _ = two_workers
+    r = run_campaign(campaign, tmp_path, engine="dask", workers=2)
+    assert (r["ok"], r["failed"], r["flights"]) == (2, 2, 1)
+    pd.testing.assert_frame_equal(_rows(tmp_path), _rows(out2))
+
+
+def test_scheduler_needs_dask_engine(campaign, tmp_path, capsys):
+    from testbed import cli
+    assert cli.main(["campaign", campaign.path, "--out", str(tmp_path),
+                     "--scheduler", "tcp://127.0.0.1:1"]) == 2
+    assert "--engine dask" in capsys.readouterr().err
+
+
+def test_sigkill_mid_campaign_then_resume(campaign, two_workers, tmp_path):
+    """Kill the campaign process (SIGKILL, no cleanup) while a run is in flight, restart
+    it: every run finished before the kill is kept untouched, the one in flight and the rest
+    are redone, no run is stored twice, and the rows equal an uninterrupted campaign's."""
+    import os
+    import signal
+    import subprocess
+    import sys
+    import time
+
+    out2, _ = two_workers
+    # the same base seed, no blackout, 4 draws: draws 0 and 1 are the tiny campaign's ok runs
+    p = tmp_path / "kill.toml"
+    p.write_text(CAMPAIGN.replace("draws = 2", "draws = 4").split("[[outage_schedules]]\nname = \"blackout\"")[0])
+    c = load_campaign(p)
+    assert len(c.runs) == 4
+    out = tmp_path / "out"
+    proc = subprocess.Popen([sys.executable, "-m", "testbed.cli", "campaign", str(p), "--out", str(out),
+                             "--workers", "1"], start_new_session=True,
+                            stdout=subprocess.DEVNULL, stderr=subprocess.PIPE)
+    res = out / "results"
+    deadline = time.monotonic() + 300
+    while not list(res.glob("*.parquet")) and proc.poll() is None and time.monotonic() < deadline:
+        time.sleep(0.05)
+    os.killpg(proc.pid, signal.SIGKILL)       # the next run is in flight now
+    proc.wait()
+    assert proc.returncode == -signal.SIGKILL, proc.stderr.read().decode()
+    before = {f.name: f.stat().st_mtime_ns for f in res.glob("*.parquet")}
+    assert 1 <= len(before) < 4
+    # a run being written at the moment of the kill leaves only its temporary file
+    (res / ".deadbeef0000.parquet.x1y2.tmp").write_bytes(b"partial")
+    again = run_campaign(c, out, workers=1)
+    assert again["skipped"] == len(before) and again["ok"] == 4 - len(before)
+    after = {f.name: f.stat().st_mtime_ns for f in res.glob("*.parquet")}
+    assert {k: after[k] for k in before} == before and len(after) == 4
+    assert not list(res.glob("*.tmp"))
+    rows = _rows(out)
+    assert not rows.duplicated(["run_id", "mode", "platform"]).any()
+    assert set(rows["run_id"]) == {r.run_id for r in c.runs}
+    ref = _rows(out2)
+    ref = ref[ref["status"] == "ok"].reset_index(drop=True)
+    common = rows[rows["run_id"].isin(ref["run_id"])].reset_index(drop=True)
+    pd.testing.assert_frame_equal(common, ref)

@@ -1,29 +1,37 @@
-"""Campaign runners.  ``local``: a process pool on this machine's cores.
+"""Campaign runners: ``local`` (a process pool on this machine's cores) and ``dask``
+(dask.distributed: a ``LocalCluster``, or an existing scheduler at ``tcp://host:port``).
 
 Every run is independent and deterministic (its seeds come from the campaign file), so the
-results do not depend on the engine, the worker count or the order of completion.  Flights
-are flown once, in the parent, per (mission, aircraft, flight seed) before the runs are
-dispatched (a mission without turbulence flies once for all its draws), so the workers read
-the truth cache and cost the navigator's time, not JSBSim's.
+results do not depend on the engine, the worker count or the order of completion.
+
+Both engines run the same schedule (:func:`run_campaign`): first one task per distinct
+flight (mission, aircraft, flight seed; a mission without turbulence flies once for all its
+draws), which flies it into the truth cache or finds it there; as each flight is ready, the
+runs that use it are submitted, so a campaign over sensor seeds costs the navigator's time,
+not JSBSim's.  Workers return each run's score rows and the parent writes them into the store
+(atomically, one file per run), so workers need no access to the campaign directory; they
+do need the mission and aircraft files at the paths the campaign names, and they share the
+truth cache when they share its directory (``$TESTBED_CACHE_DIR``): a worker that does not
+see it flies the flight itself, with the same result.
 """
 
 from __future__ import annotations
 
+import contextlib
 import os
 import time
 import traceback
-from concurrent.futures import ProcessPoolExecutor, as_completed
 
 from testbed.campaign import store
 
-ENGINES = ("local",)
+ENGINES = ("local", "dask")
 
 
-def execute(spec: dict, out_dir: str) -> tuple[str, str, float]:
-    """Run one campaign run and store its rows; returns (run_id, status, wall_s).
+def execute(spec: dict):
+    """Run one campaign run; returns (run_id, status, rows DataFrame, wall_s).
 
-    Any exception of the run (bad input it met, an alignment or flight failure) is recorded
-    as a failed run with its message, so the campaign goes on."""
+    Any exception of the run (bad input it met, an alignment or flight failure) becomes a
+    failed run's row with its message, so the campaign goes on."""
     from testbed.pipeline import run_mission
 
     t0 = time.perf_counter()
@@ -35,12 +43,19 @@ def execute(spec: dict, out_dir: str) -> tuple[str, str, float]:
         df = store.score_rows(spec["run_id"], params, r.score, time.perf_counter() - t0)
         status = "ok"
     except Exception as e:            # recorded, not raised: the campaign goes on
-        msg = f"{type(e).__name__}: {e}"
-        tb = traceback.format_exc(limit=3)
-        df = store.failure_row(spec["run_id"], params, f"{msg}\n{tb}", time.perf_counter() - t0)
+        df = store.failure_row(spec["run_id"], params, _error_text(e), time.perf_counter() - t0)
         status = "failed"
-    store.write_result(out_dir, spec["run_id"], df)
-    return spec["run_id"], status, time.perf_counter() - t0
+    return spec["run_id"], status, df, time.perf_counter() - t0
+
+
+def _error_text(e: BaseException) -> str:
+    return f"{type(e).__name__}: {e}\n{traceback.format_exc(limit=3)}"
+
+
+def fly(mission: str, aircraft: str | None, flight_seed: int) -> None:
+    """Fly one campaign flight into the truth cache (or find it there)."""
+    from testbed.pipeline import load_truth
+    load_truth(mission, aircraft, None, flight_seed)
 
 
 def _spec_dict(r) -> dict:
@@ -49,58 +64,149 @@ def _spec_dict(r) -> dict:
     return d
 
 
-def prefly(runs) -> int:
-    """Fly (or find in the cache) every distinct flight the runs need; returns how many."""
+def flight_key(r) -> tuple:
+    """(mission, aircraft, flight seed) a run flies: seed 0 unless the mission has turbulence
+    (the same rule as :func:`testbed.pipeline.run_mission`)."""
     from testbed.flight.missions import load_mission
-    from testbed.pipeline import load_truth
+    m = load_mission(r.mission, r.aircraft)
+    turb = m.wind is not None and m.wind.turbulence != "none"
+    return (r.mission, r.aircraft, int(r.flight_seed) if turb else 0)
 
-    keys = []
-    for r in runs:
-        m = load_mission(r.mission, r.aircraft)
-        turb = m.wind is not None and m.wind.turbulence != "none"
-        k = (r.mission, r.aircraft, r.flight_seed if turb else 0)
-        if k not in keys:
-            keys.append(k)
-    for mission, aircraft, seed in keys:
-        load_truth(mission, aircraft, None, seed)
-    return len(keys)
+
+class _Inline:
+    """A one-worker 'pool' in this process (no pickling, exceptions as futures)."""
+
+    class _Done:
+        def __init__(self, fn, args):
+            try:
+                self._r, self._e = fn(*args), None
+            except Exception as e:
+                self._r, self._e = None, e
+
+        def result(self):
+            if self._e is not None:
+                raise self._e
+            return self._r
+
+    def submit(self, fn, *args):
+        return self._Done(fn, args)
+
+    @staticmethod
+    def wait_first(futs):
+        return list(futs)
+
+
+class _Concurrent:
+    def __init__(self, pool):
+        self.pool = pool
+
+    def submit(self, fn, *args):
+        return self.pool.submit(fn, *args)
+
+    @staticmethod
+    def wait_first(futs):
+        from concurrent.futures import FIRST_COMPLETED, wait
+        return list(wait(futs, return_when=FIRST_COMPLETED).done)
+
+
+class _Dask:
+    def __init__(self, client):
+        self.client = client
+
+    def submit(self, fn, *args):
+        # pure=False: dask must not merge two submissions it thinks are the same call
+        return self.client.submit(fn, *args, pure=False)
+
+    @staticmethod
+    def wait_first(futs):
+        from distributed import wait
+        return list(wait(list(futs), return_when="FIRST_COMPLETED").done)
+
+
+@contextlib.contextmanager
+def _executor(engine: str, workers: int, scheduler: str | None):
+    if engine == "local":
+        if workers == 1:
+            yield _Inline()
+            return
+        from concurrent.futures import ProcessPoolExecutor
+        with ProcessPoolExecutor(max_workers=workers) as pool:
+            yield _Concurrent(pool)
+        return
+    from distributed import Client, LocalCluster
+    if scheduler:
+        with Client(scheduler) as client:
+            yield _Dask(client)
+        return
+    # one single-threaded worker process per core: the navigator holds the GIL
+    with LocalCluster(n_workers=workers, threads_per_worker=1, processes=True,
+                      dashboard_address=None) as cluster, Client(cluster) as client:
+        yield _Dask(client)
 
 
 def run_campaign(campaign, out_dir, engine: str = "local", workers: int | None = None,
-                 progress: bool = False) -> dict:
+                 scheduler: str | None = None, progress: bool = False) -> dict:
     """Run every run of ``campaign`` not yet in the store at ``out_dir``.
 
+    engine : "local" or "dask"; workers : processes (None: this machine's cores; ignored
+    with ``scheduler``, whose cluster has its own); scheduler : a dask scheduler address
+    (``tcp://host:port``), engine "dask" only; progress : a progress bar (runs done, failed,
+    ETA) on stderr.
+
     Returns {"n_runs", "skipped" (already stored), "ok", "failed", "flights", "wall_s"}."""
+    from testbed.errors import InputError
+
     if engine not in ENGINES:
-        raise ValueError(f"engine {engine!r} unknown (allowed: {', '.join(ENGINES)})")
+        raise InputError(f"--engine: {engine!r} unknown (allowed: {', '.join(ENGINES)})")
+    if scheduler and engine != "dask":
+        raise InputError("--scheduler: only with --engine dask")
     t0 = time.perf_counter()
     store.open_store(out_dir, campaign.manifest())
     done = store.finished_ids(out_dir)
     todo = [r for r in campaign.runs if r.run_id not in done]
-    flights = prefly(todo) if todo else 0
-    n = workers or os.cpu_count() or 1
+    by_flight: dict[tuple, list] = {}
+    for r in todo:
+        by_flight.setdefault(flight_key(r), []).append(r)
     counts = {"ok": 0, "failed": 0}
-    bar = None
-    if progress and todo:
-        from tqdm import tqdm
-        bar = tqdm(total=len(todo), unit="run", desc=campaign.name)
-    if n == 1:
-        results = (execute(_spec_dict(r), str(out_dir)) for r in todo)
-        for _, status, _ in results:
-            counts[status] += 1
-            if bar:
-                bar.set_postfix(failed=counts["failed"])
-                bar.update()
-    else:
-        with ProcessPoolExecutor(max_workers=n) as pool:
-            futs = [pool.submit(execute, _spec_dict(r), str(out_dir)) for r in todo]
-            for f in as_completed(futs):
-                _, status, _ = f.result()
-                counts[status] += 1
-                if bar:
-                    bar.set_postfix(failed=counts["failed"])
-                    bar.update()
+    bar = _bar(campaign.name, len(todo)) if progress and todo else None
+
+    def record(run_id, status, df):
+        store.write_result(out_dir, run_id, df)
+        counts[status] += 1
+        if bar:
+            bar.set_postfix(failed=counts["failed"], refresh=False)
+            bar.update()
+
+    n = workers or os.cpu_count() or 1
+    if todo:
+        with _executor(engine, n, scheduler) as ex:
+            pending = {ex.submit(fly, *k): ("flight", k) for k in by_flight}
+            while pending:
+                for f in ex.wait_first(pending):
+                    kind, what = pending.pop(f)
+                    if kind == "run":
+                        run_id, status, df, _ = f.result()
+                        record(run_id, status, df)
+                        continue
+                    try:
+                        f.result()
+                    except Exception as e:     # the flight failed: so does each of its runs
+                        for r in by_flight[what]:
+                            record(r.run_id, "failed",
+                                   store.failure_row(r.run_id, r.params(), _error_text(e), 0.0))
+                        continue
+                    for r in by_flight[what]:
+                        pending[ex.submit(execute, _spec_dict(r))] = ("run", r.run_id)
     if bar:
         bar.close()
     return {"n_runs": len(campaign.runs), "skipped": len(campaign.runs) - len(todo), **counts,
-            "flights": flights, "wall_s": time.perf_counter() - t0}
+            "flights": len(by_flight), "wall_s": time.perf_counter() - t0}
+
+
+def _bar(name: str, total: int):
+    from tqdm import tqdm
+    # tqdm's own rate and remaining-time estimate is the ETA; failed runs in the postfix
+    return tqdm(total=total, unit="run", desc=name, dynamic_ncols=True)
+
+
+__all__ = ["ENGINES", "execute", "flight_key", "fly", "run_campaign"]
