@@ -1,6 +1,6 @@
 """Speed benchmarks (not tests): print figures and ratios.
 
-    python bench/bench.py [--json] [--mission missions/maneuvering.toml]
+    python bench/bench.py [--json] [--mission missions/maneuvering.toml] [--only campaign]
 
 Figures (this issue):
   flight_rtf               simulated s per wall s flying the mission at 200 Hz, truth recording
@@ -26,6 +26,15 @@ Figures (this issue):
                            simulated s per wall s on one core, best of 3 after a warm-up run
                            (numba compile excluded; goal >= 2000, floor 500); the sensing is
                            outside the timing; navigator_platform_s gives each stage's share
+  campaign_runs_per_s      runs per wall second of a campaign on the mission (book-mems, single GNSS,
+                           no outage, --campaign-draws draws), truth cached, local engine on all
+                           of this machine's cores, pool start-up included (goal >= 2)
+  campaign_run_s           one such run's wall time in this process (fly from cache, sense,
+                           navigate, score), best of 3 after a warm-up; with its stages
+  dask_runs_per_s_{1,2}w   the same campaign on a dask LocalCluster of 1 and 2 single-threaded
+                           worker processes, timed once the workers are up and warm (a warm-up
+                           campaign first), through --scheduler
+  dask_scaling_2w          dask_runs_per_s_2w / dask_runs_per_s_1w (goal >= 1.6)
 Later issues add their figures here.
 """
 
@@ -256,6 +265,63 @@ def bench_navigator(truth, repeats: int = 3) -> dict:
             "navigator_platform_s": parts}
 
 
+CAMPAIGN = """
+[campaign]
+name = "bench"
+draws = {draws}
+base_seed = {seed}
+[matrix]
+missions = ["{mission}"]
+imu = ["book-mems"]
+gnss = ["single"]
+"""
+
+
+def _campaign(tmp: Path, mission: str, draws: int, seed: int):
+    from testbed.campaign.spec import load_campaign
+    p = tmp / f"bench-{seed}.toml"
+    p.write_text(CAMPAIGN.format(draws=draws, seed=seed, mission=Path(mission).resolve()))
+    return load_campaign(p)
+
+
+def bench_campaign(mission: str, draws: int) -> dict:
+    """Campaign throughput, local pool and dask (see the module doc)."""
+    import tempfile
+
+    from testbed.campaign.engines import run_campaign
+    from testbed.pipeline import load_truth, run_mission
+
+    load_truth(mission)                      # the flight in the truth cache, outside the timing
+    run_mission(mission, imu="book-mems", seed=1)
+    walls = []
+    for seed in (2, 3, 4):
+        t0 = time.perf_counter()
+        r = run_mission(mission, imu="book-mems", seed=seed)
+        walls.append((time.perf_counter() - t0, r.wall_s))
+    best, stages = min(walls, key=lambda w: w[0])
+    out = {"campaign_run_s": round(best, 3),
+           "campaign_run_stage_s": {k: round(v, 3) for k, v in stages.items()}}
+    with tempfile.TemporaryDirectory(prefix="bench-campaign-") as tmp:
+        tmp = Path(tmp)
+        c = _campaign(tmp, mission, draws, 11)
+        r = run_campaign(c, tmp / "local")
+        assert r["ok"] == draws, r
+        out["campaign_runs"] = draws
+        out["campaign_runs_per_s"] = round(draws / r["wall_s"], 3)
+        from distributed import Client, LocalCluster
+        for n in (1, 2):
+            with LocalCluster(n_workers=n, threads_per_worker=1, processes=True,
+                              dashboard_address=None) as cluster, Client(cluster):
+                addr = cluster.scheduler_address
+                run_campaign(_campaign(tmp, mission, n, 100 + n), tmp / f"warm{n}", engine="dask",
+                             scheduler=addr)
+                r = run_campaign(c, tmp / f"dask{n}", engine="dask", scheduler=addr)
+                assert r["ok"] == draws, r
+                out[f"dask_runs_per_s_{n}w"] = round(draws / r["wall_s"], 3)
+        out["dask_scaling_2w"] = round(out["dask_runs_per_s_2w"] / out["dask_runs_per_s_1w"], 3)
+    return out
+
+
 def _dist_version(name: str):
     try:
         from importlib.metadata import version
@@ -268,7 +334,16 @@ def main() -> int:
     p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("--json", action="store_true")
     p.add_argument("--mission", default=str(REPO / "missions" / "maneuvering.toml"))
+    p.add_argument("--campaign-draws", type=int, default=24, help="runs of the campaign figures")
+    p.add_argument("--only", choices=["campaign"], help="only these figures")
     a = p.parse_args()
+    if a.only == "campaign":
+        r = {"mission": Path(a.mission).name, **bench_campaign(a.mission, a.campaign_draws),
+             "cpu_count": os.cpu_count()}
+        _print(r, a.json)
+        if not a.json:
+            _campaign_goals(r)
+        return 0
     flight, flight_rtf, bare_rtf = bench_flight(a.mission)
     sps = bench_strapdown(flight.truth)
     py = bench_pyins(flight.truth)
@@ -283,19 +358,31 @@ def main() -> int:
         "strapdown_samples_per_s": round(sps),
         **py,
         **nav,
+        **bench_campaign(a.mission, a.campaign_draws),
         "cpu_count": os.cpu_count(),
     }
-    if a.json:
-        print(json.dumps(r))
-    else:
-        w = max(len(k) for k in r)
-        for k, v in r.items():
-            print(f"{k:<{w}}  {v}")
+    _print(r, a.json)
+    if not a.json:
+        _campaign_goals(r)
         print(f"goals: flight_overhead <= 1.5 ({'met' if r['flight_overhead'] <= 1.5 else 'NOT met'}), "
               f"strapdown >= 1e6 samples/s ({'met' if sps >= 1e6 else 'NOT met'}), "
               f"navigator_rtf >= 2000 ({'met' if r['navigator_rtf'] >= 2000 else 'NOT met'}; "
               f"floor 500 {'met' if r['navigator_rtf'] >= 500 else 'NOT met'})")
     return 0
+
+
+def _print(r: dict, as_json: bool) -> None:
+    if as_json:
+        print(json.dumps(r))
+        return
+    w = max(len(k) for k in r)
+    for k, v in r.items():
+        print(f"{k:<{w}}  {v}")
+
+
+def _campaign_goals(r: dict) -> None:
+    print(f"goals: campaign_runs_per_s >= 2 ({'met' if r['campaign_runs_per_s'] >= 2 else 'NOT met'}), "
+          f"dask_scaling_2w >= 1.6 ({'met' if r['dask_scaling_2w'] >= 1.6 else 'NOT met'})")
 
 
 if __name__ == "__main__":

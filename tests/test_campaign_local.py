@@ -159,3 +159,29 @@ def test_sigkill_mid_campaign_then_resume(campaign, two_workers, tmp_path):
     ref = ref[ref["status"] == "ok"].reset_index(drop=True)
     common = rows[rows["run_id"].isin(ref["run_id"])].reset_index(drop=True)
     pd.testing.assert_frame_equal(common, ref)
+
+
+def test_cli_summarize_writes_the_report(campaign, two_workers, capsys, tmp_path):
+    import json
+
+    from testbed import cli
+    out, _ = two_workers
+    assert cli.main(["summarize", str(out), "--json"]) == 0
+    s = json.loads(capsys.readouterr().out)
+    assert s["runs"] == {**s["runs"], "planned": 4, "ok": 2, "failed": 2}
+    assert json.loads((out / "summary.json").read_text()) == s
+    html = (out / "report.html").read_text()
+    assert "data:image/png;base64," in html and "src=\"http" not in html
+    assert cli.main(["summarize", str(tmp_path / "nothing")]) == 2
+    assert "no campaign" in capsys.readouterr().err
+
+
+def test_duckdb_reads_the_store_as_it_is(two_workers):
+    import duckdb                     # in the test extra
+    out, _ = two_workers
+    df = pd.read_parquet(out / "results")
+    q = duckdb.sql(f"select status, count(*) n, avg(pos_h_rms_m) m from read_parquet('{out}/results/*.parquet') "
+                   "group by status order by status").fetchall()
+    want = df.groupby("status")["pos_h_rms_m"].agg(["size", "mean"])
+    assert [(s, n) for s, n, _ in q] == [("failed", 2), ("ok", len(df) - 2)]
+    assert q[1][2] == pytest.approx(want.loc["ok", "mean"], rel=1e-12) and q[0][2] is None
