@@ -31,6 +31,7 @@ import contextlib
 import importlib.util
 import json
 import os
+import shutil
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -255,19 +256,47 @@ def nav_table(run) -> pd.DataFrame:
     return pd.DataFrame(cols)
 
 
+def _write_truth_of(result: RunResult, out: Path) -> list[Path]:
+    """truth.parquet and run.json of the run: hard links to the truth cache entry when the
+    truth came from there (tens of MB, same bytes), else written."""
+    from testbed.flight.cache import cache_root
+    from testbed.io.rundir import META_FILE, TRUTH_FILE, write_truth
+
+    key = result.meta.get("cache_key")
+    entry = cache_root() / "truth" / key if key else None
+    if result.from_cache and entry is not None and (entry / TRUTH_FILE).is_file():
+        paths = []
+        for name in (TRUTH_FILE, META_FILE):
+            dst = out / name
+            tmp = out / f".{name}.link.tmp"
+            tmp.unlink(missing_ok=True)
+            try:
+                os.link(entry / name, tmp)
+            except OSError:               # another filesystem: copy
+                shutil.copyfile(entry / name, tmp)
+            os.replace(tmp, dst)
+            paths.append(dst)
+        return paths
+    return [write_truth(out, result.truth, result.meta), out / META_FILE]
+
+
 def write_run(result: RunResult, out_dir) -> list[Path]:
-    """Write ``score.json``, ``nav.parquet``, ``errors.png`` and ``modes.png`` into
-    ``out_dir`` (created if needed), each atomically; returns their paths."""
+    """Write a run directory (created if needed), each file atomically; returns the paths:
+    ``score.json``, ``nav.parquet``, ``errors.png``, ``modes.png``, the truth
+    (``truth.parquet`` and ``run.json``, as ``testbed fly`` writes them) and the sensed streams
+    (``imu.parquet``, ``gnss.parquet``, ``baro.parquet``, ... and ``errors.json``, as
+    ``testbed sense`` writes them), so that the directory holds everything the run saw."""
     import pyarrow as pa
     import pyarrow.parquet as pq
 
     from testbed.io.rundir import atomic_output
     from testbed.plots import plot_errors, plot_modes
     from testbed.scoring import run_errors
+    from testbed.sensors.sense import write_streams
 
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
-    paths = []
+    paths = [*_write_truth_of(result, out), *write_streams(out, result.streams, result.sensor_errors)]
     p = out / SCORE_FILE
     with atomic_output(p, "w") as f:
         f.write(json.dumps(result.score, indent=2) + "\n")

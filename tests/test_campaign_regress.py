@@ -155,3 +155,23 @@ def test_committed_regression_campaign_is_within_its_baseline(flights, capsys):
     out = capsys.readouterr().out
     assert rc == 0, out
     assert "0 worse" in out and "missing" not in out
+
+
+@pytest.mark.slow
+def test_other_realizations_stay_within_the_tolerance(flights, tmp_path):
+    """The false-alarm side of the rule: the same code on other random draws (another base
+    seed) is not flagged worse, and hardly any figure better (at most 1 % of them)."""
+    from pathlib import Path
+
+    from testbed.campaign.engines import run_campaign
+    from testbed.campaign.spec import load_campaign
+    repo = Path(__file__).resolve().parents[1]
+    text = (repo / "campaigns" / "regression.toml").read_text()
+    assert "base_seed = 20261214" in text
+    p = tmp_path / "reseeded.toml"
+    p.write_text(text.replace("base_seed = 20261214", "base_seed = 99"))
+    run_campaign(load_campaign(p), tmp_path / "out")
+    c = regress.compare(store.read_results(tmp_path / "out"),
+                        regress.load_baseline(repo / "campaigns" / "regression-baseline.json"))
+    assert c.worse.empty, regress.format_comparison(c)
+    assert len(c.better) <= 0.01 * len(c.table) and len(c.table) > 800

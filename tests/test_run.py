@@ -274,6 +274,23 @@ def test_end_to_end_json_and_files(end_to_end):
     assert s["overall"]["master"]["pos_h_rms_m"] < 1e3
 
 
+def test_run_directory_holds_truth_and_streams(end_to_end, flights):
+    """What the run saw is in its directory: the truth (as testbed fly writes it) and the sensed
+    streams (as testbed sense writes them), the GNSS stream with the outage applied."""
+    from testbed.io.rundir import read_truth
+    _, _, out = end_to_end
+    truth, meta = read_truth(out)
+    want, _ = flights.get("maneuvering")
+    pd.testing.assert_frame_equal(truth, want)
+    imu = pd.read_parquet(out / "imu.parquet")
+    assert np.array_equal(imu["t_s"].to_numpy(), truth["t_s"].to_numpy())
+    gnss = pd.read_parquet(out / "gnss.parquet")
+    during = gnss[(gnss["t_s"] >= 300.0) & (gnss["t_s"] < 360.0)]
+    assert len(during) == 60 and (during["fix_type"] == 0).all() and during["lat_rad"].isna().all()
+    assert (gnss.loc[gnss["t_s"] < 300.0, "fix_type"] == 3).mean() > 0.9
+    assert {"imu", "gnss", "baro"} <= set(json.loads((out / "errors.json").read_text()))
+
+
 def test_demo_prints_the_table(capsys, tmp_path):
     """The demo: testbed run on maneuvering, c172x, book-mems, single GNSS, seed 1."""
     rc = cli.main(["demo", "--out", str(tmp_path / "demo")])
