@@ -14,7 +14,7 @@ off (rad).
 
 from __future__ import annotations
 
-
+import math
 from dataclasses import dataclass
 
 import numpy as np
@@ -136,23 +136,89 @@ def _mode_labels(modes, n: int) -> np.ndarray:
     return m.astype(str)
 
 
-def _mode_selector(labels):
-    """mode -> boolean row mask (``"all"``: every row), comparing integer codes (string
-    comparisons over every row for every mode and platform were the scoring's main cost)."""
-    codes, uniq = pd.factorize(np.asarray(labels))       # hashing, not sorting strings
-    index = {str(u): i for i, u in enumerate(uniq)}
-
-    def sel(mode):
-        if mode == "all":
-            return np.ones(codes.size, bool)
-        i = index.get(mode)
-        return codes == i if i is not None else np.zeros(codes.size, bool)
-    return sel
+def _order_modes(present) -> list[str]:
+    """Mode labels (a set of str) in the order of :data:`MODES`, unknown ones after, sorted."""
+    return [m for m in MODES if m in present] + sorted(set(present) - set(MODES))
 
 
 def _ordered_modes(labels) -> list[str]:
-    present = {str(x) for x in pd.unique(np.asarray(labels).ravel())}
-    return [m for m in MODES if m in present] + sorted(present - set(MODES))
+    return _order_modes({str(x) for x in pd.unique(np.asarray(labels).ravel())})
+
+
+class _ModeGroups:
+    """The rows of each present mode label, in :func:`_ordered_modes` order, then ``"all"``
+    (every row): group g is rows ``rows[bounds[g]:bounds[g + 1]]``, ascending, so a
+    statistic over a group sees the values of a boolean row mask, in the same order.
+
+    Built once per score from integer mode codes (``codes`` (n,) into ``names``), not from
+    string comparisons per mode and platform."""
+
+    def __init__(self, codes, names):
+        codes = np.asarray(codes, dtype=np.intp)
+        n = codes.size
+        counts = np.bincount(codes, minlength=len(names))
+        code_of = {names[c]: c for c in range(len(names)) if counts[c] > 0}
+        self.modes = _order_modes(set(code_of)) + ["all"]
+        self.codes = codes
+        self.n_codes = len(names)
+        self.code_of = code_of
+        order = np.argsort(codes, kind="stable")
+        start = np.concatenate([[0], np.cumsum(counts)])
+        parts = [order[start[code_of[m]]:start[code_of[m] + 1]] for m in self.modes[:-1]]
+        parts.append(np.arange(n, dtype=np.intp))
+        self.rows = np.concatenate(parts).astype(np.intp, copy=False)
+        self.bounds = np.concatenate([[0], np.cumsum([len(x) for x in parts])]).astype(np.intp)
+
+    @classmethod
+    def of_labels(cls, labels):
+        """From mode label strings (hashed: pd.factorize, not sorted)."""
+        codes, uniq = pd.factorize(np.asarray(labels))
+        return cls(codes, [str(u) for u in uniq])
+
+    def group(self, g: int) -> np.ndarray:
+        return self.rows[self.bounds[g]:self.bounds[g + 1]]
+
+    def sums(self, x) -> list[float]:
+        """float(x[mask].sum()) per group (numpy's summation over the same values)."""
+        return [float(x[self.group(g)].sum()) for g in range(len(self.modes))]
+
+
+#: numpy.percentile(a, 95)'s quantile (np.true_divide(95, 100)).
+_P95 = 95 / 100
+
+
+def _abs_stats(x, groups: _ModeGroups) -> list[tuple]:
+    """(rms, p95, max, n) of |x| over the finite rows of each group (NaN where none), the
+    figures of ``np.sqrt(np.mean(a**2)), np.percentile(a, 95), a.max(), a.size`` for
+    ``a = np.abs(x[mask][np.isfinite(x[mask])])`` to the bit: the groups are gathered in
+    :func:`testbed.kernels.scoring.group_abs`, the two order statistics np.percentile
+    interpolates come from np.partition and are interpolated as numpy's "linear" method
+    does, the mean of the squares is numpy's over the same array."""
+    from testbed.kernels import scoring as KS
+    count, a, sq = KS.group_abs(np.ascontiguousarray(x, dtype=float), groups.rows, groups.bounds)
+    out = []
+    for g, m in enumerate(count.tolist()):
+        if not m:
+            out.append((np.nan, np.nan, np.nan, 0))
+            continue
+        b0 = int(groups.bounds[g])
+        ag = a[b0:b0 + m]
+        # numpy's _quantile, "linear": virtual index (n - 1) q, previous index its floor (-1,
+        # the last value, from n - 1 on), gamma = index - previous, lerp from the nearer side
+        vi = (m - 1) * _P95
+        if vi >= m - 1:
+            top = lo = hi = float(ag.max())
+            gamma = vi - (-1.0)
+        else:
+            k = math.floor(vi)
+            part = np.partition(ag, k)
+            rest = part[k + 1:]
+            lo, hi, top = float(part[k]), float(rest.min()), float(rest.max())
+            gamma = vi - k
+        d = hi - lo
+        p95 = hi - d * (1 - gamma) if gamma >= 0.5 else lo + d * gamma
+        out.append((np.sqrt(np.mean(sq[b0:b0 + m])), p95, top, m))
+    return out
 
 
 def per_mode_metrics(errors: NavErrors, modes, platform: str, metrics=None) -> pd.DataFrame:
@@ -170,18 +236,11 @@ def per_mode_metrics(errors: NavErrors, modes, platform: str, metrics=None) -> p
     series = error_series(errors)
     if metrics is not None:
         series = {k: series[k] for k in metrics}
-    labels = _mode_labels(modes, len(errors.t_s))
-    dt = sample_intervals(errors.t_s)
-    rows = []
-    sel_of = _mode_selector(labels)
-    for mode in _ordered_modes(labels) + ["all"]:
-        sel = sel_of(mode)
-        for name, x in series.items():
-            x = x[sel]
-            a = np.abs(x[np.isfinite(x)])
-            rms, p95, mx = ((np.sqrt(np.mean(a**2)), np.percentile(a, 95), a.max())
-                            if a.size else (np.nan,) * 3)
-            rows.append((platform, mode, name, rms, p95, mx, int(a.size), float(dt[sel].sum())))
+    groups = _ModeGroups.of_labels(_mode_labels(modes, len(errors.t_s)))
+    dur = groups.sums(sample_intervals(errors.t_s))
+    stats = {name: _abs_stats(x, groups) for name, x in series.items()}
+    rows = [(platform, mode, name, *stats[name][g], dur[g])
+            for g, mode in enumerate(groups.modes) for name in series]
     return pd.DataFrame(rows, columns=METRIC_COLS)
 
 
@@ -229,16 +288,22 @@ def outage_drift(errors: NavErrors, outages, after_s=OUTAGE_AFTER_S) -> pd.DataF
     The NED error is linearly interpolated between samples.  NaN where T exceeds the
     outage's duration, start or start + T lies outside the run, or the error there is NaN.
     """
-    t = errors.t_s
-    finite = np.isfinite(errors.pos_ned_m).all(axis=1)
+    rows = _drift_rows(errors.t_s, [np.ascontiguousarray(errors.pos_ned_m[:, i]) for i in range(3)],
+                       outages, after_s)
+    return pd.DataFrame(rows, columns=["outage", "start_s", "duration_s", "after_s",
+                                       "dh_m", "dv_m", "h_m", "v_m", "drift_h_m", "drift_v_m"])
 
+
+def _drift_rows(t, pos, outages, after_s) -> list[tuple]:
+    """The rows of :func:`outage_drift` from the time axis ``t`` and the three NED position
+    error columns ``pos`` (contiguous: np.interp then reads them in place)."""
     def at(tq):
         if not (t.size and t[0] <= tq <= t[-1]):
             return np.full(3, np.nan)
         k = int(np.clip(np.searchsorted(t, tq), 1, max(t.size - 1, 1)))
-        if not (finite[k] and finite[k - 1]):
+        if not all(np.isfinite(c[k]) and np.isfinite(c[k - 1]) for c in pos):
             return np.full(3, np.nan)
-        return np.array([np.interp(tq, t, errors.pos_ned_m[:, i]) for i in range(3)])
+        return np.array([np.interp(tq, t, c) for c in pos])
 
     rows = []
     for i, (start, dur) in enumerate(outages):
@@ -250,8 +315,7 @@ def outage_drift(errors: NavErrors, outages, after_s=OUTAGE_AFTER_S) -> pd.DataF
             d = p - p0
             rows.append((i, float(start), float(dur), float(T), h - h0, v - v0, h, v,
                          float(np.hypot(d[0], d[1])), float(abs(d[2]))))
-    return pd.DataFrame(rows, columns=["outage", "start_s", "duration_s", "after_s",
-                                       "dh_m", "dv_m", "h_m", "v_m", "drift_h_m", "drift_v_m"])
+    return rows
 
 
 # ---------------------------------------------------------------------------
@@ -421,11 +485,11 @@ SIGMA_NAMES = ("roll", "pitch", "yaw", "vn", "ve", "vd", "n", "e", "d")
 _SAME_TIME_S = 1e-9
 
 
-def truth_at(truth: pd.DataFrame, t_s) -> pd.DataFrame:
+def truth_at(truth: pd.DataFrame, t_s, with_mode: bool = True) -> pd.DataFrame:
     """The truth interpolated to the times ``t_s`` [s] (:func:`_interp_solution`): t_s,
     lat/lon/alt, NED velocity, q_nb, roll/pitch/yaw (of that quaternion) and ``mode`` (of
-    the truth row whose interval (t_{k-1}, t_k] holds t).  Exact truth rows at row times;
-    NaN (mode "") outside the truth's time span.
+    the truth row whose interval (t_{k-1}, t_k] holds t; left out with ``with_mode``
+    False).  Exact truth rows at row times; NaN (mode "") outside the truth's time span.
     """
     tt = truth["t_s"].to_numpy(float)
     tq = np.asarray(t_s, dtype=float)
@@ -445,20 +509,30 @@ def truth_at(truth: pd.DataFrame, t_s) -> pd.DataFrame:
            "qw": q[:, 0], "qx": q[:, 1], "qy": q[:, 2], "qz": q[:, 3],
            "roll_rad": rpy[:, 0], "pitch_rad": rpy[:, 1], "yaw_rad": rpy[:, 2]}
     out = {c: (x if c == "t_s" else np.where(inside, x, np.nan)) for c, x in out.items()}
-    out["mode"] = np.where(inside, truth["mode"].astype(str).to_numpy()[k], "")
+    if with_mode:
+        out["mode"] = np.where(inside, truth["mode"].astype(str).to_numpy()[k], "")
     return pd.DataFrame(out)
 
 
-def _scored_truth(truth: pd.DataFrame, t_nav: np.ndarray) -> pd.DataFrame:
-    """Truth on the navigation rows: the truth rows themselves when the times agree."""
+def _truth_rows(truth: pd.DataFrame, t_nav: np.ndarray):
+    """The truth rows at the navigation times when the times agree (a slice when they are a
+    contiguous run of rows, else their indices), None when the truth must be interpolated."""
     tt = truth["t_s"].to_numpy(float)
     if t_nav.size and tt.size:
         k = np.searchsorted(tt, t_nav)
         if np.all(k < tt.size) and np.all(np.abs(tt[np.minimum(k, tt.size - 1)] - t_nav) <= _SAME_TIME_S):
-            rows = truth.iloc[k].reset_index(drop=True)
-            rows = rows.assign(mode=rows["mode"].astype(str).to_numpy())
-            return rows
-    return truth_at(truth, t_nav)
+            k0 = int(k[0])
+            return slice(k0, k0 + k.size) if np.array_equal(k, np.arange(k0, k0 + k.size)) else k
+    return None
+
+
+def _scored_truth(truth: pd.DataFrame, t_nav: np.ndarray) -> pd.DataFrame:
+    """Truth on the navigation rows: the truth rows themselves when the times agree."""
+    k = _truth_rows(truth, t_nav)
+    if k is None:
+        return truth_at(truth, t_nav)
+    rows = truth.iloc[k].reset_index(drop=True)
+    return rows.assign(mode=rows["mode"].astype(str).to_numpy())
 
 
 def _solution_rows(sol, rows: slice):
@@ -511,9 +585,15 @@ def sigma_consistency(errors: NavErrors, sigma, labels) -> dict:
     n_ok = np.stack([np.bincount(codes, weights=ok[:, i], minlength=nm) for i in range(9)], axis=1)
     n_in = np.stack([np.bincount(codes, weights=ok[:, i] & inside[:, i], minlength=nm)
                      for i in range(9)], axis=1)
-    index = {str(u): j for j, u in enumerate(uniq)}
+    return _inside_shares(_ordered_modes(labels) + ["all"], {str(u): j for j, u in enumerate(uniq)},
+                          n_ok, n_in)
+
+
+def _inside_shares(modes, index, n_ok, n_in) -> dict:
+    """:func:`sigma_consistency`'s dict from the counts per mode code (rows ``index[mode]``
+    of ``n_ok``, ``n_in`` (codes, 9); ``"all"``: their sums)."""
     out = {}
-    for mode in _ordered_modes(labels) + ["all"]:
+    for mode in modes:
         if mode == "all":
             a, b = n_ok.sum(axis=0), n_in.sum(axis=0)
         else:
@@ -549,7 +629,7 @@ def covariance_nees(truth: pd.DataFrame, run, name: str, dof: int = 9) -> dict |
     if tc.size == 0:
         return None
     sol = run.solutions[name]
-    T = truth_at(truth, tc)
+    T = truth_at(truth, tc, with_mode=False)
     nav = _interp_solution(t_nav[r0:], *_solution_rows(sol, slice(r0, None)), tc)
     e = state_errors(nav_errors(T, *nav))
     x = nees(e, P)
@@ -604,13 +684,98 @@ def json_ready(x):
     return x
 
 
-def _metric_entry(df: pd.DataFrame, mode: str) -> dict:
-    d = df[df["mode"] == mode].set_index("metric")
-    out = {"duration_s": float(d["duration_s"].iloc[0]) if len(d) else 0.0}
-    for m in SCORE_METRICS:
-        for s in SCORE_STATS:
-            out[score_key(m, s)] = float(d.loc[m, s]) if m in d.index else np.nan
-    return out
+#: Truth columns a score reads (:func:`nav_errors`'s, less the quaternion).
+_SCORE_TRUTH_COLS = ("t_s", "lat_rad", "lon_rad", "alt_m", "vn_mps", "ve_mps", "vd_mps",
+                     "roll_rad", "pitch_rad", "yaw_rad")
+
+#: The series of :func:`testbed.kernels.scoring.score_series`, in its order.
+_KERNEL_SERIES = ("roll_deg", "pitch_deg", "heading_deg", "vel_mps", "pos_h_m", "pos_v_m")
+
+
+def _label_codes(mode: pd.Series, rows) -> tuple[np.ndarray, list[str]]:
+    """(integer code per row of ``mode[rows]``, label of each code): the categorical's own
+    codes when its categories are distinct strings and no row is missing, else the
+    factorized strings of ``mode.astype(str)`` (as :func:`_scored_truth` labels them)."""
+    if isinstance(mode.dtype, pd.CategoricalDtype):
+        cats = list(mode.cat.categories)
+        codes = mode.cat.codes.to_numpy()[rows]
+        if (all(isinstance(c, str) for c in cats) and len(set(cats)) == len(cats)
+                and not (codes.size and codes.min() < 0)):
+            return codes, cats
+    labels = np.asarray(mode.astype(str).to_numpy()[rows]).astype(str)
+    codes, uniq = pd.factorize(labels)
+    return codes, [str(u) for u in uniq]
+
+
+def _scored_columns(truth: pd.DataFrame, t_nav: np.ndarray):
+    """:func:`_scored_truth` as ({column: float array} of :data:`_SCORE_TRUTH_COLS`, mode
+    codes, their labels), without building the table: views of the truth's columns when the
+    scored rows are a contiguous run of truth rows."""
+    rows = _truth_rows(truth, t_nav)
+    if rows is not None:
+        cols = {c: np.ascontiguousarray(truth[c].to_numpy()[rows], dtype=float)
+                for c in _SCORE_TRUTH_COLS}
+        return (cols, *_label_codes(truth["mode"], rows))
+    T = truth_at(truth, t_nav)
+    cols = {c: np.ascontiguousarray(T[c].to_numpy(), dtype=float) for c in _SCORE_TRUTH_COLS}
+    return (cols, *_label_codes(T["mode"], slice(None)))
+
+
+def _platform_score(tc: dict, sol, rows: slice, sigma, groups: _ModeGroups):
+    """One platform of :func:`score_run`: ({mode or "all": score entry}, (3 contiguous NED
+    position error columns), (n_ok, n_in) 3-sigma counts per mode code or None)."""
+    from testbed.kernels import scoring as KS
+    n = tc["t_s"].size
+
+    def col(x):         # as nav_errors
+        return np.ascontiguousarray(np.broadcast_to(np.asarray(x, dtype=float), (n,)))
+    lat, lon, alt, v, q = _solution_rows(sol, rows)
+    v = np.ascontiguousarray(np.broadcast_to(np.asarray(v, dtype=float), (n, 3)))
+    q = np.ascontiguousarray(np.asarray(q, dtype=float))
+    s = (np.empty((0, 9)) if sigma is None else
+         np.ascontiguousarray(np.broadcast_to(np.asarray(sigma, dtype=float), (n, 9))))
+    series, pos, n_ok, n_in = KS.score_series(
+        col(lat), col(lon), col(alt), tc["lat_rad"], tc["lon_rad"], tc["alt_m"], v,
+        tc["vn_mps"], tc["ve_mps"], tc["vd_mps"], q, tc["roll_rad"], tc["pitch_rad"],
+        tc["yaw_rad"], s, groups.codes, groups.n_codes)
+    stats = {m: _abs_stats(series[_KERNEL_SERIES.index(m)], groups) for m in SCORE_METRICS}
+    entries = {}
+    for g, mode in enumerate(groups.modes):
+        e = {}
+        for m in SCORE_METRICS:
+            for k, st in enumerate(SCORE_STATS):
+                e[score_key(m, st)] = float(stats[m][g][k])
+        entries[mode] = e
+    return entries, tuple(pos), (None if sigma is None else (n_ok, n_in))
+
+
+def _mode_detection(groups: _ModeGroups, det: np.ndarray, dt: np.ndarray, mapping) -> dict:
+    """:func:`score_run`'s ``mode_detection``: the accuracy of :func:`mode_confusion` (with
+    weights ``dt``) and the seconds per (truth label, detected class), from the mode groups
+    and integer class codes instead of string comparisons per pair."""
+    classes = list(dict.fromkeys(mapping.values()))
+    det_code = np.full(det.shape, -1, dtype=np.intp)
+    for j, c in enumerate(classes):
+        det_code[det == c] = j
+    rest = det_code < 0
+    if rest.any():
+        for c in sorted(set(det[rest].tolist())):
+            det_code[rest & (det == c)] = len(classes)
+            classes.append(c)
+    modes = groups.modes[:-1]
+    missing = sorted(set(np.asarray(modes, dtype=str)) - set(mapping))    # as mode_confusion's
+    if missing:
+        raise ValueError(f"truth labels not in mapping: {missing}")
+    confusion, hit = {}, np.zeros(det.shape, dtype=bool)
+    for g, m in enumerate(modes):
+        rows = groups.group(g)
+        dc, w = det_code[rows], dt[rows]
+        confusion[m] = {c: float(w[dc == j].sum()) for j, c in enumerate(classes)}
+        hit[rows] = dc == classes.index(mapping[m])
+    # mode_confusion's accuracy: weighted share of the rows whose class is the mapped label
+    accuracy = (np.nan if not det.size else float(np.sum(dt[hit]) / np.sum(dt)) if np.sum(dt) > 0
+                else np.nan)
+    return {"accuracy": accuracy, "confusion": confusion}
 
 
 def score_run(truth: pd.DataFrame, run, outages, mission: str, aircraft: str, imu: str, seed: int,
@@ -644,46 +809,54 @@ def score_run(truth: pd.DataFrame, run, outages, mission: str, aircraft: str, im
     error between the outage start and start + T; None when T exceeds the outage or the
     flight.  ``consistency.inside_3sigma`` compares each error component with the platform's
     predicted 1-sigma (``run.sigmas``) where that is finite.
+
+    The figures are those of :func:`run_errors`, :func:`per_mode_metrics`,
+    :func:`mode_confusion`, :func:`outage_drift` and :func:`sigma_consistency` to the bit,
+    computed without their tables: the mode groups once, each platform's error series and
+    3-sigma counts in one compiled pass (:func:`testbed.kernels.scoring.score_series`).
     """
-    T, errs = run_errors(truth, run)
-    labels = T["mode"].astype(str).to_numpy()
-    platforms = list(errs)
-    frames = {p: per_mode_metrics(e, labels, p, metrics=SCORE_METRICS) for p, e in errs.items()}
-    modes = _ordered_modes(labels)
+    rows = slice(int(run.row0), None)
+    tc, codes, names = _scored_columns(truth, np.asarray(run.t_s, dtype=float)[rows])
+    groups = _ModeGroups(codes, names)      # the mode masks, once for every platform
+    modes = groups.modes[:-1]
+    t = tc["t_s"]
+    dt = sample_intervals(t)
+    duration = groups.sums(dt)
+    platforms = score_platforms(run)
+    per, pos, counts = {}, {}, {}
+    for p in platforms:
+        sg = (run.sigmas or {}).get(p)
+        per[p], pos[p], counts[p] = _platform_score(
+            tc, run.solutions[p], rows, None if sg is None else np.asarray(sg, float)[int(run.row0):],
+            groups)
+
+    def entry(p, g):
+        return {"duration_s": duration[g], **per[p][groups.modes[g]]}
     score = {"mission": mission, "aircraft": aircraft, "imu": imu, "seed": int(seed),
              "platforms": platforms,
-             "modes": {m: {p: _metric_entry(frames[p], m) for p in platforms} for m in modes},
-             "overall": {p: _metric_entry(frames[p], "all") for p in platforms}}
+             "modes": {m: {p: entry(p, g) for p in platforms} for g, m in enumerate(modes)},
+             "overall": {p: entry(p, len(modes)) for p in platforms}}
     # mode detection
-    dt = sample_intervals(T["t_s"].to_numpy(float))
     det = None if run.mode is None else np.asarray(run.mode)[int(run.row0):].astype(str)
-    if det is None or det.shape != labels.shape:
+    if det is None or det.shape != codes.shape:
         score["mode_detection"] = None
     else:
-        classes = list(dict.fromkeys(mapping.values()))
-        classes += sorted(set(det) - set(classes))
-        score["mode_detection"] = {
-            "accuracy": mode_confusion(labels, det, mapping, weights=dt).attrs["accuracy"],
-            "confusion": {m: {c: float(dt[(labels == m) & (det == c)].sum()) for c in classes}
-                          for m in modes}}
+        score["mode_detection"] = _mode_detection(groups, det, dt, mapping)
     # outage drift
     outages = [(float(s), float(d)) for s, d in outages]
-    drift = {p: outage_drift(e, outages) for p, e in errs.items()}
+    drift = {p: _drift_rows(t, pos[p], outages, OUTAGE_AFTER_S) for p in platforms}
     score["outages"] = [
         {"start_s": s, "duration_s": d,
-         "drift_h_m": {p: {f"{T_:g}": float(r["drift_h_m"]) for T_, r in
-                           drift[p][drift[p]["outage"] == i].set_index("after_s").iterrows()}
-                       for p in platforms}}
+         "drift_h_m": {p: {f"{r[3]:g}": r[8] for r in drift[p] if r[0] == i} for p in platforms}}
         for i, (s, d) in enumerate(outages)]
     # filter consistency
     nees_detail = {p: r for p in platforms if (r := covariance_nees(truth, run, p)) is not None}
     score["nees"] = {p: r["anees"] for p, r in nees_detail.items()}
     inside = {}
-    for p, e in errs.items():
-        sg = (run.sigmas or {}).get(p)
-        if sg is None:
+    for p in platforms:
+        if counts[p] is None:
             continue
-        for m, d in sigma_consistency(e, np.asarray(sg, float)[int(run.row0):], labels).items():
+        for m, d in _inside_shares(groups.modes, groups.code_of, *counts[p]).items():
             inside.setdefault(m, {})[p] = d
     score["consistency"] = {"inside_3sigma": inside, "nees": nees_detail}
     return json_ready(score)
