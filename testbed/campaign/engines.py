@@ -74,14 +74,20 @@ def flight_key(r) -> tuple:
 
 
 class _Inline:
-    """A one-worker 'pool' in this process (no pickling, exceptions as futures)."""
+    """A one-worker 'pool' in this process: each task runs when the scheduler waits for it,
+    in submission order, so every run is recorded as soon as it ends (not when the batch
+    it was submitted with ends)."""
 
-    class _Done:
+    class _Lazy:
         def __init__(self, fn, args):
+            self.fn, self.args, self.ran = fn, args, False
+
+        def run(self):
             try:
-                self._r, self._e = fn(*args), None
+                self._r, self._e = self.fn(*self.args), None
             except Exception as e:
                 self._r, self._e = None, e
+            self.ran = True
 
         def result(self):
             if self._e is not None:
@@ -89,11 +95,14 @@ class _Inline:
             return self._r
 
     def submit(self, fn, *args):
-        return self._Done(fn, args)
+        return self._Lazy(fn, args)
 
     @staticmethod
     def wait_first(futs):
-        return list(futs)
+        f = next(iter(futs))          # the pending dict keeps submission order
+        if not f.ran:
+            f.run()
+        return [f]
 
 
 class _Concurrent:
