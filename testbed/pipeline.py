@@ -28,6 +28,7 @@ truth serves every sensor seed (``RunResult.flight_seed``).
 from __future__ import annotations
 
 import contextlib
+import copy
 import importlib.util
 import json
 import os
@@ -91,13 +92,42 @@ def fly_truth(mission, imu_rate_hz: float | None = None, seed: int = 0, progress
     """
     from testbed.flight.cache import fly_cached
 
-    cb, close = (progress or _silent)(f"flying {mission.name} ({mission.aircraft.name})",
-                                      estimate_duration_s(mission) if progress else None)
+    with _cache_dir(cache_dir):
+        memo_key = _memo_key(mission, imu_rate_hz, seed) if use_cache else None
+        if memo_key in _TRUTH_MEMO:
+            truth, meta = _TRUTH_MEMO[memo_key]
+            return truth.copy(), copy.deepcopy(meta), True
+        cb, close = (progress or _silent)(f"flying {mission.name} ({mission.aircraft.name})",
+                                          estimate_duration_s(mission) if progress else None)
+        try:
+            truth, meta, cached = fly_cached(mission, imu_rate_hz, seed, progress=cb, use_cache=use_cache)
+        finally:
+            close()
+        memo_key = _memo_key(mission, imu_rate_hz, seed) if use_cache else None
+        if memo_key is not None and cached:
+            while len(_TRUTH_MEMO) >= _TRUTH_MEMO_SIZE:
+                _TRUTH_MEMO.pop(next(iter(_TRUTH_MEMO)))
+            _TRUTH_MEMO[memo_key] = (truth.copy(), copy.deepcopy(meta))
+        return truth, meta, cached
+
+
+#: this process's last truths read from the cache, keyed by the entry's file identity: a
+#: campaign worker runs many sensor seeds on one flight, and re-reading its Parquet each time
+#: cost ~0.1 s of a ~1 s run; callers get copies, so nothing they do reaches the memo
+_TRUTH_MEMO: dict = {}
+_TRUTH_MEMO_SIZE = 2
+
+
+def _memo_key(mission, imu_rate_hz, seed):
+    """(truth file, mtime_ns, size) of the flight's cache entry, None when it is not there."""
+    from testbed.flight.cache import cache_root, truth_key
+    rate = float(imu_rate_hz or mission.imu_rate_hz)
+    f = cache_root() / "truth" / truth_key(mission, rate, seed) / "truth.parquet"
     try:
-        with _cache_dir(cache_dir):
-            return fly_cached(mission, imu_rate_hz, seed, progress=cb, use_cache=use_cache)
-    finally:
-        close()
+        st = f.stat()
+    except OSError:
+        return None
+    return (str(f), st.st_mtime_ns, st.st_size)
 
 
 def load_truth(mission_path, aircraft: str | None = None, imu_rate_hz: float | None = None,
