@@ -1,0 +1,123 @@
+"""What the stream reads: a run directory, as :func:`testbed.pipeline.write_run` leaves it.
+
+Read-only and validated up front, so that a directory missing a file or a column fails with a
+:class:`~testbed.errors.InputError` naming it before anything is sent (not halfway through a
+real-time stream).  Nothing is recomputed: the stream shows exactly what the run saw and what
+its navigator produced.
+"""
+
+from __future__ import annotations
+
+import json
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+
+from testbed.errors import InputError
+
+#: Files a run directory must hold for the stream (``testbed run MISSION --out DIR``).
+REQUIRED_FILES = ("truth.parquet", "run.json", "nav.parquet", "imu.parquet", "gnss.parquet",
+                  "baro.parquet", "airspeed.parquet")
+_COLUMNS = {
+    "imu.parquet": ("t_s", "dthx_rad", "dthy_rad", "dthz_rad", "dvx_mps", "dvy_mps", "dvz_mps"),
+    "gnss.parquet": ("t_s", "lat_rad", "lon_rad", "alt_m", "vn_mps", "ve_mps", "vd_mps",
+                     "fix_type", "num_sats", "hdop", "vdop", "sigma_n_m", "sigma_e_m", "sigma_d_m"),
+    "baro.parquet": ("t_s", "baro_alt_m", "pressure_pa"),
+    "airspeed.parquet": ("t_s", "tas_mps"),
+    "mag.parquet": ("t_s", "mx_uT", "my_uT", "mz_uT"),
+}
+#: Per-platform columns of nav.parquet the stream uses (``<platform>.<col>``).
+NAV_COLS = ("lat_rad", "lon_rad", "alt_m", "vn_mps", "ve_mps", "vd_mps", "qw", "qx", "qy", "qz",
+            "roll_rad", "pitch_rad", "yaw_rad")
+
+
+@dataclass
+class RunData:
+    """A run directory's tables (SI units, as written by the pipeline)."""
+    run_dir: Path
+    truth: pd.DataFrame
+    meta: dict                 # run.json
+    nav: pd.DataFrame          # nav.parquet
+    nav_meta: dict             # nav.parquet schema metadata (mission, imu, gnss, seed, row0)
+    imu: pd.DataFrame
+    gnss: pd.DataFrame
+    baro: pd.DataFrame
+    airspeed: pd.DataFrame
+    mag: pd.DataFrame | None   # mag.parquet when the run was sensed with a magnetometer
+    errors: dict               # errors.json ({} when absent)
+    platforms: tuple           # solutions in nav.parquet, master first when present
+
+    @property
+    def imu_rate_hz(self) -> float:
+        """The IMU's nominal output rate [Hz] (median sample interval, rounded to 1e-6 Hz)."""
+        dt = float(np.median(np.diff(self.imu["t_s"].to_numpy(float))))
+        return round(1.0 / dt, 6)
+
+
+def _parquet(path: Path, columns=None) -> pd.DataFrame:
+    import pyarrow as pa
+    try:
+        df = pd.read_parquet(path)
+    except (OSError, pa.ArrowException, ValueError) as e:
+        raise InputError(f"{path}: cannot read Parquet file: {e}") from None
+    missing = [c for c in (columns or ()) if c not in df.columns]
+    if missing:
+        raise InputError(f"{path}: missing column(s) {', '.join(missing)}")
+    return df
+
+
+def load_run(run_dir) -> RunData:
+    """Read a run directory for streaming; :class:`InputError` naming what is missing."""
+    import pyarrow.parquet as pq
+
+    from testbed.io.rundir import read_truth
+
+    d = Path(run_dir)
+    if not d.is_dir():
+        raise InputError(f"{d}: not a directory (allowed: a run directory from `testbed run "
+                         f"MISSION --out DIR`, or a mission .toml file)")
+    missing = [f for f in REQUIRED_FILES if not (d / f).is_file()]
+    if missing:
+        raise InputError(f"{d}: missing {', '.join(missing)} (a run directory from `testbed run "
+                         f"MISSION --out DIR` holds them; stream the mission file to run it first)")
+    truth, meta = read_truth(d)
+    nav = _parquet(d / "nav.parquet", ["t_s"])
+    try:
+        raw = pq.read_schema(d / "nav.parquet").metadata or {}
+    except OSError as e:
+        raise InputError(f"{d / 'nav.parquet'}: cannot read its schema: {e}") from None
+    nav_meta = {k.decode(): v.decode() for k, v in raw.items() if not k.startswith(b"pandas")}
+    tables = {f: _parquet(d / f, _COLUMNS[f]) for f in ("imu.parquet", "gnss.parquet",
+                                                        "baro.parquet", "airspeed.parquet")}
+    mag = _parquet(d / "mag.parquet", _COLUMNS["mag.parquet"]) if (d / "mag.parquet").is_file() else None
+    errors = {}
+    if (d / "errors.json").is_file():
+        try:
+            errors = json.loads((d / "errors.json").read_text())
+        except json.JSONDecodeError as e:
+            raise InputError(f"{d / 'errors.json'}: invalid JSON: {e}") from None
+
+    imu = tables["imu.parquet"]
+    ti, tn = imu["t_s"].to_numpy(float), nav["t_s"].to_numpy(float)
+    if len(ti) < 2 or not np.all(np.diff(ti) > 0):
+        raise InputError(f"{d / 'imu.parquet'}: column t_s needs two or more increasing times")
+    if len(tn) != len(ti) or not np.array_equal(tn, ti):
+        raise InputError(f"{d / 'nav.parquet'}: t_s is not the IMU's ({len(tn)} rows, imu.parquet "
+                         f"has {len(ti)}): the navigation solution must be one row per IMU sample")
+    for name, df in (("gnss.parquet", tables["gnss.parquet"]), ("baro.parquet", tables["baro.parquet"]),
+                     ("airspeed.parquet", tables["airspeed.parquet"])):
+        if len(df) == 0:
+            raise InputError(f"{d / name}: no samples")
+    names = [c[: -len(".lat_rad")] for c in nav.columns if c.endswith(".lat_rad")]
+    platforms = tuple(sorted(names, key=lambda p: (p != "master", names.index(p))))
+    for p in platforms:
+        cols = [f"{p}.{c}" for c in NAV_COLS if f"{p}.{c}" not in nav.columns]
+        if cols:
+            raise InputError(f"{d / 'nav.parquet'}: missing column(s) {', '.join(cols)}")
+    if "master" not in platforms:
+        raise InputError(f"{d / 'nav.parquet'}: no master solution (columns master.lat_rad, ...): "
+                         f"the stream's vehicle 1 is the master filter")
+    return RunData(d, truth, meta, nav, nav_meta, imu, tables["gnss.parquet"],
+                   tables["baro.parquet"], tables["airspeed.parquet"], mag, errors, platforms)
