@@ -350,6 +350,37 @@ def build_parser() -> argparse.ArgumentParser:
     sp.add_argument("--json", action="store_true", help="print the comparison as JSON")
     sp.set_defaults(func=cmd_regress)
 
+    sp = sub.add_parser("stream", help="stream a run to ground stations as MAVLink 2 (master solution, truth, "
+                                       "sensors; paced in real time) and/or write a .tlog")
+    sp.add_argument("source", metavar="SOURCE",
+                    help="run directory (from testbed run --out DIR; streamed as it is) or a mission "
+                         "file (run first, into runs/<mission>-book-mems-s1)")
+    sp.add_argument("--to", metavar="ADDRESS",
+                    help="udpout:HOST:PORT (default udpout:127.0.0.1:14550, where QGroundControl and "
+                         "Mission Planner listen), udpin:HOST:PORT, tcp:HOST:PORT or tcpin:HOST:PORT "
+                         "(PX4 SITL connects to tcpin:127.0.0.1:4560)")
+    sp.add_argument("--speed", metavar="X", type=float, default=1.0,
+                    help="x real time (default 1); 0 writes the --tlog as fast as possible, no network")
+    sp.add_argument("--duration", metavar="S", type=float,
+                    help="stream only the first S simulated seconds (default: the whole run)")
+    sp.add_argument("--tlog", metavar="FILE", help="also write every packet to this .tlog (simulated time)")
+    sp.add_argument("--imu-rate", metavar="HZ", type=float,
+                    help="HIGHRES_IMU / HIL_SENSOR rate: the run's IMU rate divided by a whole number "
+                         "(default: the run's IMU rate)")
+    sp.add_argument("--nav-rate", metavar="HZ", type=float, default=10.0,
+                    help="rate of the navigation messages (attitude, position, HUD, estimator, errors), "
+                         "the run's IMU rate divided by a whole number (default 10)")
+    sp.add_argument("--hil", action="store_true",
+                    help="also send HIL_SENSOR, HIL_GPS and HIL_STATE_QUATERNION (PX4 / ArduPilot input)")
+    sp.add_argument("--hil-eph", choices=("dop", "cm"), default="dop",
+                    help="HIL_GPS eph/epv: dop = HDOP/VDOP x 100 as the common set defines them "
+                         "(ArduPilot, default); cm = 1-sigma accuracy in cm, as PX4 reads them")
+    sp.add_argument("--platform", metavar="NAME", action="append",
+                    help="add a single platform's solution as a further vehicle (repeatable; all for every "
+                         "one): schuler (system 11), self_damped (12), gnss_damped (13), ekf (14), scalar (15)")
+    sp.add_argument("--json", action="store_true", help="print the stream's report as JSON")
+    sp.set_defaults(func=cmd_stream)
+
     sp = sub.add_parser("demo", help="testbed run missions/maneuvering.toml (c172x, book-mems, single "
                                      "GNSS, seed 1) and print the per-mode error table")
     sp.add_argument("--mission", default=str(_repo_file("missions/maneuvering.toml")), help=argparse.SUPPRESS)
@@ -439,6 +470,65 @@ def cmd_regress(a) -> int:
         print(regress.format_comparison(cmp))
         print("PASS" if cmp.passed else "FAIL: accuracy regressed (see WORSE above)")
     return 0 if cmp.passed else EXIT_CHECK_FAILED
+
+
+def cmd_stream(a) -> int:
+    """Stream a run directory (or a mission file, run first) as MAVLink 2; print the report."""
+    from testbed.errors import InputError
+    from testbed.stream.link import DEFAULT_TARGET, parse_target
+    from testbed.stream.run import check_speed, stream_run
+    from testbed.stream.schedule import StreamConfig
+
+    speed = check_speed(a.speed)
+    if speed == 0 and a.to is not None:
+        raise InputError("--to: --speed 0 writes only the .tlog (no network); drop --to or give a speed > 0")
+    to = None if speed == 0 else (a.to or DEFAULT_TARGET)
+    if to is not None:
+        parse_target(to)                 # a bad address fails before a mission is run
+    cfg = StreamConfig(imu_rate_hz=a.imu_rate, nav_rate_hz=a.nav_rate, duration_s=a.duration, hil=a.hil,
+                       hil_eph=a.hil_eph, platforms=tuple(a.platform or ()))
+    src = Path(a.source)
+    if src.is_dir():
+        run_dir = src
+    elif src.is_file() and src.suffix == ".toml":
+        from testbed.pipeline import run_mission, write_run
+        r = run_mission(src, progress=_progress(sys.stderr.isatty() and not a.json))
+        run_dir = _default_run_dir(str(src), r.imu, r.seed)
+        write_run(r, run_dir)
+        print(f"ran {src} into {run_dir}", file=sys.stderr)
+    else:
+        raise InputError(f"{a.source}: not a run directory or a mission .toml file (allowed: a directory "
+                         f"from testbed run --out DIR, or e.g. missions/maneuvering.toml)")
+
+    def ready(plan, link):
+        names = ", ".join(f"{v.name} (system {v.sysid})" for v in plan.vehicles)
+        where = f"to {link.target}" if link is not None else "into the .tlog only"
+        extra = f" on local port {link.local_port}" if link is not None and link.target.kind.endswith("in") else ""
+        print(f"streaming {plan.info.get('mission', '')} {plan.t_end_s - plan.t_start_s:.1f} s, {len(plan)} packets "
+              f"{where}{extra} at {speed:g}x: {names}", file=sys.stderr)
+
+    def waiting(link):
+        print(f"waiting for a peer on {link.target} (Ctrl-C to stop)", file=sys.stderr)
+
+    _, rep = stream_run(run_dir, cfg, to=to, speed=speed, tlog=a.tlog, on_ready=ready, on_wait=waiting)
+    d = rep.as_dict()
+    if a.json:
+        print(json.dumps(d, default=str))
+    else:
+        late = (f"; lateness p50 {rep.late_p50_ms:.3f} ms, p99 {rep.late_p99_ms:.3f} ms, max {rep.late_max_ms:.2f} ms"
+                if rep.late_p99_ms == rep.late_p99_ms else "")
+        print(f"sent {rep.sent} of {rep.planned} packets ({rep.skipped} held back by a message interval) over "
+              f"{rep.sim_s:.1f} simulated s in {rep.wall_s:.1f} s{late}")
+        print(f"inbound: {rep.inbound_packets} packets, {rep.inbound_bad} malformed; answered "
+              + (", ".join(f"{k} x{v}" for k, v in sorted(rep.handled.items())) or "nothing")
+              + f" with {rep.replies} packets")
+        if a.tlog:
+            print(f"wrote {a.tlog} ({rep.tlog_packets} packets)")
+        if rep.closed:
+            print(f"link closed: {rep.closed}", file=sys.stderr)
+    if rep.interrupted:
+        return 130
+    return EXIT_CHECK_FAILED if rep.closed else EXIT_OK
 
 
 def _repo_file(rel: str) -> Path:
