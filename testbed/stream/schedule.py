@@ -180,7 +180,8 @@ def _track(sysid, t, s, w, airspeed, home) -> list:
     """The five messages that draw a vehicle: attitude (Euler and quaternion), global and
     local position, HUD."""
     from testbed.scoring import position_error_ned
-    ned = position_error_ned(s["lat"], s["lon"], s["alt"], home[0], home[1], home[2])
+    h = [np.full(len(t), x) for x in home]      # whole arrays: numba warns on broadcast views
+    ned = position_error_ned(s["lat"], s["lon"], s["alt"], *h)
     return [M.attitude(sysid, t, s["rpy"], w), M.attitude_quaternion(sysid, t, s["q"], w),
             M.global_position_int(sysid, t, s["lat"], s["lon"], s["alt"], home[2], s["v"], s["rpy"][:, 2]),
             M.local_position_ned(sysid, t, ned, s["v"]),

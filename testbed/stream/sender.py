@@ -75,7 +75,7 @@ class StreamReport:
     replies: int = 0               # handshake packets sent
     tlog_packets: int = 0
     inbound_packets: int = 0       # well-formed MAVLink messages received
-    inbound_bad: int = 0           # malformed input (BAD_DATA chunks)
+    inbound_bad: int = 0           # malformed input (BAD_DATA chunks, datagrams ending mid-frame)
     inbound_errors: int = 0        # well-formed but unanswerable (e.g. odd field values)
     handled: dict = field(default_factory=dict)
     send_errors: int = 0
@@ -142,6 +142,8 @@ class Sender:
         for chunk in link.recv():
             self._inbound(chunk)
             if link.datagrams:          # a datagram is whole: a broken one must not eat the next
+                if self._parser.buf_len() > 0:
+                    self.report.inbound_bad += 1        # it ended inside a frame
                 self._parser = new_parser()
 
     def _inbound(self, chunk: bytes) -> None:
