@@ -526,6 +526,8 @@ def cmd_stream(a) -> int:
             print(f"wrote {a.tlog} ({rep.tlog_packets} packets)")
         if rep.closed:
             print(f"link closed: {rep.closed}", file=sys.stderr)
+        if rep.interrupted:
+            print(f"interrupted after {rep.sim_s:.1f} simulated s", file=sys.stderr)
     if rep.interrupted:
         return 130
     return EXIT_CHECK_FAILED if rep.closed else EXIT_OK
