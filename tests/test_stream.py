@@ -556,3 +556,31 @@ def test_mavproxy_receives_a_real_time_stream(run, tmp_path):
     # paced on the absolute schedule: no drift, and each packet close to its due time
     assert abs(rep.wall_s - rep.sim_s) < 0.1
     assert rep.late_p50_ms < 1.0 and rep.late_p99_ms < 5.0, rep.as_dict()
+
+
+def test_a_recorded_magnetometer_is_streamed(run_dir, tmp_path):
+    """A run directory with mag.parquet (testbed sense --mag): HIGHRES_IMU and HIL_SENSOR carry
+    its samples (uT -> gauss) with the mag bits at its 50 Hz, SYS_STATUS reports the sensor."""
+    import pandas as pd
+    from testbed.stream.hil import ideal_mag
+    d = tmp_path / "with-mag"
+    d.mkdir()
+    for f in run_dir.iterdir():
+        (d / f.name).symlink_to(f)
+    run = load_run(d)
+    t, b = ideal_mag(run.truth)
+    b = b + np.array([5.0, -3.0, 2.0])                        # a hard-iron offset, uT
+    pd.DataFrame({"t_s": t, "mx_uT": b[:, 0], "my_uT": b[:, 1], "mz_uT": b[:, 2]}).to_parquet(d / "mag.parquet")
+    p = tmp_path / "mag.tlog"
+    stream_run(d, StreamConfig(duration_s=2.0, hil=True), to=None, speed=0, tlog=p)
+    msgs = [m for _, m, _ in read_tlog(p)]
+    for kind in ("HIGHRES_IMU", "HIL_SENSOR"):
+        ms = [m for m in msgs if m.get_type() == kind]
+        fresh = [m for m in ms if m.fields_updated & 0x1C0 == 0x1C0]
+        assert len(fresh) == 101                               # 0..2 s at 50 Hz
+        # the latest sample at each packet's time (the first packet, at 5 ms, carries t=0's)
+        k = np.floor(np.array([m.time_usec for m in fresh]) * 1e-6 * 50.0 + 1e-6).astype(int)
+        got = np.array([[m.xmag, m.ymag, m.zmag] for m in fresh])
+        assert np.allclose(got, b[k] / 100.0, rtol=1e-6)
+    ss = [m for m in msgs if m.get_type() == "SYS_STATUS"]
+    assert all(m.onboard_control_sensors_present & L.MAV_SYS_STATUS_SENSOR_3D_MAG for m in ss)

@@ -9,6 +9,7 @@ its navigator produced.
 from __future__ import annotations
 
 import json
+import math
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -51,7 +52,14 @@ class RunData:
 
     @property
     def imu_rate_hz(self) -> float:
-        """The IMU's nominal output rate [Hz] (median sample interval, rounded to 1e-6 Hz)."""
+        """The IMU's nominal output rate [Hz]: errors.json's ``output_rate_hz`` (what the sensor
+        model was set to; its timestamps may jitter), else the median sample interval's."""
+        try:
+            r = float(self.errors["imu"]["output_rate_hz"])
+            if math.isfinite(r) and r > 0:
+                return r
+        except (KeyError, TypeError, ValueError):
+            pass
         dt = float(np.median(np.diff(self.imu["t_s"].to_numpy(float))))
         return round(1.0 / dt, 6)
 
