@@ -76,14 +76,14 @@ def _truth_at(run, t):
 
 
 def check_track(run, msgs, sysid: int, solution: str) -> int:
-    """GLOBAL_POSITION_INT, ATTITUDE_QUATERNION, ATTITUDE of one vehicle equal to the run's own
-    values: lat/lon within half a degE7, altitude within half a mm, attitude to float32
-    precision (nav.parquet's attitude is float32: exactly its value; truth's is float64: its
+    """GLOBAL_POSITION_INT, ATTITUDE_QUATERNION, ATTITUDE, LOCAL_POSITION_NED of one vehicle
+    equal to the run's own values: lat/lon within half a degE7, altitude within half a mm,
+    local position to float32 precision, attitude to float32 precision (nav.parquet's attitude is float32: exactly its value; truth's is float64: its
     float32 rounding).  Returns the number of packets checked."""
     t_nav = run.nav["t_s"].to_numpy(float)
     row_of = {int(round(x * 1000.0)): k for k, x in enumerate(t_nav)}
     by = {k: [m for m in msgs if m.get_srcSystem() == sysid and m.get_type() == k]
-          for k in ("GLOBAL_POSITION_INT", "ATTITUDE_QUATERNION", "ATTITUDE")}
+          for k in ("GLOBAL_POSITION_INT", "ATTITUDE_QUATERNION", "ATTITUDE", "LOCAL_POSITION_NED")}
     n = 0
     for kind, ms in by.items():
         assert ms, f"no {kind} from system {sysid}"
@@ -105,6 +105,13 @@ def check_track(run, msgs, sysid: int, solution: str) -> int:
             rel = np.array([m.relative_alt for m in ms]) * 1e-3
             home_alt = float(run.truth["alt_m"].iloc[0] - run.truth["agl_m"].iloc[0])
             assert np.abs(rel - (val["alt_m"] - home_alt)).max() <= 0.5e-3 + 1e-9
+        elif kind == "LOCAL_POSITION_NED":
+            # from home (the ground below the start), recomputed independently with pymap3d
+            T0 = run.truth.iloc[0]
+            ned = pymap3d.geodetic2ned(val["lat_rad"], val["lon_rad"], val["alt_m"], T0["lat_rad"], T0["lon_rad"],
+                                       T0["alt_m"] - T0["agl_m"], deg=False)
+            got = np.array([[m.x, m.y, m.z] for m in ms])
+            assert np.allclose(got, np.column_stack(ned), rtol=2e-7, atol=2e-3)     # float32 on the wire
         elif kind == "ATTITUDE_QUATERNION":
             q = np.array([[m.q1, m.q2, m.q3, m.q4] for m in ms])
             ref = np.column_stack([val[c] for c in ("qw", "qx", "qy", "qz")]).astype(np.float32)
