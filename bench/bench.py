@@ -1,6 +1,6 @@
 """Speed benchmarks (not tests): print figures and ratios.
 
-    python bench/bench.py [--json] [--mission missions/maneuvering.toml] [--only campaign]
+    python bench/bench.py [--json] [--mission missions/maneuvering.toml] [--only campaign|mavlink]
 
 Figures (this issue):
   flight_rtf               simulated s per wall s flying the mission at 200 Hz, truth recording
@@ -35,6 +35,9 @@ Figures (this issue):
                            worker processes, timed once the workers are up and warm (a warm-up
                            campaign first), through --scheduler
   dask_scaling_2w          dask_runs_per_s_2w / dask_runs_per_s_1w (goal >= 1.6)
+  mavlink_loss_250hz       share of MAVLink packets a plain pymavlink receiver misses at IMU
+                           250 Hz real time (goal < 0.001), and mavlink_pacing_p99_ms, the 99th
+                           percentile send lateness (goal < 2 ms): bench/mavlink_bench.py
 Later issues add their figures here.
 """
 
@@ -335,8 +338,15 @@ def main() -> int:
     p.add_argument("--json", action="store_true")
     p.add_argument("--mission", default=str(REPO / "missions" / "maneuvering.toml"))
     p.add_argument("--campaign-draws", type=int, default=24, help="runs of the campaign figures")
-    p.add_argument("--only", choices=["campaign"], help="only these figures")
+    p.add_argument("--only", choices=["campaign", "mavlink"], help="only these figures")
     a = p.parse_args()
+    if a.only == "mavlink":
+        from mavlink_bench import bench_mavlink
+        r = bench_mavlink()
+        _print(r, a.json)
+        if not a.json:
+            _mavlink_goals(r)
+        return 0
     if a.only == "campaign":
         r = {"mission": Path(a.mission).name, **bench_campaign(a.mission, a.campaign_draws),
              "cpu_count": os.cpu_count()}
@@ -359,11 +369,13 @@ def main() -> int:
         **py,
         **nav,
         **bench_campaign(a.mission, a.campaign_draws),
+        **_bench_mavlink(),
         "cpu_count": os.cpu_count(),
     }
     _print(r, a.json)
     if not a.json:
         _campaign_goals(r)
+        _mavlink_goals(r)
         print(f"goals: flight_overhead <= 1.5 ({'met' if r['flight_overhead'] <= 1.5 else 'NOT met'}), "
               f"strapdown >= 1e6 samples/s ({'met' if sps >= 1e6 else 'NOT met'}), "
               f"navigator_rtf >= 2000 ({'met' if r['navigator_rtf'] >= 2000 else 'NOT met'}; "
@@ -378,6 +390,16 @@ def _print(r: dict, as_json: bool) -> None:
     w = max(len(k) for k in r)
     for k, v in r.items():
         print(f"{k:<{w}}  {v}")
+
+
+def _bench_mavlink() -> dict:
+    from mavlink_bench import bench_mavlink
+    return bench_mavlink()
+
+
+def _mavlink_goals(r: dict) -> None:
+    print(f"goals: mavlink_loss_250hz < 0.001 ({'met' if r['mavlink_loss_250hz'] < 1e-3 else 'NOT met'}), "
+          f"mavlink_pacing_p99_ms < 2 ({'met' if r['mavlink_pacing_p99_ms'] < 2 else 'NOT met'})")
 
 
 def _campaign_goals(r: dict) -> None:
