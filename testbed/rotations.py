@@ -90,12 +90,18 @@ def euler_from_dcm(C_nb):
     gimbal lock only roll +/- yaw is defined; roll is then set to 0.
     """
     C = _mat(C_nb)
-    c_p = np.hypot(C[..., 2, 1], C[..., 2, 2])
-    pitch = np.arctan2(-C[..., 2, 0], c_p)
+    return _euler_from_entries(C[..., 0, 0], C[..., 0, 1], C[..., 1, 0], C[..., 1, 1],
+                               C[..., 2, 0], C[..., 2, 1], C[..., 2, 2])
+
+
+def _euler_from_entries(c00, c01, c10, c11, c20, c21, c22):
+    """:func:`euler_from_dcm` from the seven DCM entries it reads (so that
+    :func:`euler_from_quat` need not build the whole matrix)."""
+    c_p = np.hypot(c21, c22)
+    pitch = np.arctan2(-c20, c_p)
     lock = c_p < 1e-12
-    roll = np.where(lock, 0.0, np.arctan2(C[..., 2, 1], C[..., 2, 2]))
-    yaw = np.where(lock, np.arctan2(-C[..., 0, 1], C[..., 1, 1]),
-                   np.arctan2(C[..., 1, 0], C[..., 0, 0]))
+    roll = np.where(lock, 0.0, np.arctan2(c21, c22))
+    yaw = np.where(lock, np.arctan2(-c01, c11), np.arctan2(c10, c00))
     # atan2 returns -pi for a -0.0 numerator; fold it to keep (-pi, pi].
     roll = np.where(roll <= -np.pi, roll + 2 * np.pi, roll)
     yaw = np.where(yaw <= -np.pi, yaw + 2 * np.pi, yaw)
@@ -187,8 +193,16 @@ def quat_from_euler(roll, pitch, yaw):
 
 
 def euler_from_quat(q):
-    """Euler angles (roll, pitch, yaw) [rad] of the unit quaternion q_nb."""
-    return euler_from_dcm(dcm_from_quat(q))
+    """Euler angles (roll, pitch, yaw) [rad] of the unit quaternion q_nb.
+
+    The DCM entries Euler needs, formed as :func:`dcm_from_quat` forms them (the same
+    values), without stacking the nine into a matrix: the master and the scoring convert
+    every row of every platform."""
+    q = check_quat_norm(q)
+    w, x, y, z = (q[..., i] for i in range(4))
+    return _euler_from_entries(1 - 2 * (y * y + z * z), 2 * (x * y - w * z),
+                               2 * (x * y + w * z), 1 - 2 * (x * x + z * z),
+                               2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y))
 
 
 def rotvec_to_quat(rv):

@@ -47,3 +47,34 @@ def antenna_error(t, lat, lon, alt, v, q, k, t_fix, lever, w_b, f_lat, f_lon, f_
         vi = (1.0 - w) * v[k - 1, i] + w * v[k, i]
         dv[i] = vi + C[i, 0] * wl[0] + C[i, 1] * wl[1] + C[i, 2] * wl[2] - f_v[i]
     return dr, dv, C
+
+
+@njit(cache=True, inline="always")
+def _search_left(t, lo, hi, x):
+    """numpy.searchsorted(t[lo:hi], x) + lo (side "left": the first row with t >= x)."""
+    while lo < hi:
+        mid = (lo + hi) >> 1
+        if t[mid] < x:
+            lo = mid + 1
+        else:
+            hi = mid
+    return lo
+
+
+@njit(cache=True)
+def antenna_error_at(t, a, b, lat, lon, alt, v, q, t_fix, lever, dtheta, f_lat, f_lon, f_alt, f_v):
+    """:func:`antenna_error` at the fix's row within the block's rows a..b, with the body rate
+    of the run's row covering t_fix (compensated increments ``dtheta`` over its interval).
+
+    One compiled call per platform and fix instead of two numpy searches, two clips and the
+    kernel (the per-fix Python was ~40 us of each aided platform's tick)."""
+    m = b + 1 - a
+    k = _search_left(t, a, b + 1, t_fix) - a
+    k = min(max(k, 1), m - 1) + a
+    n = t.shape[0]
+    kr = min(max(_search_left(t, 0, n, t_fix), 1), n - 1)
+    w_b = np.empty(3)
+    dt = t[kr] - t[kr - 1]
+    for i in range(3):
+        w_b[i] = dtheta[kr, i] / dt
+    return antenna_error(t, lat, lon, alt, v, q, k, t_fix, lever, w_b, f_lat, f_lon, f_alt, f_v)

@@ -165,3 +165,64 @@ def rotate(q, v):
         out[k, 1] = b + w * ty + (z * tx - x * tz)
         out[k, 2] = c + w * tz + (x * ty - y * tx)
     return out
+
+
+@njit(cache=True)
+def interp_rows(n, xp, fp):
+    """(n, c): every column of fp (m, c), given at the rows xp (m,) (increasing), linearly
+    interpolated to the rows 0..n-1: ``np.interp(np.arange(n), xp, fp[:, j])`` for each j,
+    bit for bit (numpy's slope (dy / dx), its order of operations and its NaN fall-backs),
+    in one pass instead of c numpy calls and a stack."""
+    m, c = fp.shape
+    out = np.empty((n, c))
+    if m == 0:
+        out[:] = np.nan
+        return out
+    slopes = np.empty((max(m - 1, 0), c))
+    for i in range(m - 1):
+        for q in range(c):
+            slopes[i, q] = (fp[i + 1, q] - fp[i, q]) / (xp[i + 1] - xp[i])
+    j = 0
+    for i in range(n):
+        xv = float(i)
+        if xv >= xp[m - 1]:
+            j = m - 1
+        elif xv < xp[0]:
+            j = -1
+        else:
+            while j + 1 < m and xp[j + 1] <= xv:
+                j += 1
+            while j > 0 and xp[j] > xv:
+                j -= 1
+        for q in range(c):
+            if j == -1:
+                out[i, q] = fp[0, q]
+            elif j == m - 1 or xp[j] == xv:
+                out[i, q] = fp[j, q]
+            else:
+                s = slopes[j, q]
+                r = s * (xv - xp[j]) + fp[j, q]
+                if math.isnan(r):
+                    r = s * (xv - xp[j + 1]) + fp[j + 1, q]
+                    if math.isnan(r) and fp[j, q] == fp[j + 1, q]:
+                        r = fp[j, q]
+                out[i, q] = r
+    return out
+
+
+@njit(cache=True)
+def nan_to_num_flat(x):
+    """``np.nan_to_num`` of a 1-d float array (NaN -> 0, +-inf -> +-max float) in one pass
+    (numpy's makes a copy and three masked passes; the master calls it ~100 times a run)."""
+    big = np.finfo(np.float64).max
+    out = np.empty_like(x)
+    for i in range(x.shape[0]):
+        v = x[i]
+        if v != v:
+            v = 0.0
+        elif v == np.inf:
+            v = big
+        elif v == -np.inf:
+            v = -big
+        out[i] = v
+    return out

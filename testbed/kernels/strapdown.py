@@ -352,6 +352,24 @@ def run_block(dth, dv, t, state, gravity_model, baro_h, baro_gains, corr,
     state[S_DT_PREV] = dt_p
 
 
+@njit(cache=True)
+def run_block_out(dth, dv, t, state, gravity_model, baro_h, baro_gains, corr,
+                  out_lat, out_lon, out_h, out_v, out_q, out_offset):
+    """:func:`run_block` with row ``out_offset`` (the block's row 0) first set to the state on
+    entry: the whole block's output in one compiled call (the five numpy row writes before it
+    cost about as much as the integration of a short block)."""
+    o = out_offset
+    out_lat[o] = state[S_LAT]
+    out_lon[o] = state[S_LON]
+    out_h[o] = state[S_H]
+    for i in range(3):
+        out_v[o, i] = state[S_VN + i]
+    for i in range(4):
+        out_q[o, i] = state[S_QW + i]
+    run_block(dth, dv, t, state, gravity_model, baro_h, baro_gains, corr,
+              out_lat, out_lon, out_h, out_v, out_q, out_offset)
+
+
 def new_state(lat_rad, lon_rad, alt_m, v_n_mps, q_nb):
     """Initial kernel state (no previous increments)."""
     s = np.zeros(STATE_LEN)

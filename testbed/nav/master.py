@@ -119,8 +119,8 @@ def detect_modes(run, ref: NavSolution, cfg: MasterConfig):
     t = run.t_s
     r0 = run.row0
     dt = np.diff(t, prepend=t[0] - (t[1] - t[0]))
-    dth = np.nan_to_num(run.dtheta_rad)
-    dv = np.nan_to_num(run.dv_mps)
+    dth = _nz(run.dtheta_rad)
+    dv = _nz(run.dv_mps)
     w_b = dth / dt[:, None]
     f_b = dv / dt[:, None]
     q = np.where(np.isfinite(ref.q_nb), ref.q_nb, np.array([1.0, 0.0, 0.0, 0.0]))
@@ -187,10 +187,11 @@ def run_master(run, cfg: MasterConfig | None = None) -> None:
     blend = _blend({p: _rows(sols[p], rows_d) for p in sols if p != "master"},
                    {p: sigs[p][rows_d] for p in sigs if p != "master"}, code[rows_d],
                    gnss_ok[rows_d], since_calm_break[rows_d], t[rows_d], ref_name, cfg)
-    tgt = np.stack([np.interp(np.arange(n), rows_d, blend["tgt"][:, j]) for j in range(9)], axis=1)
-    sig = np.stack([np.interp(np.arange(n), rows_d, blend["var"][:, j]) for j in range(9)], axis=1)
+    xp = rows_d.astype(float)
+    tgt = K.interp_rows(n, xp, np.ascontiguousarray(blend["tgt"]))
+    sig = K.interp_rows(n, xp, np.ascontiguousarray(blend["var"]))
     lat_ref, lon_ref, h_ref = ref.lat_rad, ref.lon_rad, ref.alt_m
-    R_N, R_E = earth.radii(np.nan_to_num(lat_ref))
+    R_N, R_E = earth.radii(_nz(lat_ref))
     e_base = _euler(ref.q_nb)
     tgt[:r0] = np.nan
     eul = e_base + tgt[:, 0:3]
@@ -200,10 +201,10 @@ def run_master(run, cfg: MasterConfig | None = None) -> None:
     # by the master's own propagation (track_attitude)
     lim = np.array([cfg.vel_step_mps] * 3 + [cfg.pos_step_m] * 3)
     off = K.rate_limited(np.ascontiguousarray(tgt[:, 3:9]), lim, r0)
-    q = K.track_attitude(q_tgt, np.ascontiguousarray(np.nan_to_num(run.dtheta_rad)), r0,
+    q = K.track_attitude(q_tgt, np.ascontiguousarray(_nz(run.dtheta_rad)), r0,
                          cfg.att_step_rad)
     lat = lat_ref + off[:, 3] / (R_N + h_ref)
-    lon = lon_ref + off[:, 4] / ((R_E + h_ref) * np.cos(np.nan_to_num(lat_ref)))
+    lon = lon_ref + off[:, 4] / ((R_E + h_ref) * np.cos(_nz(lat_ref)))
     alt = h_ref - off[:, 5]
     sols["master"] = NavSolution(t, lat, lon, alt, ref.v_n_mps + off[:, 0:3], q)
     sm = np.sqrt(sig)
@@ -229,7 +230,7 @@ def _blend(sols, sigs, code, gnss_ok, since_calm_break, t, ref_name, cfg):
     lat_ref, lon_ref, h_ref = ref.lat_rad, ref.lon_rad, ref.alt_m
     n = len(t)
     r0 = 0
-    R_N, R_E = earth.radii(np.nan_to_num(lat_ref))
+    R_N, R_E = earth.radii(_nz(lat_ref))
     plats = list(sols)
     rv, dvel, dpos = {}, {}, {}
     base = ref
@@ -241,7 +242,7 @@ def _blend(sols, sigs, code, gnss_ok, since_calm_break, t, ref_name, cfg):
         rv[p] = np.where(np.isfinite(s.q_nb[:, :3]), _wrap(_euler(s.q_nb) - e_base), np.nan)
         dvel[p] = s.v_n_mps - ref.v_n_mps
         dpos[p] = np.stack([(s.lat_rad - lat_ref) * (R_N + h_ref),
-                            (s.lon_rad - lon_ref) * (R_E + h_ref) * np.cos(np.nan_to_num(lat_ref)),
+                            (s.lon_rad - lon_ref) * (R_E + h_ref) * np.cos(_nz(lat_ref)),
                             -(s.alt_m - h_ref)], axis=1)
     w_level = {p: np.zeros(n) for p in plats}
     w_nav = {p: np.zeros(n) for p in plats}
@@ -300,13 +301,13 @@ def _blend(sols, sigs, code, gnss_ok, since_calm_break, t, ref_name, cfg):
     tgt = np.zeros((n, 9))
     sig = np.zeros((n, 9))
     for p in plats:
-        a, h = np.nan_to_num(wl[p])[:, None], np.nan_to_num(wh[p])[:, None]
-        v, b = np.nan_to_num(wv[p])[:, None], np.nan_to_num(wn[p])[:, None]
-        tgt[:, 0:2] += a * np.nan_to_num(rv[p][:, :2])
-        tgt[:, 2:3] += h * np.nan_to_num(rv[p][:, 2:3])
-        tgt[:, 3:6] += v * np.nan_to_num(dvel[p])
-        tgt[:, 6:9] += b * np.nan_to_num(dpos[p])
-        sg = np.nan_to_num(sigs[p], nan=0.0)
+        a, h = _nz(wl[p])[:, None], _nz(wh[p])[:, None]
+        v, b = _nz(wv[p])[:, None], _nz(wn[p])[:, None]
+        tgt[:, 0:2] += a * _nz(rv[p][:, :2])
+        tgt[:, 2:3] += h * _nz(rv[p][:, 2:3])
+        tgt[:, 3:6] += v * _nz(dvel[p])
+        tgt[:, 6:9] += b * _nz(dpos[p])
+        sg = _nz(sigs[p])
         sig[:, 0:2] += (a * sg[:, 0:2]) ** 2
         sig[:, 2:3] += (h * sg[:, 2:3]) ** 2
         sig[:, 3:6] += (v * sg[:, 3:6]) ** 2
@@ -364,6 +365,12 @@ def _euler(q):
     return np.stack(euler_from_quat(q), axis=-1)
 
 
+def _nz(x):
+    """``np.nan_to_num(x)`` of a float array, compiled (see K.nan_to_num_flat)."""
+    a = np.ascontiguousarray(x, dtype=float)
+    return K.nan_to_num_flat(a.reshape(-1)).reshape(a.shape)
+
+
 def _wrap(a):
     return (a + np.pi) % (2.0 * np.pi) - np.pi
 
@@ -376,6 +383,6 @@ def _inv_var(mask, sigma):
 def _normalize(w, n):
     tot = np.zeros(n)
     for v in w.values():
-        tot += np.nan_to_num(v)
-    return {p: np.where(tot > 0, np.nan_to_num(v) / np.where(tot > 0, tot, 1.0), np.nan)
+        tot += _nz(v)
+    return {p: np.where(tot > 0, _nz(v) / np.where(tot > 0, tot, 1.0), np.nan)
             for p, v in w.items()}

@@ -24,6 +24,7 @@ import numpy as np
 
 from testbed.errors import InputError
 from testbed.io.schema import DTHETA_COLS, DV_COLS
+from testbed.kernels.compensation import compensate
 from testbed.nav.alignment import ImuPrior, align
 from testbed.nav.platforms import PLATFORM_NAMES, make_platform
 from testbed.nav.platforms.base import Block, Fix, InitState
@@ -64,8 +65,7 @@ class Compensation:
 
     def apply(self, dt_s, dth_raw, dv_raw, out_dth, out_dv) -> None:
         """out = raw - bias * dt (rows of one block; dt_s (m,) the row intervals)."""
-        out_dth[:] = dth_raw - np.outer(dt_s, self.b_g)
-        out_dv[:] = dv_raw - np.outer(dt_s, self.b_a)
+        compensate(dt_s, dth_raw, dv_raw, self.b_g, self.b_a, out_dth, out_dv)
 
     def add(self, t_s, d_b_g, d_b_a) -> None:
         self.b_g += d_b_g

@@ -58,6 +58,7 @@ class Strapdown:
         #: corr[0:3] n-frame rotation rate w_c [rad/s] (acts like a gyro drift in NED),
         #: corr[3:6] velocity correction acceleration a_c [m/s^2]
         self.corr = np.zeros(6)
+        self._nan = None
 
     def run(self, t_s, dtheta_rad, dv_mps, baro_alt_m=None, out: NavSolution | None = None,
             out_offset: int = 0, validated: bool = False) -> NavSolution:
@@ -76,18 +77,21 @@ class Strapdown:
         if not validated and n > 1 and not np.all(np.diff(t) > 0):
             k = int(np.argmax(np.diff(t) <= 0)) + 1
             raise ValueError(f"sample times must increase: t[{k}] = {t[k]:.6f} s after {t[k-1]:.6f} s")
-        baro = np.full(n, np.nan) if baro_alt_m is None else np.ascontiguousarray(baro_alt_m, float)
+        baro = self._no_baro(n) if baro_alt_m is None else np.ascontiguousarray(baro_alt_m, float)
         if out is None:
             out = NavSolution(t, np.empty(n), np.empty(n), np.empty(n), np.empty((n, 3)), np.empty((n, 4)))
             out_offset = 0
-        s = self.state
-        o = out_offset
-        out.lat_rad[o], out.lon_rad[o], out.alt_m[o] = s[K.S_LAT], s[K.S_LON], s[K.S_H]
-        out.v_n_mps[o] = s[K.S_VN:K.S_VD + 1]
-        out.q_nb[o] = s[K.S_QW:K.S_QZ + 1]
-        K.run_block(dth, dv, t, s, self.gravity, baro, self.baro_gains, self.corr,
-                    out.lat_rad, out.lon_rad, out.alt_m, out.v_n_mps, out.q_nb, o)
+        K.run_block_out(dth, dv, t, self.state, self.gravity, baro, self.baro_gains, self.corr,
+                        out.lat_rad, out.lon_rad, out.alt_m, out.v_n_mps, out.q_nb, out_offset)
         return out
+
+    def _no_baro(self, n: int) -> np.ndarray:
+        """n NaN baro samples (a view of one array kept per strapdown: the kernel only reads
+        it, and a new np.full per block was a measurable share of a short block)."""
+        a = self._nan
+        if a is None or len(a) < n:
+            a = self._nan = np.full(max(n, 256), np.nan)
+        return a[:n]
 
 
 def integrate(t_s, dtheta_rad, dv_mps, lat_rad, lon_rad, alt_m, v_n_mps, q_nb,

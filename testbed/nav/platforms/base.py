@@ -33,7 +33,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from testbed.kernels.aiding import antenna_error
+from testbed.kernels.aiding import antenna_error_at
 from testbed.nav.strapdown import NavSolution, Strapdown
 
 #: (velocity axis, tilt axis, sign s): Phi = s * eps[tilt axis]; the law's w_c goes to
@@ -179,11 +179,10 @@ class Platform:
         """The platform's position error and velocity error at the antenna against a fix:
         (dr_ned_m (3,), dv_ned_mps (3,), C_nb) = INS - GNSS at fix.t_s, lever arm applied
         (position and velocity linear between the rows around t_s, attitude of the nearer)."""
-        k = int(np.clip(np.searchsorted(blk.t_s, fix.t_s), 1, len(blk.t_s) - 1)) + blk.a
         s = self.sol
-        return antenna_error(self.t, s.lat_rad, s.lon_rad, s.alt_m, s.v_n_mps, s.q_nb, k,
-                             fix.t_s, self.ctx.lever_arm_b_m, self.ctx.body_rate_at(fix.t_s),
-                             fix.lat_rad, fix.lon_rad, fix.alt_m, fix.v_n_mps)
+        return antenna_error_at(self.t, blk.a, blk.b, s.lat_rad, s.lon_rad, s.alt_m, s.v_n_mps,
+                                s.q_nb, fix.t_s, self.ctx.lever_arm_b_m, self.ctx.dtheta_rad,
+                                fix.lat_rad, fix.lon_rad, fix.alt_m, fix.v_n_mps)
 
     def fill_sigma(self, blk: Block, sig9) -> None:
         """Hold one 9-vector of 1-sigmas over the block's rows (a+1..b)."""

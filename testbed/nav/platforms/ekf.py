@@ -85,6 +85,10 @@ DEFAULT_GYRO_BIAS_RADPS = 0.5 * DEG               # initial sigmas where ctx giv
 DEFAULT_ACCEL_BIAS_MPS2 = 10e-3 * 9.80665         # 10 mg
 
 
+#: info counter per measurement kind: (rejected, used)
+_INFO_KEYS = {k: (f"{k}_rejected", f"{k}_used") for k in ("gnss_pos", "gnss_vel", "baro")}
+
+
 def _skew(v):
     return np.array([[0.0, -v[2], v[1]], [v[2], 0.0, -v[0]], [-v[1], v[0], 0.0]])
 
@@ -145,6 +149,7 @@ class EkfPlatform(Platform):
         self._gnss_init = False
         self.dt_sub_s = float(dt_sub_s)
         self.gate = float(gate_sigma)
+        self._has_lever = None
         self.spread = bool(spread_corrections)
         self.spread_s = float(spread_s)
         self.baro_r = float(baro_sigma_m) ** 2
@@ -189,6 +194,10 @@ class EkfPlatform(Platform):
             self._Hp0[:, self.i_gp:self.i_gp + 3] = -np.eye(3)
         self._Hv0 = np.zeros((3, n))           # velocity rows
         self._Hv0[:, K.I_V:K.I_V + 3] = np.eye(3)
+        self._Hb0 = np.zeros((1, n))           # baro row: -dr_D - b_baro
+        self._Hb0[0, K.I_R + 2] = -1.0
+        self._Hb0[0, K.I_BB] = -1.0
+        self._H_stack: dict[int, np.ndarray] = {}   # rows -> stacked H (no lever arm)
         self._rec_t: list[float] = []
         self._rec_P: list[np.ndarray] = []
         self.info = {"updates": 0, "gnss_pos_rejected": 0, "gnss_vel_rejected": 0,
@@ -278,11 +287,12 @@ class EkfPlatform(Platform):
     def _update(self, fixes: list, blk: Block) -> None:
         """GNSS fixes (may be none) and the block's last baro sample; then the loop closure."""
         self._updated = True
-        n = self.n
         t_tick = float(blk.t_s[-1])
         rows_H, rows_z, rows_r, kinds = [], [], [], []
         lever = self.ctx.lever_arm_b_m
-        has_lever = bool(np.any(lever != 0.0))
+        has_lever = self._has_lever
+        if has_lever is None:       # the installation's, fixed over the run
+            has_lever = self._has_lever = bool(np.any(lever != 0.0))
         for fix in fixes:
             sig_p = np.asarray(fix.sigma_pos_ned_m, float)
             if self.i_gp >= 0 and not self._gnss_init:
@@ -298,17 +308,25 @@ class EkfPlatform(Platform):
             dr, dvel, C = self.antenna_at(fix, blk)
             # the correction commands applied between the fix's valid time and the tick
             pend = self.u * (t_tick - fix.t_s)
-            Hp = self._Hp0.copy()
-            Hv = self._Hv0.copy()
             if has_lever:
+                Hp = self._Hp0.copy()
+                Hv = self._Hv0.copy()
                 # antenna = r + C l, v + C (w x l): d/d eps = -[(C l) x], -[(C (w x l)) x]
                 w = self.ctx.body_rate_at(fix.t_s)
                 wxl = np.array([w[1] * lever[2] - w[2] * lever[1], w[2] * lever[0] - w[0] * lever[2],
                                 w[0] * lever[1] - w[1] * lever[0]])
                 Hp[:, K.I_E:K.I_E + 3] = -_skew(C @ lever)
                 Hv[:, K.I_E:K.I_E + 3] = -_skew(C @ wxl)
+                rows_z += [dr + Hp @ pend, dvel + Hv @ pend]
+            else:
+                # H of unit entries: H @ pend is the difference of the pending entries, the
+                # same single rounding as the matrix product, without a matrix product
+                Hp, Hv = self._Hp0, self._Hv0
+                zp = pend[K.I_R:K.I_R + 3]
+                if self.i_gp >= 0:
+                    zp = zp - pend[self.i_gp:self.i_gp + 3]
+                rows_z += [dr + zp, dvel + pend[K.I_V:K.I_V + 3]]
             rows_H += [Hp, Hv]
-            rows_z += [dr + Hp @ pend, dvel + Hv @ pend]
             rows_r += [(1.0 - self.gnss_frac ** 2) * sig_p ** 2,
                        np.asarray(fix.sigma_vel_ned_mps, float) ** 2]
             kinds += ["gnss_pos"] * 3 + ["gnss_vel"] * 3
@@ -316,28 +334,36 @@ class EkfPlatform(Platform):
         ok = np.flatnonzero(np.isfinite(hb[1:])) + 1
         if ok.size:
             k = int(ok[-1])
-            Hb = np.zeros((1, n))
-            Hb[0, K.I_R + 2] = -1.0
-            Hb[0, K.I_BB] = -1.0
+            Hb = self._Hb0
             tb = float(blk.t_s[k]) - self.baro_lag_s     # the lagged sensor's effective epoch
             pend = self.u * (t_tick - tb)
             h_ins = float(np.interp(tb, blk.t_s, self.sol.alt_m[blk.a:blk.b + 1]))
             rows_H.append(Hb)
-            rows_z.append(np.array([h_ins - hb[k]]) + Hb @ pend)
+            # Hb @ pend: -pend_D - pend_baro (unit entries, as above)
+            rows_z.append(np.array([(h_ins - hb[k]) + (-pend[K.I_R + 2] - pend[K.I_BB])]))
             rows_r.append(np.array([self.baro_r]))
             kinds.append("baro")
         if rows_H:
-            H = np.ascontiguousarray(np.vstack(rows_H))
+            if has_lever:
+                H = np.ascontiguousarray(np.vstack(rows_H))
+            else:
+                # the same unit rows every tick with this many fixes: stacked once
+                H = self._H_stack.get(len(rows_H))
+                if H is None:
+                    H = self._H_stack[len(rows_H)] = np.ascontiguousarray(np.vstack(rows_H))
             z = np.concatenate(rows_z)
             r = np.concatenate(rows_r)
             acc = np.zeros(len(z), dtype=np.bool_)
             K.update(self.x, self.P, H, z, r, self.gate, acc)
-            self.info["updates"] += 1
-            for kind, a in zip(kinds, acc):
-                self.info[f"{kind}_{'used' if a else 'rejected'}"] += 1
+            info = self.info
+            info["updates"] += 1
+            for kind, a in zip(kinds, acc.tolist()):
+                info[_INFO_KEYS[kind][a]] += 1
         self._close_loop(t_tick)
         self._rec_t.append(t_tick)
-        self._rec_P.append(self._second_moment()[:9, :9].copy())
+        # the second moment after the update: recorded, and the next block's start (report)
+        self._m2_post = self._second_moment()
+        self._rec_P.append(self._m2_post[:9, :9].copy())
 
     def report(self, blk: Block) -> None:
         if not self._updated:            # a tick without GNSS: the baro alone
@@ -347,8 +373,8 @@ class EkfPlatform(Platform):
         yaw = math.atan2(2.0 * (q[0] * q[3] + q[1] * q[2]), 1.0 - 2.0 * (q[2] ** 2 + q[3] ** 2))
         sig = np.maximum(_sigma9(self._m2_start, yaw), _sigma9(self._m2_end, yaw))
         self.fill_sigma(blk, sig)
-        # the next block starts from the state after this tick's update
-        self._m2_start = self._second_moment()
+        # the next block starts from the state after this tick's update (x, P unchanged since)
+        self._m2_start = self._m2_post
 
     def covariance_record(self) -> dict:
         """{"t_s": (m,) tick times, "P": (m, 9, 9)}: second moment (P + x x^T) of the error
@@ -403,7 +429,10 @@ class EkfPlatform(Platform):
             self.sf_g += x[f:f + 3]
             self.sf_a += x[f + 3:f + 6]
             x[f:f + 6] = 0.0
-        P = self.P
-        self.ctx.bias_sigma = (float(np.mean(np.sqrt(np.diag(P)[K.I_BG:K.I_BG + 3]))),
-                               float(np.mean(np.sqrt(np.diag(P)[K.I_BA:K.I_BA + 3]))))
-        self.ctx.gyro_bias_sigma_b_radps = np.sqrt(np.diag(P)[K.I_BG:K.I_BG + 3]).copy()
+        d = self.P.diagonal()
+        sg = np.sqrt(d[K.I_BG:K.I_BG + 3])
+        g0, g1, g2 = sg.tolist()
+        a0, a1, a2 = np.sqrt(d[K.I_BA:K.I_BA + 3]).tolist()
+        # the means of three, summed in numpy's order ((a + b) + c) / 3
+        self.ctx.bias_sigma = ((g0 + g1 + g2) / 3, (a0 + a1 + a2) / 3)
+        self.ctx.gyro_bias_sigma_b_radps = sg

@@ -58,13 +58,21 @@ class GnssDampedPlatform(Platform):
         self.last_pos_sigma = np.asarray(init.sigma_pos_ned_m, float)
         self.aided_sigma = None
         self.outage_start = None
+        self._sv = None
+
+    def _gnss_vel_sigma(self) -> float:
+        """Horizontal receiver velocity 1-sigma [m/s], the mean of N and E (the run's figure:
+        formed once, not in every report)."""
+        if self._sv is None:
+            self._sv = float(np.mean(self.ctx.gnss_vel_sigma_mps[:2]))
+        return self._sv
 
     def _steady_sigma(self, fix_interval_s: float) -> np.ndarray:
         """(tilt [rad], velocity [m/s]) 1-sigma from white GNSS velocity noise, aided."""
         sys = self.model.sys
         A = np.asarray(sys.A, float)
         b = np.asarray(sys.B, float)[:, 3:4]
-        sv = float(np.mean(self.ctx.gnss_vel_sigma_mps[:2]))
+        sv = self._gnss_vel_sigma()
         X = solve_continuous_lyapunov(A, -(b @ b.T) * sv ** 2 * fix_interval_s)
         return np.sqrt(max(X[1, 1], 0.0)), np.sqrt(max(X[0, 0], 0.0))
 
@@ -117,7 +125,7 @@ class GnssDampedPlatform(Platform):
         yaw, acc = self.track_heading(blk)
         tilt = math.sqrt(tilt_n ** 2 + (sa / g) ** 2 + (yaw * acc / g) ** 2)
         # the same force error psi a, integrated by the velocity loop (time constant 1/K1)
-        vel = math.sqrt(vel_n ** 2 + float(np.mean(self.ctx.gnss_vel_sigma_mps[:2])) ** 2
+        vel = math.sqrt(vel_n ** 2 + self._gnss_vel_sigma() ** 2
                         + (yaw * acc / self.K1) ** 2)
         # the weak position loop integrates the velocity error over its time constant
         pos = np.hypot(np.asarray(self.last_pos_sigma, float), vel / self.k_pos)

@@ -272,7 +272,11 @@ class ScalarPlatform(Platform):
             for j in range(3):
                 self.d_b[j] -= dg[j]
             if any(da):
-                C = dcm_from_quat(self.sd.state[K.S_QW:K.S_QZ + 1]).tolist()
+                # rows N, E of C_nb, as rotations.dcm_from_quat forms them (in floats: a numpy
+                # call per block cost more than the rest of the sync)
+                w, x, y, z = self.sd.state[K.S_QW:K.S_QZ + 1].tolist()
+                C = ((1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y)),
+                     (2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x)))
                 for c, (va, ta, s) in enumerate(CHANNELS):
                     self.phi[c] += (C[va][0] * da[0] + C[va][1] * da[1] + C[va][2] * da[2]) / self.g
 
