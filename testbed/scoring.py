@@ -276,7 +276,7 @@ def score_table(frames, metrics=HEADLINE, width: int = 10) -> str:
 OUTAGE_AFTER_S = (10.0, 30.0, 60.0, 120.0)
 
 
-def outage_drift(errors: NavErrors, outages, after_s=OUTAGE_AFTER_S) -> pd.DataFrame:
+def outage_drift(errors: NavErrors, outages, after_s=OUTAGE_AFTER_S, handovers_s=None) -> pd.DataFrame:
     """Position-error growth into each GNSS outage.
 
     ``outages``: ``(start_s, duration_s)`` pairs (s, on the errors' time axis).  One row
@@ -287,16 +287,25 @@ def outage_drift(errors: NavErrors, outages, after_s=OUTAGE_AFTER_S) -> pd.DataF
     error it had when the outage began (``dh_m`` can be negative, ``drift_h_m`` cannot).
     The NED error is linearly interpolated between samples.  NaN where T exceeds the
     outage's duration, start or start + T lies outside the run, or the error there is NaN.
+    ``handovers_s``: the platform's hand-over times (``NavRun.info["handovers_s"]``); in an
+    outage with one, the changes are taken from the first sample after it (see
+    :func:`_drift_rows`).
     """
     rows = _drift_rows(errors.t_s, [np.ascontiguousarray(errors.pos_ned_m[:, i]) for i in range(3)],
-                       outages, after_s)
+                       outages, after_s, handovers_s)
     return pd.DataFrame(rows, columns=["outage", "start_s", "duration_s", "after_s",
                                        "dh_m", "dv_m", "h_m", "v_m", "drift_h_m", "drift_v_m"])
 
 
-def _drift_rows(t, pos, outages, after_s) -> list[tuple]:
+def _drift_rows(t, pos, outages, after_s, handovers_s=None) -> list[tuple]:
     """The rows of :func:`outage_drift` from the time axis ``t`` and the three NED position
-    error columns ``pos`` (contiguous: np.interp then reads them in place)."""
+    error columns ``pos`` (contiguous: np.interp then reads them in place).
+
+    ``handovers_s``: times (s) at which the platform took another platform's state (the
+    self-damped platform re-seeded from the EKF when aiding is lost, a few seconds into the
+    outage).  For an outage with a hand-over inside it the drift is measured from the first
+    sample after the hand-over (the state the platform coasts from), not from the start:
+    otherwise the jump of the hand-over itself would read as drift."""
     def at(tq):
         if not (t.size and t[0] <= tq <= t[-1]):
             return np.full(3, np.nan)
@@ -308,6 +317,10 @@ def _drift_rows(t, pos, outages, after_s) -> list[tuple]:
     rows = []
     for i, (start, dur) in enumerate(outages):
         p0 = at(start)
+        inside = [h for h in (handovers_s or ()) if start <= h <= start + dur]
+        if inside:
+            k0 = int(np.searchsorted(t, inside[0], side="right"))
+            p0 = (np.array([c[k0] for c in pos]) if k0 < t.size else np.full(3, np.nan))
         h0, v0 = float(np.hypot(p0[0], p0[1])), float(abs(p0[2]))
         for T in after_s:
             p = at(start + T) if T <= dur else np.full(3, np.nan)
@@ -844,7 +857,8 @@ def score_run(truth: pd.DataFrame, run, outages, mission: str, aircraft: str, im
         score["mode_detection"] = _mode_detection(groups, det, dt, mapping)
     # outage drift
     outages = [(float(s), float(d)) for s, d in outages]
-    drift = {p: _drift_rows(t, pos[p], outages, OUTAGE_AFTER_S) for p in platforms}
+    handovers = (getattr(run, "info", None) or {}).get("handovers_s") or {}
+    drift = {p: _drift_rows(t, pos[p], outages, OUTAGE_AFTER_S, handovers.get(p)) for p in platforms}
     score["outages"] = [
         {"start_s": s, "duration_s": d,
          "drift_h_m": {p: {f"{r[3]:g}": r[8] for r in drift[p] if r[0] == i} for p in platforms}}

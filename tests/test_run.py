@@ -140,6 +140,23 @@ def test_outage_drift_linear_growth(truth):
     assert o[2]["drift_h_m"]["schuler"]["30"] is None              # after the flight's end
 
 
+def test_outage_drift_from_a_hand_over(truth):
+    """A platform re-seeded 2.5 s into an outage (self_damped takes the ekf's state): a 500 m
+    error that drops to 1 m at the hand-over and then grows at 1 m/s drifts 10 - 2.5 m by 10 s,
+    not the 490 m jump; a platform without a hand-over is measured from the start as before."""
+    t = truth["t_s"].to_numpy()
+    t_h = 102.5
+    k_h = int(np.searchsorted(t, t_h, side="right"))        # first sample after the hand-over
+    n_err = np.where(t <= t_h, 500.0, 1.0 + (t - t[k_h]))
+    d = np.column_stack([n_err, 0.0 * t, 0.0 * t])
+    run = _run(truth, {"self_damped": _solution(truth, d_ned_m=d), "schuler": _solution(truth, d_ned_m=d)})
+    run.info = {"handovers_s": {"self_damped": [t_h]}}
+    o = _score(truth, run, outages=[(100.0, 60.0)])["outages"][0]["drift_h_m"]
+    assert o["self_damped"]["10"] == pytest.approx(110.0 - t[k_h], abs=1e-6)
+    assert o["self_damped"]["60"] == pytest.approx(160.0 - t[k_h], abs=1e-6)
+    assert o["schuler"]["10"] == pytest.approx(500.0 - (1.0 + 110.0 - t[k_h]), abs=1e-6)
+
+
 def _random_cov(rng):
     """A 9x9 covariance over [dr m, dv m/s, eps rad] with realistic scales and correlations."""
     s = np.array([3.0, 3.0, 5.0, 0.1, 0.1, 0.15, 1e-3, 1e-3, 5e-3])

@@ -254,7 +254,11 @@ def navigate(imu, gnss, baro=None, config: NavConfig | None = None, progress=Non
                  np.array([f.t_s for f in fixes]), np.array([f.t_avail_s for f in fixes]),
                  {k: p.covariance_record() for k, p in plats.items()
                   if hasattr(p, "covariance_record")},
-                 info={"align_mode": mode, "ticks": int(len(ticks)), "gnss_interval_s": interval})
+                 info={"align_mode": mode, "ticks": int(len(ticks)), "gnss_interval_s": interval,
+                       # when a platform took another's state (self_damped from the ekf as
+                       # aiding is lost): scoring measures its outage drift from there
+                       "handovers_s": {k: list(p.reseeds) for k, p in plats.items()
+                                       if getattr(p, "reseeds", None)}})
     if cfg.master:
         from testbed.nav.master import run_master
         run_master(run)
