@@ -165,6 +165,12 @@ def _mean_rate(t, inc, k, d) -> np.ndarray:
         return np.where(dt[:, None] > 0, s / dt[:, None], 0.0)
 
 
+def _mag_at(mag_t, mag_uT, tq):
+    """(held field (n, 3) [uT], mag bits where a new sample arrived) at the query times."""
+    i = _hold(mag_t, tq)
+    return mag_uT[np.maximum(i, 0)], np.where(_new(i), H.MAG_BITS, 0)
+
+
 def _solution(run: RunData, p: str, rows) -> dict:
     nav = run.nav
     col = lambda c: nav[f"{p}.{c}"].to_numpy(float)[rows]       # noqa: E731
@@ -254,16 +260,15 @@ def build_plan(run: RunData, cfg: StreamConfig) -> Plan:
         i = _hold(g_avail, tq)
         return (i >= 0) & (g_fix[np.maximum(i, 0)] > 0)
 
-    def air_at(tq):
-        """(EAS [m/s], baro pressure [Pa]) of the sensors' latest samples at tq."""
-        pb = p_baro[np.maximum(_hold(baro_t, tq), 0)]
-        return M.eas_mps(tas[np.maximum(_hold(as_t, tq), 0)], pb), pb
+    def eas_at(tq):
+        """Equivalent airspeed [m/s] from the airspeed sensor's and the baro's latest samples."""
+        return M.eas_mps(tas[np.maximum(_hold(as_t, tq), 0)], p_baro[np.maximum(_hold(baro_t, tq), 0)])
 
     tables: list = []
     k_nav = np.arange(0, n, d_nav)
     t_nav = t[k_nav]
     w_nav = _mean_rate(t, dth, k_nav, d_nav)
-    eas_nav, _ = air_at(t_nav)
+    eas_nav = eas_at(t_nav)
     t_hb = t0 + np.arange(int(math.floor((t_end - t0) * HEARTBEAT_RATE_HZ + 1e-9)) + 1) / HEARTBEAT_RATE_HZ
     base_mode = MAV_MODE_FLAG_SAFETY_ARMED | MAV_MODE_FLAG_AUTO_ENABLED | (MAV_MODE_FLAG_HIL_ENABLED if cfg.hil else 0)
     gnss_ok_nav = gnss_ok_at(t_nav)
@@ -315,13 +320,9 @@ def build_plan(run: RunData, cfg: StreamConfig) -> Plan:
     fresh = (np.where(_new(_hold(baro_t, t_imu)), H.BARO_BITS, 0)
              | np.where(_new(_hold(as_t, t_imu)), H.DIFF_PRESSURE_BIT, 0) | H.ACCEL_GYRO_BITS)
     if run.mag is not None:
-        mag_t, mag_b = run.mag["t_s"].to_numpy(float), run.mag[["mx_uT", "my_uT", "mz_uT"]].to_numpy(float)
-    else:
-        mag_t, mag_b = None, None
-    if mag_t is not None:
-        im = _hold(mag_t, t_imu)
-        mag_imu, mag_bits = mag_b[np.maximum(im, 0)], np.where(_new(im), H.MAG_BITS, 0)
-    else:
+        mag_imu, mag_bits = _mag_at(run.mag["t_s"].to_numpy(float),
+                                    run.mag[["mx_uT", "my_uT", "mz_uT"]].to_numpy(float), t_imu)
+    else:       # HIGHRES_IMU: no magnetometer, no mag bits
         mag_imu, mag_bits = np.zeros((len(t_imu), 3)), np.zeros(len(t_imu), np.int64)
     tables.append(M.imu_sensor("HIGHRES_IMU", MASTER_SYSID, t_imu, acc, gyro, mag_imu, pb, diff,
                                h_baro[ib], temp, fresh | mag_bits))
@@ -341,10 +342,8 @@ def build_plan(run: RunData, cfg: StreamConfig) -> Plan:
                                 np.where(g_fix[kg] > 0, vel_sig, np.nan)))
 
     if cfg.hil:
-        if mag_t is None:      # no magnetometer in the run: an ideal one from the truth attitude
-            mag_t, mag_b = H.ideal_mag(truth)
-            im = _hold(mag_t, t_imu)
-            mag_imu, mag_bits = mag_b[np.maximum(im, 0)], np.where(_new(im), H.MAG_BITS, 0)
+        if run.mag is None:    # a flight stack needs a field: an ideal one from the truth attitude
+            mag_imu, mag_bits = _mag_at(*H.ideal_mag(truth), t_imu)
         tables.append(M.imu_sensor("HIL_SENSOR", MASTER_SYSID, t_imu, acc, gyro, mag_imu, pb, diff,
                                    h_baro[ib], temp, fresh | mag_bits))
         tables.append(H.hil_gps(MASTER_SYSID, g_avail[kg], gc["t_s"], g_fix[kg], gc["lat_rad"], gc["lon_rad"],
@@ -353,7 +352,6 @@ def build_plan(run: RunData, cfg: StreamConfig) -> Plan:
         tables.append(H.hil_state_quaternion(MASTER_SYSID, t_nav, st["q"], extra[:, 0:3], st["lat"], st["lon"],
                                              st["alt"], st["v"], eas_truth, extra[:, 3], extra[:, 5:8]))
 
-    # sysid health bits need the IMU's saturation flags; SYS_STATUS is built with them
     tables.append(_sys_status(run, t, t_hb, g_avail, g_fix))
     info = {"mission": run.nav_meta.get("mission", run.meta.get("mission", "")),
             "aircraft": run.nav_meta.get("aircraft", run.meta.get("aircraft", "")),
