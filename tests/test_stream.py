@@ -526,7 +526,10 @@ def test_mavproxy_receives_a_real_time_stream(run, tmp_path):
     out = open(tmp_path / "mavproxy.out", "w")
     proc = subprocess.Popen([sys.executable, str(BIN / "mavproxy.py"), "--master", f"udpin:127.0.0.1:{port}",
                              "--daemon", "--logfile", "gcs.tlog", "--state-basedir", str(gcs_dir),
-                             "--cmd", "set flushlogs True"],
+                             # flushlogs: every packet reaches its .tlog before the SIGINT;
+                             # param_ftp off: it fetches the parameters with PARAM_REQUEST_LIST at
+                             # once, not after its MAVLink FTP attempt times out (~10 s)
+                             "--cmd", "set flushlogs True; set param_ftp False"],
                             cwd=gcs_dir, stdin=subprocess.DEVNULL, stdout=out, stderr=subprocess.STDOUT)
     try:
         deadline = time.monotonic() + 60.0
@@ -548,7 +551,7 @@ def test_mavproxy_receives_a_real_time_stream(run, tmp_path):
     text = (tmp_path / "mavproxy.out").read_text()
     assert "Detected vehicle 1:1" in text and "Detected vehicle 2:1" in text, text
     assert rep.replies > 0 and rep.handled.get("COMMAND_LONG", 0) > 0   # MAVProxy asked, was answered
-    # MAVProxy fetched the parameters (after its MAVLink FTP attempt times out, ~10 s in)
+    # MAVProxy fetched the parameters
     parm = dict(line.split()[:2] for line in (gcs_dir / "mav.parm").read_text().splitlines() if line.strip())
     assert float(parm["TB_IMU_RATE"]) == 100.0 and float(parm["TB_SPEED"]) == 1.0 and len(parm) == 7
 
