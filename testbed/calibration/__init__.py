@@ -1,0 +1,19 @@
+"""Factory calibration of the IMU (book ch. 7 and appendix A) and compensation with it (ch. 4).
+
+* :mod:`~testbed.calibration.coefficients` -- the eq. 7.1 coefficients: names, SI units,
+  the grade's spread, the realized values in a sensor-model record.
+* :mod:`~testbed.calibration.table` -- the procedures (``six-position``,
+  ``twelve-position``, ``rate-table``, ``full``) and the truth of an IMU on the table at a
+  known place.
+* :mod:`~testbed.calibration.estimate` -- :func:`~testbed.calibration.estimate.calibrate`:
+  run the project's IMU model on the table truth and estimate every coefficient with its
+  sigma by generalized least squares; what the procedure cannot separate is unobservable.
+* :mod:`~testbed.calibration.calfile` -- calibration files (JSON): write, load and check.
+* :mod:`~testbed.calibration.compensate` -- :func:`~testbed.calibration.compensate.compensate`:
+  raw increments -> compensated increments (the error model inverted exactly).
+* :mod:`~testbed.calibration.zupt` -- appendix A: accelerometer scale factors from the
+  zero-velocity stops of a land vehicle on a known track.
+* :mod:`~testbed.calibration.cli` -- ``testbed calibrate``.
+
+Imports nothing heavy at package level: the navigator imports ``compensate`` alone.
+"""
