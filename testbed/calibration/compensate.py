@@ -17,7 +17,8 @@ as large as what a good calibration leaves; the exact solve costs a few millisec
 100k samples.  With the true coefficients and no other error term the compensated stream
 equals the true increments to rounding; with the other terms on, it is the truth plus
 (I + S)^-1 (or (I + M + G)^-1) applied to the turn-on bias, in-run drift, noise and
-quantization, which is what calibration cannot remove.
+quantization, which is what calibration cannot remove (and, for the gyros, beta_ijk times
+the accelerometers' share of that error, through a: second order, ~1e-4 of it).
 
 Coefficients the calibration does not give (null estimates, absent names) are taken as 0:
 left in the stream.  Row 0 is the epoch (no interval, no increment) and is passed through;

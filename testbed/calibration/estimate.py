@@ -49,6 +49,7 @@ regularized: an observable estimate is what the data say.
 
 from __future__ import annotations
 
+import functools
 import math
 from dataclasses import dataclass, field
 
@@ -57,7 +58,7 @@ from scipy.linalg import cho_factor, solve_triangular
 
 from testbed.calibration import coefficients as co
 from testbed.calibration.table import (DEFAULT_ALT_M, DEFAULT_LAT_RAD, PROCEDURES, schedule,
-                                       table_truth)
+                                       table_rate_radps, table_truth)
 from testbed.errors import InputError
 from testbed.io.schema import DTHETA_COLS, DV_COLS
 
@@ -92,7 +93,8 @@ class CoefficientResult:
     observable: bool
     reason: str | None               # why not observable
     prior: float                     # the grade's spread of it
-    sigma_data: float | None         # sigma from the data alone (without the turn-on spread)
+    sigma_data: float | None         # sigma from the data alone (without the turn-on spread);
+                                     # for a too-weak coefficient, the sigma it was dropped with
     run_to_run: float | None = None  # this run's turn-on bias (bias coefficients)
 
     @property
@@ -138,17 +140,19 @@ class CalibrationResult:
 
     def as_json(self) -> dict:
         """``testbed calibrate --json``: grade, procedure, coefficients (name, unit, true,
-        estimate, sigma; plus residual, observable, reason), and the run and fit figures."""
+        estimate, sigma; plus residual, observable, reason and, for biases, this run's
+        turn-on bias), and the run and fit figures (SI; None/null where not estimated)."""
         return {
             "grade": self.grade, "procedure": self.procedure, "seed": self.seed,
             "unit_seed": self.unit_seed, "duration_s": self.duration_s, "rate_hz": self.rate_hz,
             "lat_rad": self.lat_rad, "alt_m": self.alt_m,
             "coefficients": [{"name": c.name, "unit": c.unit, "true": c.true, "estimate": c.estimate,
                               "sigma": c.sigma, "residual": c.residual, "observable": c.observable,
-                              "reason": c.reason} for c in self.coefficients],
+                              "reason": c.reason, "turn_on": c.run_to_run} for c in self.coefficients],
             "fits": [{"sensor": f.sensor, "axis": f.axis, "observations": f.observations, "rank": f.rank,
-                      "columns": f.columns, "condition": f.condition, "chi2_per_dof": f.chi2_per_dof,
-                      "dof": f.dof, "white_noise": f.white_noise} for f in self.fits],
+                      "columns": f.columns, "condition": _finite(f.condition),
+                      "chi2_per_dof": _finite(f.chi2_per_dof), "dof": f.dof, "white_noise": f.white_noise}
+                     for f in self.fits],
         }
 
     def calibration(self, date: str | None = None):
@@ -162,9 +166,14 @@ class CalibrationResult:
             rate_hz=self.rate_hz,
             coefficients={c.name: CoefficientEstimate(c.name, c.unit, c.estimate, c.sigma, c.reason)
                           for c in self.coefficients},
-            fits={f"{f.sensor}_{f.axis}": {"chi2_per_dof": f.chi2_per_dof, "dof": f.dof, "rank": f.rank,
-                                           "condition": f.condition, "white_noise": f.white_noise}
+            fits={f"{f.sensor}_{f.axis}": {"chi2_per_dof": _finite(f.chi2_per_dof), "dof": f.dof, "rank": f.rank,
+                                           "condition": _finite(f.condition), "white_noise": f.white_noise}
                   for f in self.fits})
+
+
+def _finite(x: float) -> float | None:
+    """JSON has no NaN or infinity: None (a fit with no free coefficient has no condition)."""
+    return x if math.isfinite(x) else None
 
 
 # ---------------------------------------------------------------------------
@@ -383,6 +392,7 @@ def _fit_axis(sensor: str, i: int, cols: list, A: np.ndarray, b: np.ndarray, spe
     reasons = {k: "held at 0: the grade has no such term (its spread is 0), so no estimate can improve on it"
                for k in range(len(cols)) if prior[k] == 0}
     free, dropped = [k for k in range(len(cols)) if k not in reasons], list(reasons)
+    weak_sd = {}
     while free:
         damped = [k for k in dropped if prior[k] > 0]
         x, cov, null, r, cond, J = _solve(A, b, free, damped, prior)
@@ -400,6 +410,7 @@ def _fit_axis(sensor: str, i: int, cols: list, A: np.ndarray, b: np.ndarray, spe
             if not ratio:
                 break
             _, m = max(ratio)
+            weak_sd[free[m]] = float(sd[m])
             u = "" if cols[free[m]].unit == "-" else f" {cols[free[m]].unit}"
             reasons[free[m]] = (f"too weak in {procedure}: sigma {sd[m]:.3g}{u} from the data is not "
                                 f"below the grade's spread {prior[free[m]]:.3g}{u} (compensating with it "
@@ -410,13 +421,21 @@ def _fit_axis(sensor: str, i: int, cols: list, A: np.ndarray, b: np.ndarray, spe
     out = []
     for m, cf in enumerate(cols):
         if m in reasons:
-            out.append((cf, None, None, False, reasons[m], prior[m], None))
+            out.append((cf, None, None, False, reasons[m], prior[m], weak_sd.get(m)))
             continue
         f = free.index(m)
         sd = math.sqrt(max(cov[f, f], 0.0))
         sigma = math.hypot(sd, spec.bias_rtr) if cf.kind == "bias" else sd
         out.append((cf, float(x[f]), sigma, True, None, prior[m], sd))
     return fit, out
+
+
+@functools.lru_cache(maxsize=4)
+def _table(procedure: str, rate_hz: float, table_rate: float, lat_rad: float, alt_m: float):
+    """Schedule and truth of a procedure, kept: a study calibrates many parts on the same table
+    (simulate_imu only reads the truth)."""
+    sched = schedule(procedure, rate_hz, table_rate, lat_rad, alt_m)
+    return sched, table_truth(sched)
 
 
 def calibrate(grade, procedure: str = "full", unit_seed: int = 1, seed: int | None = None,
@@ -442,8 +461,7 @@ def calibrate(grade, procedure: str = "full", unit_seed: int = 1, seed: int | No
         grade = load_grade(grade)
     seed = calibration_run_seed(unit_seed) if seed is None else int(seed)
     rate = float(rate_hz or grade.output_rate_hz or DEFAULT_RATE_HZ)
-    sched = schedule(procedure, grade, rate, lat_rad, alt_m)
-    truth = table_truth(sched)
+    sched, truth = _table(procedure, rate, table_rate_radps(grade), float(lat_rad), float(alt_m))
     run = simulate_imu(truth, grade, seed=seed, unit_seed=int(unit_seed), disabled=disabled)
     truth_inc = {"gyro": truth[DTHETA_COLS].to_numpy(), "accel": truth[DV_COLS].to_numpy()}
     meas_inc = {"gyro": run.imu[DTHETA_COLS].to_numpy(), "accel": run.imu[DV_COLS].to_numpy()}

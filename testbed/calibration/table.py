@@ -179,19 +179,20 @@ def _rate_table(b: _Builder, w: float):
             b.rotate(e, sign * w, turns, True, f"{AX[ax]} horizontal, {sign * w / DEG:+.0f} deg/s")
 
 
-def schedule(procedure: str, grade, rate_hz: float, lat_rad: float = DEFAULT_LAT_RAD,
-             alt_m: float = DEFAULT_ALT_M) -> Schedule:
-    """The segments of a procedure (see the module) for an IMU of ``grade`` at ``rate_hz``."""
+def schedule(procedure: str, rate_hz: float, table_rate: float = TABLE_RATE_RADPS,
+             lat_rad: float = DEFAULT_LAT_RAD, alt_m: float = DEFAULT_ALT_M) -> Schedule:
+    """The segments of a procedure (see the module) for an IMU at ``rate_hz``; ``table_rate``
+    [rad/s] is the rate-table rate (:func:`table_rate_radps` of the grade)."""
     b = _Builder(procedure, rate_hz, face(2, 1), lat_rad, alt_m)
     if procedure == "six-position":
         _positions(b, (0.0,))
     elif procedure == "twelve-position":
         _positions(b, (0.0, math.pi))
     elif procedure == "rate-table":
-        _rate_table(b, table_rate_radps(grade))
+        _rate_table(b, table_rate)
     elif procedure == "full":
         _positions(b, (0.0, math.pi))
-        _rate_table(b, table_rate_radps(grade))
+        _rate_table(b, table_rate)
     else:
         raise ValueError(f"unknown procedure {procedure!r} (allowed: {', '.join(PROCEDURES)})")
     return b.sched
