@@ -168,6 +168,17 @@ def test_each_procedure_recovers_every_coefficient_within_3_sigma_and_sigmas_are
     assert abs(np.mean(chi) - 1.0) < 0.05
 
 
+def test_noise_free_full_calibration_is_exact():
+    """Every term calibration cannot remove switched off: the full procedure recovers all 42
+    coefficients to rounding (the observations are exactly linear in them), with sigmas at the
+    numerical floor that still cover the rounding."""
+    off = ("bias_rtr", "bias_instability", "random_walk", "rate_random_walk", "quantization", "saturation")
+    r = calibrate("book-mems", "full", unit_seed=4, disabled=off)
+    assert all(c.observable for c in r.coefficients)
+    assert max(abs(c.residual) / c.prior for c in r.coefficients) < 1e-9
+    assert max(abs(c.residual) / c.sigma for c in r.coefficients) < 3
+
+
 def test_six_position_reports_what_it_cannot_separate():
     """Six faces at one heading: the accelerometers are fully determined; of the gyros only the
     biases; the rest (Earth rate is the only rate) is too weak or not separable, and given as
@@ -354,3 +365,19 @@ def test_cli_bad_input(capsys):
     assert e.value.code == 2
     with pytest.raises(InputError, match="procedure: unknown 'x'"):
         calibrate("book-mems", "x")
+
+
+def test_add_parser_wires_calibrate_into_a_testbed_parser(capsys):
+    """As testbed.cli.build_parser will: its subparsers, add_parser, then a.func(a)."""
+    from testbed.calibration.cli import add_parser
+    from testbed.cli import _Parser
+
+    p = _Parser(prog="testbed")
+    sub = p.add_subparsers(dest="command", metavar="COMMAND", parser_class=_Parser)
+    add_parser(sub)
+    a = p.parse_args(["calibrate", "perfect", "--procedure", "six-position", "--json"])
+    assert a.func(a) == 0
+    assert json.loads(capsys.readouterr().out)["procedure"] == "six-position"
+    with pytest.raises(SystemExit) as e:
+        p.parse_args(["calibrate", "book-mems", "--seed", "one"])
+    assert e.value.code == 2

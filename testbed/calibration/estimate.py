@@ -65,9 +65,11 @@ from testbed.io.schema import DTHETA_COLS, DV_COLS
 STATIC_BIN_S = 5.0
 RANK_RTOL = 1e-10
 ESTIMABLE_TOL = 1e-6
-#: Observation variance floor [SI rate units^2]: keeps R positive definite for a noise-free
-#: grade (``perfect``), far below any real part's noise.
-VAR_FLOOR = 1e-24
+#: Numerical floor of an observation's sigma, relative to the largest rate or specific force
+#: of the record: float64 rounding of the increments and of the interval leaves ~1e-13 of the
+#: signal; the floor keeps R positive definite (and sigma honest) for a noise-free run, far
+#: below any real part's noise.
+REL_FLOOR = 1e-11
 DEFAULT_RATE_HZ = 100.0
 _CAL_TAG = 0xCA1B
 
@@ -224,10 +226,10 @@ def _groups(sched) -> list[_Group]:
     return out
 
 
-def _noise_cov(groups: list[_Group], spec, N: float, dt: float) -> np.ndarray:
+def _noise_cov(groups: list[_Group], spec, N: float, dt: float, floor: float = 0.0) -> np.ndarray:
     """Covariance of the observations' noise [rate units^2]: white, in-run, quantization.
 
-    White: N^2/dt per sample, so N^2/dt I (orthonormal weights).  Gauss-Markov
+    White: N^2/dt per sample, so N^2/dt I (orthonormal weights), plus ``floor``^2.  Gauss-Markov
     sigma^2 phi^|k-l| (as simulate_imu samples it): within a support w^T F w' with F w the
     two-sided exponential filter; between supports g before h the product of g's end moment,
     h's start moment and phi^gap.  Random walk (bias_model "random-walk", and the rate random
@@ -242,7 +244,7 @@ def _noise_cov(groups: list[_Group], spec, N: float, dt: float) -> np.ndarray:
     gi = np.repeat(np.arange(len(groups)), m)           # group of each observation
     R = np.zeros((O, O))
     blocks = np.cumsum([0] + m)
-    R[np.diag_indices(O)] += N ** 2 / dt + VAR_FLOOR
+    R[np.diag_indices(O)] += N ** 2 / dt + floor ** 2
     later = gi[:, None] < gi[None, :]
     s_obs = np.array([groups[g].s for g in gi])
     e_obs = np.array([groups[g].e for g in gi])
@@ -316,47 +318,59 @@ def _white_noise(err_inc: np.ndarray, sched, lsb: float) -> float:
 
 def _solve(A: np.ndarray, b: np.ndarray, free: list, damped: list, prior: np.ndarray):
     """LS of the whitened system with the ``free`` columns unconstrained and the ``damped``
-    ones as random effects (zero mean, sigma ``prior``): the GLS of the free coefficients
-    with the damped ones marginalized into the noise, by prior rows appended.
+    ones as random effects (zero mean, sigma ``prior``), appended as prior rows: the GLS of the
+    free coefficients with the damped ones marginalized into the noise.
 
-    Returns (x, cov, null, rank, condition, J): over free + damped (in that order), the
-    null-space basis rows, and the minimized objective (the marginal chi^2).
+    The damped ones are eliminated first (QR with their columns leading: their prior rows keep
+    them independent, whatever the data's scale), so the rank and null space are those of what
+    is left for the free ones alone.  Returns (x, cov, null, rank, condition, J) of the free
+    coefficients (null: rows = free coefficients) and J the minimized objective (the marginal
+    chi^2).
     """
-    idx = free + damped
-    if not idx:
+    nf, nd = len(free), len(damped)
+    M = np.vstack([A[:, damped + free],
+                   np.hstack([np.diag(1.0 / prior[damped]), np.zeros((nd, nf))])])
+    rhs = np.concatenate([b, np.zeros(nd)])
+    if nf + nd == 0:
         return np.zeros(0), np.zeros((0, 0)), np.zeros((0, 0)), 0, float("nan"), float(b @ b)
-    M = A[:, idx]
-    rows = np.zeros((len(damped), len(idx)))
-    for r, k in enumerate(damped):
-        rows[r, len(free) + r] = 1.0 / prior[k]
-    M = np.vstack([M, rows])
-    rhs = np.concatenate([b, np.zeros(len(damped))])
     c = np.linalg.norm(M, axis=0)
     c[c == 0] = 1.0
-    U, S, Vt = np.linalg.svd(M / c, full_matrices=False)
-    r = int(np.sum(S > S[0] * RANK_RTOL)) if S.size and S[0] > 0 else 0
-    V = Vt.T
-    Vr = V[:, :r]
-    xs = Vr @ ((U[:, :r].T @ rhs) / S[:r])
-    x = xs / c
-    cov = (Vr / S[:r] ** 2) @ Vr.T / np.outer(c, c)
+    Q, Rm = np.linalg.qr(M / c)
+    qb = Q.T @ rhs
+    xs = np.zeros(nd + nf)
+    cov_f, null, r, cond = np.zeros((nf, nf)), np.zeros((nf, 0)), 0, float("nan")
+    if nf:
+        Rff = Rm[nd:, nd:]
+        cf = np.linalg.norm(Rff, axis=0)
+        cf[cf == 0] = 1.0
+        U, S, Vt = np.linalg.svd(Rff / cf)
+        r = int(np.sum(S > S[0] * RANK_RTOL)) if S[0] > 0 else 0
+        V = Vt.T
+        Vr = V[:, :r]
+        xs[nd:] = Vr @ ((U[:, :r].T @ qb[nd:]) / S[:r]) / cf
+        cov_f = (Vr / S[:r] ** 2) @ Vr.T / np.outer(cf, cf)
+        null = V[:, r:]
+        cond = float(S[0] / S[r - 1]) if r else float("inf")
+    if nd:
+        xs[:nd] = solve_triangular(Rm[:nd, :nd], qb[:nd] - Rm[:nd, nd:] @ xs[nd:], check_finite=False)
     res = rhs - (M / c) @ xs
-    cond = float(S[0] / S[r - 1]) if r else float("inf")
-    return x, cov, V[:, r:], r, cond, float(res @ res)
+    cf_c = c[nd:]
+    return xs[nd:] / cf_c, cov_f / np.outer(cf_c, cf_c), null, r, cond, float(res @ res)
 
 
 def _fit_sensor(sensor: str, truth_inc: dict, meas_inc: dict, flags: np.ndarray, sched, groups,
                 spec, grade, procedure: str):
     """Fit the three axes of one sensor: the noise covariance of the observations (shared by
     the axes: one triad's figures, the white noise pooled), then :func:`_fit_axis` each."""
-    dt = sched.dt_s
+    dt = truth_inc["dt_s"]
     err_inc = meas_inc[sensor] - truth_inc[sensor]
     N = _white_noise(err_inc, sched, spec.lsb)
     bit0 = 3 if sensor == "accel" else 0
     sat = (flags >> bit0) & 7 != 0                 # supports with a clipped sample are left out
     csat = np.concatenate([[0], np.cumsum(sat)])
     groups = [g for g in groups if csat[g.e + 1] == csat[g.s]]
-    L, _ = cho_factor(_noise_cov(groups, spec, N, dt), lower=True, check_finite=False)
+    floor = REL_FLOOR * np.abs(truth_inc[sensor]).max() / dt
+    L, _ = cho_factor(_noise_cov(groups, spec, N, dt, floor), lower=True, check_finite=False)
     cols = [co.axis_coefficients(sensor, i) for i in range(3)]
     union = list(dict.fromkeys((c.kind, c.j, c.k) for cs in cols for c in cs))
     X = np.column_stack([co.regressors(co.Coefficient("", sensor, kind, 0, j, k), truth_inc["gyro"],
@@ -397,7 +411,7 @@ def _fit_axis(sensor: str, i: int, cols: list, A: np.ndarray, b: np.ndarray, spe
         damped = [k for k in dropped if prior[k] > 0]
         x, cov, null, r, cond, J = _solve(A, b, free, damped, prior)
         nf = len(free)
-        proj = np.linalg.norm(null[:nf], axis=1) if null.shape[1] else np.zeros(nf)
+        proj = np.linalg.norm(null, axis=1) if null.shape[1] else np.zeros(nf)
         bad = [m for m in range(nf) if proj[m] > ESTIMABLE_TOL]
         if bad:
             m = min(bad, key=lambda m: (effect[free[m]], -free[m]))
@@ -405,7 +419,7 @@ def _fit_axis(sensor: str, i: int, cols: list, A: np.ndarray, b: np.ndarray, spe
             reasons[free[m]] = (f"not separable by {procedure} from {', '.join(tied) or 'the others'} "
                                 f"(the data fix only combinations of them)")
         else:
-            sd = np.sqrt(np.clip(np.diag(cov)[:nf], 0.0, None))
+            sd = np.sqrt(np.clip(np.diag(cov), 0.0, None))
             ratio = [(sd[m] / prior[free[m]], m) for m in range(nf) if prior[free[m]] > 0 and sd[m] >= prior[free[m]]]
             if not ratio:
                 break
@@ -428,6 +442,25 @@ def _fit_axis(sensor: str, i: int, cols: list, A: np.ndarray, b: np.ndarray, spe
         sigma = math.hypot(sd, spec.bias_rtr) if cf.kind == "bias" else sd
         out.append((cf, float(x[f]), sigma, True, None, prior[m], sd))
     return fit, out
+
+
+def _modelled(spec, sensor: str, disabled: set):
+    """The figures the noise model uses: the grade's, less the terms switched off in the run
+    (the white noise is measured, so it follows by itself)."""
+    import dataclasses
+
+    def off(term):
+        return term in disabled or f"{sensor}.{term}" in disabled
+    kw = {}
+    if off("bias_instability"):
+        kw["bias_instability"] = 0.0
+    if off("rate_random_walk"):
+        kw["rate_random_walk"] = 0.0
+    if off("bias_rtr"):
+        kw["bias_rtr"] = 0.0
+    if off("quantization"):
+        kw["lsb"] = 0.0
+    return dataclasses.replace(spec, **kw) if kw else spec
 
 
 @functools.lru_cache(maxsize=4)
@@ -463,7 +496,9 @@ def calibrate(grade, procedure: str = "full", unit_seed: int = 1, seed: int | No
     rate = float(rate_hz or grade.output_rate_hz or DEFAULT_RATE_HZ)
     sched, truth = _table(procedure, rate, table_rate_radps(grade), float(lat_rad), float(alt_m))
     run = simulate_imu(truth, grade, seed=seed, unit_seed=int(unit_seed), disabled=disabled)
-    truth_inc = {"gyro": truth[DTHETA_COLS].to_numpy(), "accel": truth[DV_COLS].to_numpy()}
+    # the interval as simulate_imu takes it (the median step of the float times: 0.01 to ~1e-12)
+    truth_inc = {"gyro": truth[DTHETA_COLS].to_numpy(), "accel": truth[DV_COLS].to_numpy(),
+                 "dt_s": float(np.median(np.diff(truth["t_s"].to_numpy())))}
     meas_inc = {"gyro": run.imu[DTHETA_COLS].to_numpy(), "accel": run.imu[DV_COLS].to_numpy()}
     flags = run.imu["sat_flags"].to_numpy()
     groups = _groups(sched)
@@ -472,7 +507,7 @@ def calibrate(grade, procedure: str = "full", unit_seed: int = 1, seed: int | No
                             float(np.linalg.norm(gravity_j2_n(lat_rad, alt_m))), errors=run.errors)
     results = {}
     for sensor in co.SENSORS:
-        spec = grade.accel if sensor == "accel" else grade.gyro
+        spec = _modelled(grade.accel if sensor == "accel" else grade.gyro, sensor, set(disabled))
         fits, out = _fit_sensor(sensor, truth_inc, meas_inc, flags, sched, groups, spec, grade, procedure)
         res.fits.extend(fits)
         for cf, est, sig, ok, reason, prior, sd in out:
