@@ -81,6 +81,7 @@ def fly_cached(mission, imu_rate_hz: float | None = None, seed: int = 0, progres
     Returns (truth DataFrame, meta dict, from_cache: bool).
     """
     from testbed.flight.fly import fly
+    from testbed.io.rundir import as_stored_truth
 
     rate = float(imu_rate_hz or mission.imu_rate_hz)
     key = truth_key(mission, rate, seed)
@@ -102,4 +103,5 @@ def fly_cached(mission, imu_rate_hz: float | None = None, seed: int = 0, progres
         except BaseException:
             shutil.rmtree(tmp, ignore_errors=True)
             raise
-    return flight.truth, meta, False
+    # the table a later cache hit would read, not the flight's own frame (column types differ)
+    return as_stored_truth(flight.truth), meta, False

@@ -261,6 +261,15 @@ def read_truth(run_dir: str | os.PathLike) -> tuple[pd.DataFrame, dict]:
     return df, read_meta(run_dir)
 
 
+def as_stored_truth(df: pd.DataFrame) -> pd.DataFrame:
+    """``df`` exactly as :func:`read_truth` would return it after :func:`write_truth` (the
+    same column types: ``mode`` Categorical over ``MODES``, ...), so that a freshly flown
+    truth and a cached one are the same table and nothing downstream can tell them apart."""
+    out = _from_table(_to_table(df[list(TRUTH_COLS)]))
+    out["mode"] = pd.Categorical(out["mode"], categories=list(MODES))
+    return out
+
+
 def write_truth(run_dir: str | os.PathLike, df: pd.DataFrame, meta: dict) -> Path:
     """Write ``df`` to ``run_dir/truth.parquet`` and ``meta`` to ``run_dir/run.json``.
 
