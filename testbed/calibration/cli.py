@@ -55,8 +55,8 @@ def _show(c) -> tuple[str, float]:
     return _SHOW[f"{cf.sensor} bias" if cf.kind == "bias" else cf.kind]
 
 
-def _num(v, f: float, width: int = 11) -> str:
-    return f"{'-':>{width}}" if v is None else f"{format(v * f, '.4g'):>{width}}"
+def _num(v, f: float, width: int = 12) -> str:
+    return f"{'-':>{width}}" if v is None else f"{format(v * f, '.5g'):>{width}}"
 
 
 def format_result(r) -> str:
@@ -65,8 +65,8 @@ def format_result(r) -> str:
              f"{r.rate_hz:g} Hz, latitude {math.degrees(r.lat_rad):.3f} deg, height {r.alt_m:g} m "
              f"(g {r.gravity_mps2:.5f} m/s^2), calibration run seed {r.seed}",
              "",
-             f"{'coefficient':<12}{'unit':>7}{'true':>11}{'estimate':>11}{'sigma':>11}{'residual':>11}"
-             f"{'res/sigma':>10}{'turn-on':>11}  status"]
+             f"{'coefficient':<12}{'unit':>7}{'true':>12}{'estimate':>12}{'sigma':>12}{'residual':>12}"
+             f"{'res/sigma':>10}{'turn-on':>12}  status"]
     weak, tied, held = [], [], []
     for c in r.coefficients:
         unit, f = _show(c)

@@ -28,7 +28,7 @@ the fit, with the covariance R of the observations:
   calibration cannot measure a 100 s correlation time), exact for the sampled process.
 
 The estimate is the GLS solution; its covariance (H^T R^-1 H)^-1, the normal-equation
-covariance.  The turn-on (run-to-run) bias is the same in every bin: one run cannot
+covariance.  The turn-on (run-to-run) bias is the same in every observation: one run cannot
 separate it from the repeatable bias, so a bias estimate carries it, and its sigma adds
 the grade's run-to-run spread in quadrature.  The "true" value a coefficient is compared
 with is the repeatable part (``bias_fixed``, ``error_matrix``, ``g_misalignment``); the
@@ -40,11 +40,14 @@ Observability, per coefficient, from the whitened design with its columns scaled
 norm: its singular values give the rank (a singular value below 1e-10 of the largest
 is zero) and the null space.  A coefficient whose unit vector has a component in the
 null space (above 1e-6) is **not separable** by the procedure: only combinations with
-other coefficients are determined, so it is reported unobservable (estimate None, the
-reason naming those it is confounded with).  An estimable coefficient whose sigma from
-the data is not below the grade's spread of it is reported unobservable as **too weak**:
-compensating with it would, on average, add error rather than remove it.  Nothing is
-regularized: an observable estimate is what the data say.
+other coefficients are determined.  An estimable coefficient whose sigma from the data is
+not below the grade's spread of it is **too weak**: compensating with it would, on
+average, add error rather than remove it.  Both are reported unobservable (estimate None,
+a reason).  They are dropped one at a time (:func:`_fit_axis`), and a dropped coefficient
+stays in the model as a random effect with the grade's spread, so what it may do to the
+data is in the sigmas of the rest: an estimate is what the data say about it, given that
+the procedure cannot tell the dropped ones apart.  A coefficient the grade does not have
+(spread 0) is held at 0.
 """
 
 from __future__ import annotations
@@ -121,6 +124,11 @@ class AxisFit:
     def chi2_per_dof(self) -> float:
         return self.chi2 / self.dof if self.dof > 0 else float("nan")
 
+    def as_dict(self) -> dict:
+        return {"observations": self.observations, "rank": self.rank, "columns": self.columns,
+                "condition": _finite(self.condition), "chi2_per_dof": _finite(self.chi2_per_dof),
+                "dof": self.dof, "white_noise": self.white_noise}
+
 
 @dataclass
 class CalibrationResult:
@@ -151,10 +159,7 @@ class CalibrationResult:
             "coefficients": [{"name": c.name, "unit": c.unit, "true": c.true, "estimate": c.estimate,
                               "sigma": c.sigma, "residual": c.residual, "observable": c.observable,
                               "reason": c.reason, "turn_on": c.run_to_run} for c in self.coefficients],
-            "fits": [{"sensor": f.sensor, "axis": f.axis, "observations": f.observations, "rank": f.rank,
-                      "columns": f.columns, "condition": _finite(f.condition),
-                      "chi2_per_dof": _finite(f.chi2_per_dof), "dof": f.dof, "white_noise": f.white_noise}
-                     for f in self.fits],
+            "fits": [{"sensor": f.sensor, "axis": f.axis, **f.as_dict()} for f in self.fits],
         }
 
     def calibration(self, date: str | None = None):
@@ -168,9 +173,7 @@ class CalibrationResult:
             rate_hz=self.rate_hz,
             coefficients={c.name: CoefficientEstimate(c.name, c.unit, c.estimate, c.sigma, c.reason)
                           for c in self.coefficients},
-            fits={f"{f.sensor}_{f.axis}": {"chi2_per_dof": _finite(f.chi2_per_dof), "dof": f.dof, "rank": f.rank,
-                                           "condition": _finite(f.condition), "white_noise": f.white_noise}
-                  for f in self.fits})
+            fits={f"{f.sensor}_{f.axis}": f.as_dict() for f in self.fits})
 
 
 def _finite(x: float) -> float | None:
