@@ -388,6 +388,9 @@ def build_parser() -> argparse.ArgumentParser:
     sp.add_argument("--seed", type=int, default=1, help="run seed (default 1)")
     sp.add_argument("--out", metavar="DIR", default="runs/demo", help="run directory (default runs/demo)")
     sp.set_defaults(func=cmd_demo)
+
+    from testbed.calibration.cli import add_parser as add_calibrate_parser
+    add_calibrate_parser(sub)
     return p
 
 
