@@ -124,19 +124,26 @@ def _outage_args(items) -> tuple:
     return parse_outages(list(items), source="--outage")
 
 
-def _run(mission: str, aircraft, imu: str, gnss: str, outage, seed: int, out, as_json: bool) -> int:
+def _run(mission: str, aircraft, imu: str, gnss: str, outage, seed: int, out, as_json: bool,
+         calibration=None, unit_seed=None) -> int:
     from testbed.pipeline import run_mission, write_run
     from testbed.scoring import format_score
 
     outages = _outage_args(outage or [])
     r = run_mission(mission, aircraft=aircraft, imu=imu, gnss=gnss, outages=outages, seed=seed,
-                    progress=_progress(sys.stdout.isatty() and not as_json))
+                    progress=_progress(sys.stdout.isatty() and not as_json),
+                    calibration=calibration, unit_seed=unit_seed)
     out = Path(out) if out else _default_run_dir(mission, imu, seed)
     paths = write_run(r, out)
     if as_json:
         print(json.dumps(r.score, indent=2))
         return EXIT_OK
     print(format_score(r.score))
+    if r.config.calibration is not None:
+        c = r.config.calibration
+        n = sum(e.estimate is not None for e in c.coefficients.values())
+        print(f"IMU part {r.sensor_errors['imu']['unit_seed']} compensated with its {c.procedure} "
+              f"calibration ({n} of {len(c.coefficients)} eq. 7.1 coefficients estimated)")
     how = "from the truth cache" if r.from_cache else f"flown in {r.wall_s['fly']:.1f} s"
     print(f"truth {how}; navigated in {r.wall_s['navigate']:.1f} s"
           + (f"; platforms not available: {', '.join(r.skipped_platforms)}" if r.skipped_platforms else ""))
@@ -146,7 +153,8 @@ def _run(mission: str, aircraft, imu: str, gnss: str, outage, seed: int, out, as
 
 def cmd_run(a) -> int:
     """Fly (cached), sense, navigate, score; print the per-mode table or the JSON."""
-    return _run(a.mission, a.aircraft, a.imu, a.gnss, a.outage, a.seed, a.out, a.json)
+    return _run(a.mission, a.aircraft, a.imu, a.gnss, a.outage, a.seed, a.out, a.json,
+                a.calibration, a.unit_seed)
 
 
 def cmd_demo(a) -> int:
@@ -311,6 +319,13 @@ def build_parser() -> argparse.ArgumentParser:
     sp.add_argument("--out", metavar="DIR",
                     help="run directory (default runs/<mission>-<imu>-s<seed>)")
     sp.add_argument("--json", action="store_true", help="print score.json's object")
+    sp.add_argument("--calibration", metavar="FILE",
+                    help="factory calibration (testbed calibrate --out FILE, or a procedure name: "
+                         "six-position, twelve-position, rate-table, full): the navigator "
+                         "compensates the raw increments with it")
+    sp.add_argument("--unit-seed", metavar="N", type=int,
+                    help="the IMU part (its eq. 7.1 coefficients; default: the calibration's "
+                         "part, else --seed)")
     sp.set_defaults(func=cmd_run)
 
     sp = sub.add_parser("campaign", help="run a Monte Carlo campaign file into a resumable Parquet store")
@@ -409,7 +424,8 @@ def cmd_campaign(a) -> int:
     else:
         print(f"campaign {c.name}: {r['n_runs']} runs, {r['skipped']} already stored, "
               f"{r['ok']} ok, {r['failed']} failed (recorded with their error), "
-              f"{r['flights']} flights, {r['wall_s']:.1f} s -> {a.out}/results")
+              + (f"{r['lost']} lost to a dead worker (rerun to redo them), " if r.get("lost") else "")
+              + f"{r['flights']} flights, {r['wall_s']:.1f} s -> {a.out}/results")
     return 0
 
 

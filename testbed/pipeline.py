@@ -179,9 +179,36 @@ class RunResult:
     skipped_platforms: tuple = ()
 
 
+def factory_calibration(calibration, grade, seed: int, unit_seed: int | None):
+    """(Calibration or None, the IMU part) of a run (see :func:`run_mission`).
+
+    A file must be of the run's grade and, when ``unit_seed`` is given, of that part
+    (compensating another part's coefficients is a different experiment: say so)."""
+    from testbed.errors import InputError
+    if calibration is None or str(calibration) == "none":
+        return None, (int(seed) if unit_seed is None else int(unit_seed))
+    from testbed.calibration.table import PROCEDURES
+    if str(calibration) in PROCEDURES:
+        from testbed.calibration.estimate import calibrate
+        part = int(seed) if unit_seed is None else int(unit_seed)
+        return calibrate(grade, str(calibration), unit_seed=part).calibration(date="simulated"), part
+    from testbed.calibration.calfile import load_calibration
+    cal = load_calibration(calibration)
+    if cal.grade != grade.name:
+        raise InputError(f"{calibration}: grade: {cal.grade!r}, but the run's IMU is {grade.name!r} "
+                         f"(calibrate that grade: testbed calibrate {grade.name})")
+    if cal.unit_seed is None:
+        return cal, int(seed) if unit_seed is None else int(unit_seed)
+    if unit_seed is not None and int(unit_seed) != int(cal.unit_seed):
+        raise InputError(f"{calibration}: unit_seed: {cal.unit_seed}, but the run's IMU part is "
+                         f"{unit_seed} (allowed: the file's part, or calibrate part {unit_seed})")
+    return cal, int(cal.unit_seed)
+
+
 def run_mission(mission_path, aircraft: str | None = None, imu: str = "book-mems",
                 gnss: str = "single", outages=(), seed: int = 1, cache_dir=None,
-                progress=None, flight_seed: int | None = None) -> RunResult:
+                progress=None, flight_seed: int | None = None, calibration=None,
+                unit_seed: int | None = None) -> RunResult:
     """Fly (from the truth cache when there), sense, navigate and score one mission.
 
     mission_path : mission TOML; aircraft : airframe override; imu : IMU grade name or
@@ -191,7 +218,11 @@ def run_mission(mission_path, aircraft: str | None = None, imu: str = "book-mems
     ``[[gnss_outages]]``); seed : the run's seed (see the module docstring); cache_dir :
     truth cache directory; progress : a progress factory (see the module) or None;
     flight_seed : the wind/turbulence seed (None: ``seed``); either way it is used only by a
-    mission with turbulence, any other flies with seed 0.
+    mission with turbulence, any other flies with seed 0.  calibration : None, a calibration
+    file (``testbed calibrate --out``) or a procedure name ("six-position", ...: the run's
+    part is calibrated with it first); the navigator compensates the raw increments with it
+    and takes its residual uncertainties as its IMU prior.  unit_seed : the IMU part (its
+    eq. 7.1 coefficients; None: a calibration file's part, else ``seed``).
 
     Every platform whose module exists runs, and the master when ``testbed.nav.master``
     exists (:func:`available_platforms`).  Raises :class:`testbed.errors.InputError` on bad
@@ -210,6 +241,7 @@ def run_mission(mission_path, aircraft: str | None = None, imu: str = "book-mems
     extra = parse_outages(list(outages), source="outages")
     grade = load_grade(imu)          # bad input fails before the flight
     spec = gnss_spec(gnss)
+    cal, part = factory_calibration(calibration, grade, int(seed), unit_seed)
     mission = load_mission(mission_path, aircraft)
     fs = int(seed) if flight_seed is None else int(flight_seed)
     flight_seed = fs if mission.wind is not None and mission.wind.turbulence != "none" else 0
@@ -219,14 +251,15 @@ def run_mission(mission_path, aircraft: str | None = None, imu: str = "book-mems
     wall["fly"] = time.perf_counter() - t0
 
     t0 = time.perf_counter()
-    streams, sensor_errors = sense(truth, SensorSuite(imu=grade, gnss=spec), seed=int(seed),
-                                   outages=list(extra) + list(mission.gnss_outages))
+    streams, sensor_errors = sense(truth, SensorSuite(imu=grade, gnss=spec, imu_unit_seed=part),
+                                   seed=int(seed), outages=list(extra) + list(mission.gnss_outages))
     applied = [(float(s), float(d)) for s, d in streams["gnss"].attrs.get("outages", [])]
     wall["sense"] = time.perf_counter() - t0
 
     names, have_master = available_platforms()
     skipped = tuple(p for p in PLATFORM_NAMES if p not in names)
-    cfg = NavConfig(prior=ImuPrior.from_grade(grade), grade=grade,
+    prior = ImuPrior.from_grade(grade) if cal is None else ImuPrior(**cal.residual_prior(grade))
+    cfg = NavConfig(prior=prior, grade=grade, calibration=cal,
                     gnss_lever_arm_b_m=spec.lever_arm_b_m, platforms=names, master=have_master)
     t_end = float(truth["t_s"].iloc[-1])
     cb, close = (progress or _silent)(f"navigating {mission.name}", t_end)

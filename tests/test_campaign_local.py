@@ -185,3 +185,27 @@ def test_duckdb_reads_the_store_as_it_is(two_workers):
     want = df.groupby("status")["pos_h_rms_m"].agg(["size", "mean"])
     assert [(s, n) for s, n, _ in q] == [("failed", 2), ("ok", len(df) - 2)]
     assert q[1][2] == pytest.approx(want.loc["ok", "mean"], rel=1e-12) and q[0][2] is None
+
+
+def _dies_on_draw_1(spec):
+    """A run whose worker process dies (as an OOM kill would): not a failure of the run."""
+    import os
+    if spec["draw"] == 1:
+        os._exit(9)
+    return _EXECUTE(spec)
+
+
+from testbed.campaign.engines import execute as _EXECUTE  # noqa: E402  (the real one, before patching)
+
+
+def test_a_dead_worker_loses_runs_that_a_resume_redoes(campaign, two_workers, tmp_path, monkeypatch):
+    from testbed.campaign import engines
+    out2, _ = two_workers
+    with monkeypatch.context() as mp:
+        mp.setattr(engines, "execute", _dies_on_draw_1)       # forked workers inherit it
+        r = run_campaign(campaign, tmp_path, workers=2)
+    stored = store.finished_ids(tmp_path)
+    assert r["lost"] >= 1 and r["ok"] + r["failed"] + r["lost"] == 4 and len(stored) == 4 - r["lost"]
+    again = run_campaign(campaign, tmp_path, workers=2)
+    assert again["skipped"] == len(stored) and again["lost"] == 0
+    pd.testing.assert_frame_equal(_rows(tmp_path), _rows(out2))

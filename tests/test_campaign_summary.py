@@ -80,7 +80,7 @@ def test_keys_and_counts(camp):
     assert tuple(s) == SUMMARY_KEYS
     assert s["runs"] == {"planned": N_A + N_B + N_C + 2, "stored": N_A + N_B + N_C + 1,
                          "ok": N_A + N_B + N_C, "failed": 1, "pending": 1}
-    assert s["failed"] == [{"run_id": "f00", "mission": "/x/missions/m1.toml", "imu": "g1",
+    assert s["failed"] == [{"run_id": "f00", "mission": "/x/missions/m1.toml", "imu": "g1", "calibration": "none",
                             "gnss": "single", "schedule": "none", "draw": 99,
                             "error": "AlignmentError: no GNSS fix in 600 s"}]
     assert set(s["metrics"]) == set(RMS_KEYS) and len(RMS_KEYS) == 6

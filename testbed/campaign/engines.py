@@ -35,11 +35,12 @@ def execute(spec: dict):
     from testbed.pipeline import run_mission
 
     t0 = time.perf_counter()
-    params = {k: spec[k] for k in store.PARAM_COLS}
+    params = {k: spec.get(k) for k in store.PARAM_COLS}
     try:
         r = run_mission(spec["mission"], aircraft=spec["aircraft"], imu=spec["imu"],
                         gnss=spec["gnss"], outages=[tuple(o) for o in spec["outages"]],
-                        seed=spec["seed"], flight_seed=spec["flight_seed"])
+                        seed=spec["seed"], flight_seed=spec["flight_seed"],
+                        calibration=spec.get("calibration", "none"))
         df = store.score_rows(spec["run_id"], params, r.score, time.perf_counter() - t0)
         status = "ok"
     except Exception as e:            # recorded, not raised: the campaign goes on
@@ -162,7 +163,8 @@ def run_campaign(campaign, out_dir, engine: str = "local", workers: int | None =
     (``tcp://host:port``), engine "dask" only; progress : a progress bar (runs done, failed,
     ETA) on stderr.
 
-    Returns {"n_runs", "skipped" (already stored), "ok", "failed", "flights", "wall_s"}."""
+    Returns {"n_runs", "skipped" (already stored), "ok", "failed", "lost" (runs whose worker
+    died: not stored, redone on the next resume), "flights", "wall_s"}."""
     from testbed.errors import InputError
 
     if engine not in ENGINES:
@@ -176,7 +178,8 @@ def run_campaign(campaign, out_dir, engine: str = "local", workers: int | None =
     by_flight: dict[tuple, list] = {}
     for r in todo:
         by_flight.setdefault(flight_key(r), []).append(r)
-    counts = {"ok": 0, "failed": 0}
+    by_id = {r.run_id: r for r in todo}
+    counts = {"ok": 0, "failed": 0, "lost": 0}
     bar = _bar(campaign.name, len(todo)) if progress and todo else None
 
     def record(run_id, status, df):
@@ -194,7 +197,15 @@ def run_campaign(campaign, out_dir, engine: str = "local", workers: int | None =
                 for f in ex.wait_first(pending):
                     kind, what = pending.pop(f)
                     if kind == "run":
-                        run_id, status, df, _ = f.result()
+                        try:
+                            run_id, status, df, _ = f.result()
+                        except Exception as e:
+                            if _infrastructure(e):    # a worker died: redone on the next resume
+                                counts["lost"] += 1
+                                continue
+                            r = by_id[what]           # the task itself raised outside its guard
+                            run_id, status = r.run_id, "failed"
+                            df = store.failure_row(r.run_id, r.params(), _error_text(e), 0.0)
                         record(run_id, status, df)
                         continue
                     try:
@@ -210,6 +221,16 @@ def run_campaign(campaign, out_dir, engine: str = "local", workers: int | None =
         bar.close()
     return {"n_runs": len(campaign.runs), "skipped": len(campaign.runs) - len(todo), **counts,
             "flights": len(by_flight), "wall_s": time.perf_counter() - t0}
+
+
+def _infrastructure(e: BaseException) -> bool:
+    """A failure of the pool, not of the run (a killed worker process, a lost dask worker, a
+    cancelled task): the run is not recorded, so resuming the campaign redoes it."""
+    from concurrent.futures import CancelledError
+    from concurrent.futures.process import BrokenProcessPool
+    if isinstance(e, (BrokenProcessPool, CancelledError)):
+        return True
+    return type(e).__name__ in ("KilledWorker", "CancelledError", "CommClosedError")
 
 
 def _bar(name: str, total: int):

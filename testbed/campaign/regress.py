@@ -50,7 +50,7 @@ from testbed.errors import InputError
 K_SIGMA = 3.5
 REL_FLOOR = 0.01
 NEES_DOF = 9
-GROUP_COLS = ("mission", "imu", "gnss", "schedule", "mode", "platform")
+GROUP_COLS = ("mission", "imu", "calibration", "gnss", "schedule", "mode", "platform")
 DRIFT_METRICS = ("drift_h_60_m", "drift_h_120_m")
 LINEAR_METRICS = ("mode_accuracy", "nees_log_ratio")   # every other figure: log scale
 LOG_TINY = 1e-9                                       # an exact 0 error on the log scale
@@ -98,8 +98,8 @@ def figures(df: pd.DataFrame) -> pd.DataFrame:
     if len(bad):
         # a failed run stands for every figure its cell (mission, imu, gnss, schedule) tracks
         cells = out.drop_duplicates([*GROUP_COLS, "metric"]).drop(columns=["draw", "value"])
-        lost = cells.merge(bad[["mission", "imu", "gnss", "schedule", "draw"]],
-                           on=["mission", "imu", "gnss", "schedule"])
+        cell = ["mission", "imu", "calibration", "gnss", "schedule"]
+        lost = cells.merge(bad[[*cell, "draw"]], on=cell)
         lost["value"], lost["failed"] = np.nan, True
         out = pd.concat([out, lost], ignore_index=True)
     return out
@@ -152,6 +152,9 @@ def load_baseline(path) -> dict:
         raise InputError(f"{p}: version: {doc.get('version') if isinstance(doc, dict) else doc!r} "
                          f"(allowed: {BASELINE_VERSION})")
     need = {*GROUP_COLS, "metric", "direction", "n", "mean", "scale", "center", "spread"}
+    for e in doc.get("figures") or []:
+        if isinstance(e, dict):
+            e.setdefault("calibration", "none")   # baselines from before the calibration axis
     for i, e in enumerate(doc.get("figures") or []):
         miss = need - set(e)
         if miss:

@@ -14,6 +14,11 @@ A campaign file (TOML, in ``campaigns/``)::
     imu = ["book-mems", "industrial-mems"]        # grade names or grade files
     gnss = ["single"]          # receiver names or spec files
 
+    calibration = ["none", "full"]   # optional (default ["none"]): the factory calibration
+                               # each draw's IMU part gets before the flight ("none",
+                               # "six-position", "twelve-position", "rate-table", "full");
+                               # the navigator compensates with it (testbed run --calibration)
+
     [[outage_schedules]]       # optional: one schedule "none" (no outage) when absent
     name = "none"
     outages = []
@@ -69,6 +74,7 @@ class RunSpec:
     draw: int
     seed: int               # sensor seed
     flight_seed: int        # wind/turbulence seed (used by missions with turbulence)
+    calibration: str = "none"   # "none" or the factory procedure the draw's part is calibrated with
 
     def params(self) -> dict:
         """The run's parameters (JSON-ready, ``run_id`` and ``index`` left out)."""
@@ -95,13 +101,14 @@ class Campaign:
     outage_start_sigma_s: float
     flight: str
     runs: tuple
+    calibration: tuple = ("none",)
 
     def manifest(self) -> dict:
         """JSON-ready description of the campaign (what a store records beside the runs)."""
         return {"name": self.name, "description": self.description, "path": self.path,
                 "draws": self.draws, "base_seed": self.base_seed,
                 "missions": list(self.missions), "aircraft": list(self.aircraft),
-                "imu": list(self.imu), "gnss": list(self.gnss),
+                "imu": list(self.imu), "gnss": list(self.gnss), "calibration": list(self.calibration),
                 "outage_schedules": {n: [list(o) for o in s] for n, s in self.schedules},
                 "dispersions": {"outage_start_sigma_s": self.outage_start_sigma_s,
                                 "flight": self.flight},
@@ -183,7 +190,7 @@ def load_campaign(path) -> Campaign:
         draws = c.integer("draws", required=True, lo=1, hi=MAX_DRAWS)
         base_seed = c.integer("base_seed", default=1, lo=0, hi=2**63 - 1)
         c.finish()
-    missions, aircraft, imus, gnsss = [], [], [], []
+    missions, aircraft, imus, gnsss, cals = [], [], [], [], ["none"]
     if m is not None:
         base = path.parent
         for s in _string_list(m, "missions", True, problems) or []:
@@ -205,6 +212,11 @@ def load_campaign(path) -> Campaign:
                 gnsss.append(s)
             except InputError:
                 m.add("gnss", f"unknown GNSS spec {s!r}", ", ".join(GNSS_SPECS) + ", or a spec .toml file")
+        from testbed.calibration.table import PROCEDURES
+        for s_ in _string_list(m, "calibration", False, problems) or []:
+            if s_ not in ("none", *PROCEDURES):
+                m.add("calibration", f"unknown calibration {s_!r}", ", ".join(("none", *PROCEDURES)))
+        cals = _string_list(m, "calibration", False, problems) or ["none"]
         m.finish()
         # every (mission, aircraft) pair must load: the airframe exists and may fly the mission
         for mp in missions:
@@ -254,21 +266,23 @@ def load_campaign(path) -> Campaign:
                         for s, du in outs) for n, outs in schedules}
         for mp in missions:
             for ac in aircraft or [None]:
-                for g in imus:
+                for g, cal in ((g, cal) for g in imus for cal in cals):
                     for gs in gnsss:
                         for n, _ in schedules:
                             outs = tuple((round(s, 6), du) for s, du in jit[n])
                             p = {"mission": _rel(mp), "aircraft": ac, "imu": g, "gnss": gs,
                                  "schedule": n, "outages": [list(o) for o in outs], "draw": d,
                                  "seed": sensor, "flight_seed": fseed if flight == "per-draw" else 0}
+                            if cal != "none":     # uncalibrated runs keep the ids they always had
+                                p["calibration"] = cal
                             runs.append(RunSpec(run_id(p), len(runs), mp, ac, g, gs, n, outs, d,
-                                                sensor, p["flight_seed"]))
+                                                sensor, p["flight_seed"], cal))
     ids = [r.run_id for r in runs]
     if len(set(ids)) != len(ids):      # identical cells (e.g. duplicate grade files)
         raise InputError(f"{path}: two runs have the same parameters; make the matrix entries distinct")
     return Campaign(str(path), name, description, draws, base_seed, tuple(missions),
                     tuple(aircraft), tuple(imus), tuple(gnsss), tuple(schedules), sigma, flight,
-                    tuple(runs))
+                    tuple(runs), tuple(cals))
 
 
 def _rel(p: str) -> str:

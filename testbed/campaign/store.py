@@ -30,8 +30,8 @@ import pandas as pd
 from testbed.errors import InputError
 from testbed.io.rundir import atomic_output
 
-PARAM_COLS = ("mission", "aircraft", "imu", "gnss", "schedule", "outages", "draw", "seed",
-              "flight_seed")
+PARAM_COLS = ("mission", "aircraft", "imu", "calibration", "gnss", "schedule", "outages", "draw",
+              "seed", "flight_seed")
 DRIFT_AFTER = ("10", "30", "60", "120")
 RESULTS = "results"
 MANIFEST = "manifest.json"
@@ -50,6 +50,7 @@ def columns() -> list[str]:
 
 def _param_values(params: dict) -> dict:
     d = {k: params.get(k) for k in PARAM_COLS}
+    d["calibration"] = params.get("calibration") or "none"
     d["outages"] = json.dumps(params.get("outages", []))
     return d
 
@@ -84,7 +85,7 @@ def _frame(rows) -> pd.DataFrame:
         df[c] = pd.to_numeric(df[c], errors="coerce").astype("float64")
     for c in ("draw", "seed", "flight_seed"):
         df[c] = df[c].astype("int64")
-    for c in ("run_id", "mission", "aircraft", "imu", "gnss", "schedule", "outages", "status",
+    for c in ("run_id", "mission", "aircraft", "imu", "calibration", "gnss", "schedule", "outages", "status",
               "error", "mode", "platform"):
         df[c] = df[c].astype("string")
     return df
@@ -131,7 +132,11 @@ def read_results(out_dir) -> pd.DataFrame:
     files = sorted(d.glob("*.parquet")) if d.is_dir() else []
     if not files:
         return pd.DataFrame(columns=columns())
-    return pd.concat([pd.read_parquet(f) for f in files], ignore_index=True)
+    df = pd.concat([pd.read_parquet(f) for f in files], ignore_index=True)
+    # stores written before campaigns had a calibration axis: their runs were uncalibrated
+    if "calibration" not in df.columns:
+        df.insert(df.columns.get_loc("imu") + 1, "calibration", pd.Series("none", index=df.index, dtype="string"))
+    return df
 
 
 __all__ = ["PARAM_COLS", "columns", "failure_row", "finished_ids", "open_store", "read_results",

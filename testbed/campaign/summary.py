@@ -32,9 +32,9 @@ from testbed.io.schema import MODES
 from testbed.scoring import SCORE_KEYS, SCORE_PLATFORMS, json_ready, nees_stats
 
 #: The axes a run's rows are grouped by; ``mode`` is a truth label or "all" (the whole run).
-GROUP_KEYS = ("mission", "imu", "gnss", "schedule", "mode", "platform")
+GROUP_KEYS = ("mission", "imu", "calibration", "gnss", "schedule", "mode", "platform")
 #: The campaign cell of a run (the matrix axes and the outage schedule).
-CELL_KEYS = ("mission", "imu", "gnss", "schedule")
+CELL_KEYS = ("mission", "imu", "calibration", "gnss", "schedule")
 #: The RMS metrics summarized (every ``*_rms_*`` score key): roll, pitch, heading [deg],
 #: velocity [m/s], horizontal and vertical position [m].
 RMS_KEYS = tuple(k for k in SCORE_KEYS if "_rms_" in k)
@@ -81,6 +81,7 @@ def axis_orders(manifest: dict, df: pd.DataFrame) -> dict[str, list]:
     schedules), truth modes in :data:`MODES` order then "all", platforms in
     :data:`SCORE_PLATFORMS` order; values the manifest does not name come after, sorted."""
     pref = {"mission": manifest.get("missions", []), "imu": manifest.get("imu", []),
+            "calibration": manifest.get("calibration", ["none"]),
             "gnss": manifest.get("gnss", []), "schedule": list(manifest.get("outage_schedules", {})),
             "mode": [*MODES, "all"], "platform": list(SCORE_PLATFORMS)}
     return {k: _order(df[k].tolist(), pref[k]) for k in GROUP_KEYS}
@@ -283,18 +284,18 @@ def summarize(out_dir, n_boot: int = 2000, seed: int = 0) -> dict:
 
         {"campaign": {"name", "description", "path", "n_runs"},        # from the manifest
          "runs": {"planned", "stored", "ok", "failed", "pending"},      # run counts
-         "failed": [{"run_id", "mission", "imu", "gnss", "schedule", "draw",
+         "failed": [{"run_id", "mission", "imu", "calibration", "gnss", "schedule", "draw",
                      "error": first line}],
          "settings": {"n_boot", "seed", "ci_level", "ci_method", "nees_dof", "drift_percentiles"},
          "metrics": {metric: unit},                                     # RMS_KEYS
-         "groups": [{"mission", "imu", "gnss", "schedule", "mode", "platform", "n_runs",
+         "groups": [{"mission", "imu", "calibration", "gnss", "schedule", "mode", "platform", "n_runs",
                      "metrics": {metric: describe()}}],                 # mode "all": whole run
-         "nees": [{"mission", "imu", "gnss", "schedule", "platform",
+         "nees": [{"mission", "imu", "calibration", "gnss", "schedule", "platform",
                    **nees_summary()}],                                  # platforms with a covariance
-         "drift": [{"mission", "imu", "gnss", "schedule", "platform", "after_s": [10, 30, 60, 120],
+         "drift": [{"mission", "imu", "calibration", "gnss", "schedule", "platform", "after_s": [10, 30, 60, 120],
                     "n", "mean", "p5", "p25", "p50", "p75", "p95": [m per time],
                     "outage_duration_s": [first outages' durations]}],  # groups with an outage
-         "mode_detection": [{"mission", "imu", "gnss", "schedule", "n", "mean", "mean_ci",
+         "mode_detection": [{"mission", "imu", "calibration", "gnss", "schedule", "n", "mean", "mean_ci",
                              "min", "max"}]}                            # master's time share
 
     Metric units: deg, m/s, m as the metric's name says; drift in m (first outage, horizontal,
@@ -343,8 +344,10 @@ def with_ci(v, ci) -> str:
 
 
 def cell_title(d: dict) -> str:
-    """"maneuvering · book-mems · single · mid-60" of an entry with the cell keys."""
-    return " · ".join([mission_name(d["mission"])] + [str(d[k]) for k in CELL_KEYS[1:]])
+    """"maneuvering · book-mems · single · mid-60" of an entry with the cell keys (a
+    calibrated cell: "maneuvering · book-mems calibrated full · single · mid-60")."""
+    imu = str(d["imu"]) + (f" calibrated {d['calibration']}" if d.get("calibration", "none") != "none" else "")
+    return " · ".join([mission_name(d["mission"]), imu] + [str(d[k]) for k in CELL_KEYS[3:]])
 
 
 def _cell_of(d: dict) -> tuple:

@@ -5,7 +5,7 @@ Two kinds, few enough that a report of a hundred runs draws in seconds:
 * ``box_<mission>_<imu>_<metric>.png``: per mission and IMU grade, for each metric of
   :data:`BOX_METRICS`, the runs' RMS values as box plots, one box per platform grouped by
   truth mode (and "all"), one panel per (GNSS spec, outage schedule);
-* ``drift_<mission>_<imu>_<gnss>_<schedule>.png``: per campaign cell with an outage, the
+* ``drift_<mission>_<imu>[_<calibration>]_<gnss>_<schedule>.png``: per campaign cell with an outage, the
   horizontal drift after the first outage's start against time (0 s by definition 0 m), the
   median per platform with its 25-75 and 5-95 percentile bands.
 
@@ -73,15 +73,16 @@ def box_figures(ok: pd.DataFrame) -> list[SummaryFigure]:
     gives the order of missions, grades, panels, modes and platforms)."""
     out = []
     for (mission, imu), sub in ok.groupby(["mission", "imu"], sort=False, observed=True):
-        panels = list(sub.groupby(["gnss", "schedule"], sort=False, observed=True))
+        panels = list(sub.groupby(["calibration", "gnss", "schedule"], sort=False, observed=True))
         modes = list(pd.unique(sub["mode"]))
         platforms = list(pd.unique(sub["platform"]))
         for metric, label in BOX_METRICS:
             fig = _new_figure(1500, 330 * len(panels) + 110)
             axes = np.atleast_1d(fig.subplots(len(panels), 1, squeeze=False).ravel())
-            for ax, ((gnss, schedule), g) in zip(axes, panels):
+            for ax, ((cal, gnss, schedule), g) in zip(axes, panels):
                 _box_panel(ax, g, metric, modes, platforms)
-                ax.set_title(f"GNSS {gnss} · outages {schedule} ({g['run_id'].nunique()} runs)",
+                ax.set_title((f"calibration {cal} · " if cal != "none" else "")
+                             + f"GNSS {gnss} · outages {schedule} ({g['run_id'].nunique()} runs)",
                              fontsize=11)
                 ax.set_ylabel(label)
             fig.legend(handles=[Patch(facecolor=PLATFORM_COLORS.get(p, "0.5"), alpha=0.6, label=p)
@@ -157,7 +158,9 @@ def drift_figures(summary: dict) -> list[SummaryFigure]:
         dur = f", {'/'.join(f'{d:g}' for d in durations)} s outage" if durations else ""
         title = f"GNSS outage drift: {cell_title(entries[0])}{dur}"
         ax.set_title(title, fontsize=12)
-        out.append(SummaryFigure("drift_" + "_".join(_slug(mission_name(x)) for x in cell) + ".png",
+        # an uncalibrated cell's name leaves the calibration out (the names before that axis)
+        named = [x for k, x in zip(CELL_KEYS, cell) if not (k == "calibration" and x == "none")]
+        out.append(SummaryFigure("drift_" + "_".join(_slug(mission_name(x)) for x in named) + ".png",
                                  title, _png(fig)))
     return out
 

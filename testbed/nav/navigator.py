@@ -52,6 +52,9 @@ class NavConfig:
     params: dict = field(default_factory=dict)
     master: bool = True
     grade: object = None            # testbed.sensors.grades.Grade, for the EKF's noise model
+    #: factory calibration (testbed.calibration.calfile.Calibration) or None: the raw
+    #: increments are compensated with it (book ch. 4) before alignment and the platforms
+    calibration: object = None
 
 
 class Compensation:
@@ -180,6 +183,9 @@ def navigate(imu, gnss, baro=None, config: NavConfig | None = None, progress=Non
     """
     from testbed.nav.alignment import gnss_velocity_noise
     cfg = config or NavConfig()
+    if cfg.calibration is not None:
+        from testbed.calibration.compensate import compensate
+        imu = compensate(imu, cfg.calibration)
     t = imu["t_s"].to_numpy(float)
     dth_raw = imu[DTHETA_COLS].to_numpy(float)
     dv_raw = imu[DV_COLS].to_numpy(float)
