@@ -339,6 +339,9 @@ def build_parser() -> argparse.ArgumentParser:
                     help="worker processes (default: all cores; with --scheduler: the cluster's)")
     sp.add_argument("--scheduler", metavar="ADDRESS",
                     help="an existing dask scheduler, e.g. tcp://host:8786 (with --engine dask)")
+    sp.add_argument("--calibration", metavar="FILE",
+                    help="a calibration file (testbed calibrate --out): every run flies its part, "
+                         "compensated with it (replaces the file's [matrix] calibration axis)")
     sp.add_argument("--json", action="store_true", help="print the summary as JSON")
     sp.set_defaults(func=cmd_campaign)
 
@@ -416,7 +419,7 @@ def cmd_campaign(a) -> int:
 
     if a.workers is not None and a.workers < 1:
         raise InputError(f"--workers: {a.workers} is out of range (allowed: N >= 1)")
-    c = load_campaign(a.file)
+    c = load_campaign(a.file, calibration=a.calibration)
     r = run_campaign(c, a.out, engine=a.engine, workers=a.workers, scheduler=a.scheduler,
                      progress=sys.stderr.isatty() and not a.json)
     if a.json:

@@ -107,5 +107,33 @@ gnss = ["single"]
     assert len(cal) == 2 and not {r.run_id for r in cal} & {r.run_id for r in plain.runs}
     assert both.manifest()["calibration"] == ["none", "six-position"]
     p.write_text(text + 'calibration = ["factory"]\n')
-    with pytest.raises(InputError, match=r"calibration: unknown calibration 'factory' \(allowed: none, six-position"):
+    with pytest.raises(InputError, match=r"calibration: unknown calibration 'factory' \(no such file\) "
+                                         r"\(allowed: none, six-position"):
         load_campaign(p)
+
+
+def test_campaign_with_one_calibrated_unit(tmp_path, flights, capsys):
+    """testbed campaign --calibration FILE: every draw flies the file's part (one unit, many
+    power-ons), compensated with it; a file of a grade the matrix does not fly is refused."""
+    from testbed.campaign.spec import load_campaign
+    from testbed.errors import InputError
+    flights.get("maneuvering")
+    cal_file = tmp_path / "cal.json"
+    assert cli.main(["calibrate", "book-mems", "--procedure", "six-position", "--seed", "5",
+                     "--out", str(cal_file)]) == 0
+    camp = tmp_path / "c.toml"
+    camp.write_text('[campaign]\nname = "unit"\ndraws = 2\n[matrix]\nmissions = ["maneuvering"]\n'
+                    'imu = ["book-mems", "industrial-mems"]\ngnss = ["single"]\n')
+    c = load_campaign(camp, calibration=str(cal_file))
+    assert [r.imu for r in c.runs] == ["book-mems", "book-mems"]       # the file's grade only
+    assert {r.calibration for r in c.runs} == {str(cal_file.resolve())}
+    out = tmp_path / "out"
+    assert cli.main(["campaign", str(camp), "--out", str(out), "--calibration", str(cal_file),
+                     "--workers", "1", "--json"]) == 0
+    assert json.loads(capsys.readouterr().out.splitlines()[-1])["ok"] == 2
+    from testbed.campaign import store
+    df = store.read_results(out)
+    assert set(df["calibration"]) == {str(cal_file.resolve())} and set(df["status"]) == {"ok"}
+    camp.write_text(camp.read_text().replace('"book-mems", "industrial-mems"', '"industrial-mems"'))
+    with pytest.raises(InputError, match="is of grade 'book-mems', not one of the matrix's imu"):
+        load_campaign(camp, calibration=str(cal_file))

@@ -16,8 +16,12 @@ A campaign file (TOML, in ``campaigns/``)::
 
     calibration = ["none", "full"]   # optional (default ["none"]): the factory calibration
                                # each draw's IMU part gets before the flight ("none",
-                               # "six-position", "twelve-position", "rate-table", "full");
-                               # the navigator compensates with it (testbed run --calibration)
+                               # "six-position", "twelve-position", "rate-table", "full"), or
+                               # a calibration file (testbed calibrate --out): then every draw
+                               # flies that file's part (one unit, many power-ons), with the
+                               # grade of the file only; the navigator compensates with it
+                               # (testbed run --calibration; testbed campaign --calibration
+                               # FILE sets this axis to [FILE])
 
     [[outage_schedules]]       # optional: one schedule "none" (no outage) when absent
     name = "none"
@@ -162,12 +166,13 @@ def _string_list(t: Table, key: str, required: bool, problems: Problems) -> list
     return list(v)
 
 
-def load_campaign(path) -> Campaign:
+def load_campaign(path, calibration: str | None = None) -> Campaign:
     """Parse and validate a campaign file, expanding it into its runs.
 
     Raises InputError with one "FILE: FIELD: PROBLEM (allowed: ...)" line per problem:
     unknown keys, bad types and ranges, missions, airframes, grades and GNSS specs that do
-    not exist, malformed outages.
+    not exist, malformed outages.  ``calibration``: a calibration file that replaces the
+    matrix's calibration axis (``testbed campaign --calibration FILE``).
     """
     from testbed.flight.missions import load_mission
     from testbed.sensors.gnss import GNSS_SPECS, parse_outages
@@ -212,11 +217,7 @@ def load_campaign(path) -> Campaign:
                 gnsss.append(s)
             except InputError:
                 m.add("gnss", f"unknown GNSS spec {s!r}", ", ".join(GNSS_SPECS) + ", or a spec .toml file")
-        from testbed.calibration.table import PROCEDURES
-        for s_ in _string_list(m, "calibration", False, problems) or []:
-            if s_ not in ("none", *PROCEDURES):
-                m.add("calibration", f"unknown calibration {s_!r}", ", ".join(("none", *PROCEDURES)))
-        cals = _string_list(m, "calibration", False, problems) or ["none"]
+        cals = _calibrations(m, path, calibration, problems)
         m.finish()
         # every (mission, aircraft) pair must load: the airframe exists and may fly the mission
         for mp in missions:
@@ -256,6 +257,16 @@ def load_campaign(path) -> Campaign:
         flight = disp.string("flight", default="per-draw", choices=FLIGHT_DISPERSIONS,
                              noun="flight dispersion")
         disp.finish()
+    cal_grades = {}                   # calibration file -> (its grade, content hash)
+    for cal in cals:
+        if cal not in _CAL_NAMES:
+            from testbed.calibration.calfile import load_calibration
+            c_ = load_calibration(cal)    # checked in _calibrations
+            cal_grades[cal] = (c_.grade, hashlib.sha256(Path(cal).read_bytes()).hexdigest()[:16])
+            if c_.grade not in [load_grade(g).name for g in imus]:
+                problems.extend([f"{path}: matrix.calibration: {cal} is of grade {c_.grade!r}, "
+                                 f"not one of the matrix's imu (allowed: a file of one of "
+                                 f"{', '.join(imus)})"])
     if len(problems):
         raise InputError(problems.lines)
     runs = []
@@ -266,7 +277,7 @@ def load_campaign(path) -> Campaign:
                         for s, du in outs) for n, outs in schedules}
         for mp in missions:
             for ac in aircraft or [None]:
-                for g, cal in ((g, cal) for g in imus for cal in cals):
+                for g, cal in ((g, cal) for g in imus for cal in cals if _pairs(cal, g, cal_grades)):
                     for gs in gnsss:
                         for n, _ in schedules:
                             outs = tuple((round(s, 6), du) for s, du in jit[n])
@@ -274,7 +285,9 @@ def load_campaign(path) -> Campaign:
                                  "schedule": n, "outages": [list(o) for o in outs], "draw": d,
                                  "seed": sensor, "flight_seed": fseed if flight == "per-draw" else 0}
                             if cal != "none":     # uncalibrated runs keep the ids they always had
-                                p["calibration"] = cal
+                                # a file by its content, so the id follows what compensates
+                                p["calibration"] = (f"file:{cal_grades[cal][1]}" if cal in cal_grades
+                                                    else cal)
                             runs.append(RunSpec(run_id(p), len(runs), mp, ac, g, gs, n, outs, d,
                                                 sensor, p["flight_seed"], cal))
     ids = [r.run_id for r in runs]
@@ -283,6 +296,49 @@ def load_campaign(path) -> Campaign:
     return Campaign(str(path), name, description, draws, base_seed, tuple(missions),
                     tuple(aircraft), tuple(imus), tuple(gnsss), tuple(schedules), sigma, flight,
                     tuple(runs), tuple(cals))
+
+
+def _cal_names() -> tuple:
+    from testbed.calibration.table import PROCEDURES
+    return ("none", *PROCEDURES)
+
+
+_CAL_NAMES = _cal_names()
+
+
+def _calibrations(m: Table, path: Path, override: str | None, problems: Problems) -> list:
+    """The calibration axis: "none", procedure names, calibration files (resolved, loaded:
+    a bad file is a problem of the campaign)."""
+    from testbed.calibration.calfile import load_calibration
+    raw = [override] if override else (_string_list(m, "calibration", False, problems) or ["none"])
+    if override:
+        m.known.add("calibration")
+    out = []
+    for s_ in raw:
+        if s_ in _CAL_NAMES:
+            out.append(s_)
+            continue
+        cands = [Path(s_)] if Path(s_).is_absolute() else [path.parent / s_, Path.cwd() / s_]
+        f = next((c for c in cands if c.is_file()), None)
+        if f is None:
+            m.add("calibration", f"unknown calibration {s_!r} (no such file)",
+                  ", ".join(_CAL_NAMES) + ", or a calibration file")
+            continue
+        try:
+            load_calibration(f)
+        except InputError as e:
+            problems.extend(e.args[0] if isinstance(e.args[0], list) else [str(e)])
+            continue
+        out.append(str(f.resolve()))
+    return out or ["none"]
+
+
+def _pairs(cal: str, grade: str, cal_grades: dict) -> bool:
+    """Whether a calibration applies to a grade: procedures and "none" to any; a file to its own."""
+    if cal not in cal_grades:
+        return True
+    from testbed.sensors.grades import load_grade
+    return load_grade(grade).name == cal_grades[cal][0]
 
 
 def _rel(p: str) -> str:
