@@ -1,7 +1,7 @@
 """The platform interface every calculated platform and estimator implements.
 
 A *platform* is one navigation solution computed from the shared compensated
-increments (:class:`~testbed.nav.compensation.Compensation`) through its own
+increments (:class:`~testbed.nav.navigator.Compensation`) through its own
 :class:`~testbed.nav.strapdown.Strapdown`, with its own control law.  The
 navigator (:mod:`testbed.nav.navigator`) drives every platform the same way:
 
