@@ -412,13 +412,17 @@ def build_parser() -> argparse.ArgumentParser:
     return p
 
 
+def _check_workers(n) -> None:
+    from testbed.errors import InputError
+    if n is not None and n < 1:
+        raise InputError(f"--workers: {n} is out of range (allowed: N >= 1)")
+
+
 def cmd_campaign(a) -> int:
     from testbed.campaign.engines import run_campaign
     from testbed.campaign.spec import load_campaign
-    from testbed.errors import InputError
 
-    if a.workers is not None and a.workers < 1:
-        raise InputError(f"--workers: {a.workers} is out of range (allowed: N >= 1)")
+    _check_workers(a.workers)
     c = load_campaign(a.file, calibration=a.calibration)
     r = run_campaign(c, a.out, engine=a.engine, workers=a.workers, scheduler=a.scheduler,
                      progress=sys.stderr.isatty() and not a.json)
@@ -455,8 +459,7 @@ def cmd_regress(a) -> int:
     from testbed.errors import InputError
     from testbed.io.rundir import atomic_output
 
-    if a.workers is not None and a.workers < 1:
-        raise InputError(f"--workers: {a.workers} is out of range (allowed: N >= 1)")
+    _check_workers(a.workers)
     c = load_campaign(a.campaign)
     base = None
     if not a.update:

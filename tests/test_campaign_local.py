@@ -7,6 +7,7 @@ import pandas as pd
 import pytest
 
 from testbed.campaign import store
+from testbed.campaign.engines import execute as _EXECUTE  # the real one, before any patching
 from testbed.campaign.engines import run_campaign
 from testbed.campaign.spec import load_campaign
 from testbed.scoring import SCORE_KEYS
@@ -194,8 +195,6 @@ def _dies_on_draw_1(spec):
         os._exit(9)
     return _EXECUTE(spec)
 
-
-from testbed.campaign.engines import execute as _EXECUTE  # noqa: E402  (the real one, before patching)
 
 
 def test_a_dead_worker_loses_runs_that_a_resume_redoes(campaign, two_workers, tmp_path, monkeypatch):

@@ -98,7 +98,7 @@ def figures(df: pd.DataFrame) -> pd.DataFrame:
     if len(bad):
         # a failed run stands for every figure its cell (mission, imu, gnss, schedule) tracks
         cells = out.drop_duplicates([*GROUP_COLS, "metric"]).drop(columns=["draw", "value"])
-        cell = ["mission", "imu", "calibration", "gnss", "schedule"]
+        cell = [c for c in GROUP_COLS if c not in ("mode", "platform")]
         lost = cells.merge(bad[[*cell, "draw"]], on=cell)
         lost["value"], lost["failed"] = np.nan, True
         out = pd.concat([out, lost], ignore_index=True)
@@ -199,7 +199,8 @@ def compare(df: pd.DataFrame, baseline: dict) -> Comparison:
     rel = float(tol.get("rel_floor", REL_FLOOR))
     keys = [*GROUP_COLS, "metric"]
     fig = figures(df)
-    fig["x"] = [float(to_scale(v, scale_of(m))) for v, m in zip(fig["value"], fig["metric"])]
+    v = fig["value"].to_numpy(float)
+    fig["x"] = np.where(fig["metric"].isin(LINEAR_METRICS), v, to_scale(v, "log"))
     new = fig.groupby(keys, sort=True).agg(new_mean=("value", "mean"), new_center=("x", "mean"),
                                            failed=("failed", "any")).reset_index()
     base = pd.DataFrame(baseline["figures"])

@@ -195,7 +195,8 @@ def load_campaign(path, calibration: str | None = None) -> Campaign:
         draws = c.integer("draws", required=True, lo=1, hi=MAX_DRAWS)
         base_seed = c.integer("base_seed", default=1, lo=0, hi=2**63 - 1)
         c.finish()
-    missions, aircraft, imus, gnsss, cals = [], [], [], [], ["none"]
+    missions, aircraft, imus, gnsss, cals, cal_files = [], [], [], [], ["none"], {}
+    grade_names = {}                  # imu entry -> the grade's name
     if m is not None:
         base = path.parent
         for s in _string_list(m, "missions", True, problems) or []:
@@ -207,7 +208,7 @@ def load_campaign(path, calibration: str | None = None) -> Campaign:
         aircraft = _string_list(m, "aircraft", False, problems) or []
         for s in _string_list(m, "imu", True, problems) or []:
             try:
-                load_grade(s)
+                grade_names[s] = load_grade(s).name
                 imus.append(s)
             except InputError:
                 m.add("imu", f"unknown IMU grade {s!r}", ", ".join(list_grades()) + ", or a grade .toml file")
@@ -217,7 +218,7 @@ def load_campaign(path, calibration: str | None = None) -> Campaign:
                 gnsss.append(s)
             except InputError:
                 m.add("gnss", f"unknown GNSS spec {s!r}", ", ".join(GNSS_SPECS) + ", or a spec .toml file")
-        cals = _calibrations(m, path, calibration, problems)
+        cals, cal_files = _calibrations(m, path, calibration, problems)
         m.finish()
         # every (mission, aircraft) pair must load: the airframe exists and may fly the mission
         for mp in missions:
@@ -257,16 +258,11 @@ def load_campaign(path, calibration: str | None = None) -> Campaign:
         flight = disp.string("flight", default="per-draw", choices=FLIGHT_DISPERSIONS,
                              noun="flight dispersion")
         disp.finish()
-    cal_grades = {}                   # calibration file -> (its grade, content hash)
-    for cal in cals:
-        if cal not in _CAL_NAMES:
-            from testbed.calibration.calfile import load_calibration
-            c_ = load_calibration(cal)    # checked in _calibrations
-            cal_grades[cal] = (c_.grade, hashlib.sha256(Path(cal).read_bytes()).hexdigest()[:16])
-            if c_.grade not in [load_grade(g).name for g in imus]:
-                problems.extend([f"{path}: matrix.calibration: {cal} is of grade {c_.grade!r}, "
-                                 f"not one of the matrix's imu (allowed: a file of one of "
-                                 f"{', '.join(imus)})"])
+    for cal, (grade, _) in cal_files.items():
+        if grade not in grade_names.values():
+            problems.extend([f"{path}: matrix.calibration: {cal} is of grade {grade!r}, "
+                             f"not one of the matrix's imu (allowed: a file of one of "
+                             f"{', '.join(imus)})"])
     if len(problems):
         raise InputError(problems.lines)
     runs = []
@@ -277,7 +273,9 @@ def load_campaign(path, calibration: str | None = None) -> Campaign:
                         for s, du in outs) for n, outs in schedules}
         for mp in missions:
             for ac in aircraft or [None]:
-                for g, cal in ((g, cal) for g in imus for cal in cals if _pairs(cal, g, cal_grades)):
+                # a calibration file applies to its own grade only; procedures to every grade
+                for g, cal in ((g, cal) for g in imus for cal in cals
+                               if cal not in cal_files or cal_files[cal][0] == grade_names[g]):
                     for gs in gnsss:
                         for n, _ in schedules:
                             outs = tuple((round(s, 6), du) for s, du in jit[n])
@@ -286,7 +284,7 @@ def load_campaign(path, calibration: str | None = None) -> Campaign:
                                  "seed": sensor, "flight_seed": fseed if flight == "per-draw" else 0}
                             if cal != "none":     # uncalibrated runs keep the ids they always had
                                 # a file by its content, so the id follows what compensates
-                                p["calibration"] = (f"file:{cal_grades[cal][1]}" if cal in cal_grades
+                                p["calibration"] = (f"file:{cal_files[cal][1]}" if cal in cal_files
                                                     else cal)
                             runs.append(RunSpec(run_id(p), len(runs), mp, ac, g, gs, n, outs, d,
                                                 sensor, p["flight_seed"], cal))
@@ -306,14 +304,15 @@ def _cal_names() -> tuple:
 _CAL_NAMES = _cal_names()
 
 
-def _calibrations(m: Table, path: Path, override: str | None, problems: Problems) -> list:
-    """The calibration axis: "none", procedure names, calibration files (resolved, loaded:
-    a bad file is a problem of the campaign)."""
+def _calibrations(m: Table, path: Path, override: str | None, problems: Problems) -> tuple[list, dict]:
+    """The calibration axis ("none", procedure names, calibration files resolved) and
+    {file: (its grade, content hash)}; each file is loaded here once: a bad file is a
+    problem of the campaign."""
     from testbed.calibration.calfile import load_calibration
     raw = [override] if override else (_string_list(m, "calibration", False, problems) or ["none"])
     if override:
         m.known.add("calibration")
-    out = []
+    out, files = [], {}
     for s_ in raw:
         if s_ in _CAL_NAMES:
             out.append(s_)
@@ -325,20 +324,13 @@ def _calibrations(m: Table, path: Path, override: str | None, problems: Problems
                   ", ".join(_CAL_NAMES) + ", or a calibration file")
             continue
         try:
-            load_calibration(f)
+            grade = load_calibration(f).grade
         except InputError as e:
             problems.extend(e.args[0] if isinstance(e.args[0], list) else [str(e)])
             continue
         out.append(str(f.resolve()))
-    return out or ["none"]
-
-
-def _pairs(cal: str, grade: str, cal_grades: dict) -> bool:
-    """Whether a calibration applies to a grade: procedures and "none" to any; a file to its own."""
-    if cal not in cal_grades:
-        return True
-    from testbed.sensors.grades import load_grade
-    return load_grade(grade).name == cal_grades[cal][0]
+        files[out[-1]] = (grade, hashlib.sha256(f.read_bytes()).hexdigest()[:16])
+    return out or ["none"], files
 
 
 def _rel(p: str) -> str:

@@ -347,7 +347,8 @@ def cell_title(d: dict) -> str:
     """"maneuvering · book-mems · single · mid-60" of an entry with the cell keys (a
     calibrated cell: "maneuvering · book-mems calibrated full · single · mid-60")."""
     imu = str(d["imu"]) + (f" calibrated {d['calibration']}" if d.get("calibration", "none") != "none" else "")
-    return " · ".join([mission_name(d["mission"]), imu] + [str(d[k]) for k in CELL_KEYS[3:]])
+    rest = [str(d[k]) for k in CELL_KEYS if k not in ("mission", "imu", "calibration")]
+    return " · ".join([mission_name(d["mission"]), imu] + rest)
 
 
 def _cell_of(d: dict) -> tuple:
