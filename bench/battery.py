@@ -58,11 +58,15 @@ def _progress(k, n, rows, t0):
 
 
 def format_summary(s: dict, rows: list[dict]) -> str:
-    from testbed.campaign.battery import AIDED, LOCKOUT_S, RATIO_MAX
+    from testbed.campaign.battery import AIDED, HEADING_ERR_DEG, LEVEL_ERR_DEG, LOCKOUT_S, RATIO_MAX
     lines = [f"runs {s['runs']}: ok {s['ok']}, failed {s['failed']}",
              f"lock-out runs (an aided platform > 50 m horizontal for > {LOCKOUT_S:.0f} s with "
              f"GNSS; goal 0): {s['lockout_runs']}",
              "  per platform: " + ", ".join(f"{p} {s['lockout_runs_per_platform'][p]}" for p in AIDED),
+             f"hidden attitude failures (level > {LEVEL_ERR_DEG:.0f} deg, or heading > "
+             f"{HEADING_ERR_DEG:.0f} deg and > 3 sigma, for > {LOCKOUT_S:.0f} s with GNSS; goal 0): "
+             f"{s['attitude_failure_runs']}",
+             "  per platform: " + ", ".join(f"{p} {s['attitude_failure_runs_per_platform'][p]}" for p in AIDED),
              f"EKF ANEES inside the 95 % band (goal >= 95 %): "
              + (f"{100 * s['anees_in_band_share']:.1f} % of {s['anees_runs']} runs"
                 if s["anees_in_band_share"] is not None else "no EKF figures"),
@@ -73,7 +77,7 @@ def format_summary(s: dict, rows: list[dict]) -> str:
     # per airframe x grade
     lines.append("")
     lines.append(f"{'aircraft':<9} {'imu':<16} {'runs':>5} {'failed':>6} {'lockout':>7} "
-                 f"{'ANEES in':>8} {'ratio>1.2':>9} {'med ANEES':>9}")
+                 f"{'attitude':>8} {'ANEES in':>8} {'ratio>1.2':>9} {'med ANEES':>9}")
     keys = sorted({(r["aircraft"], r["imu"]) for r in rows})
     for ac, g in keys:
         rr = [r for r in rows if (r["aircraft"], r["imu"]) == (ac, g)]
@@ -82,6 +86,7 @@ def format_summary(s: dict, rows: list[dict]) -> str:
         med = sorted(a["anees"] for a in an)[len(an) // 2] if an else math.nan
         lines.append(f"{ac:<9} {g:<16} {len(rr):>5} {len(rr) - len(ok):>6} "
                      f"{sum(r['lockout'] for r in ok):>7} "
+                     f"{sum(bool(r.get('attitude_failure')) for r in ok):>8} "
                      f"{(sum(a['inside'] for a in an) / len(an) if an else math.nan):>8.0%} "
                      f"{sum(bool(r['ratio_failures']) for r in ok):>9} {med:>9.3g}")
     for f in s["failed_runs"][:20]:

@@ -56,6 +56,29 @@ def test_outage_excursion_does_not_count():
     assert not B.gnss_available(t, fixes[fixes < 100.0])[t > 103.0].any()
 
 
+def test_attitude_badness_flags_a_confident_wrong_heading_not_an_honest_one():
+    n = 600
+    rpy = np.zeros((n, 3))
+    rpy[:, 2] = np.radians(24.0)                  # 24 deg heading error throughout
+    sig = np.zeros((n, 9))
+    sig[:, 2] = np.radians(2.8)                   # ... while claiming 2.8 deg: a failure
+    assert (B.attitude_badness(rpy, sig) > 1.0).all()
+    sig[:, 2] = np.radians(10.0)                  # ... honest (24 < 3 x 10): no failure
+    assert (B.attitude_badness(rpy, sig) <= 1.0).all()
+    assert (B.attitude_badness(rpy) > 1.0).all()  # no sigma: the 10 deg threshold alone
+    rpy[:, 2] = 0.0
+    rpy[:, 1] = np.radians(-15.0)                 # a level error fails whatever the sigma
+    sig[:, 1] = np.radians(20.0)
+    assert (B.attitude_badness(rpy, sig) == pytest.approx(3.0))
+    rpy[:, 1] = np.radians(4.9)
+    assert (B.attitude_badness(rpy, sig) < 1.0).all()
+    rpy[10, 0] = np.nan
+    assert B.attitude_badness(rpy, sig)[10] == math.inf
+    t = np.arange(n) * 0.1
+    assert B.longest_excursion_s(t, B.attitude_badness(rpy, sig), np.ones(n, bool), threshold=1.0) \
+        == pytest.approx(0.1)
+
+
 def _score(modes):
     """A score object with {mode: {platform: (duration, roll, vel)}}."""
     keys = ("roll_rms_deg", "pitch_rms_deg", "heading_rms_deg", "vel_rms_mps", "pos_h_rms_m")

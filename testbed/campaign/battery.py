@@ -13,6 +13,13 @@ committed missions); each run is flown, sensed, navigated and scored as ``testbe
 (b) **EKF consistency**: the EKF's ANEES over the run with the two-sided 95 % chi-square band
     for its number of NEES samples, as :func:`testbed.scoring.score_run` computes them
     (``consistency.nees.ekf``).
+(b') **hidden attitude failure**: for each aided platform the longest stretch, GNSS
+    available, with its level error (the larger of roll and pitch) above
+    :data:`LEVEL_ERR_DEG`, or its heading error above :data:`HEADING_ERR_DEG` *and* above 3
+    of its own predicted sigmas (an unobserved heading that says so is not a failure; one
+    that claims 3 deg while 24 deg off is); a run counts when a stretch is longer than
+    :data:`LOCKOUT_S`.  Position lock-outs miss these: a filter holding a wrong attitude
+    in a steady turn (a rotation about the specific force) tracks GNSS to a metre.
 (c) **master vs best platform**: per truth mode that lasts at least :data:`RATIO_MIN_MODE_S`,
     master RMS / the smallest RMS of any single platform, for roll, pitch, heading, velocity
     and horizontal position (:data:`RATIO_METRICS`); a ratio above :data:`RATIO_MAX` fails.
@@ -32,6 +39,8 @@ import numpy as np
 
 LOCKOUT_ERR_M = 50.0
 LOCKOUT_S = 30.0
+LEVEL_ERR_DEG = 5.0
+HEADING_ERR_DEG = 10.0
 RATIO_MIN_MODE_S = 20.0
 RATIO_MAX = 1.2
 #: Platforms that take GNSS (and the master, which blends them): each must not lock out.
@@ -106,6 +115,25 @@ def master_ratios(score: dict, min_mode_s: float = RATIO_MIN_MODE_S) -> list[dic
     return out
 
 
+def _rows(sig, row0: int):
+    return None if sig is None else np.asarray(sig)[int(row0):]
+
+
+def attitude_badness(rpy_err_rad, sigma_rows=None) -> np.ndarray:
+    """Per sample: > 1 where the attitude counts as failed (b' of the module): the larger
+    of |roll|, |pitch| error over :data:`LEVEL_ERR_DEG`, and |heading error| over the larger
+    of :data:`HEADING_ERR_DEG` and 3 predicted sigmas (``sigma_rows`` (n, >=3) [rad] of
+    :data:`testbed.nav.platforms.base.SIGMA_COLS`; None: the fixed threshold alone)."""
+    e = np.degrees(np.abs(np.asarray(rpy_err_rad, dtype=float)))
+    level = np.maximum(e[:, 0], e[:, 1]) / LEVEL_ERR_DEG
+    lim = np.full(len(e), HEADING_ERR_DEG)
+    if sigma_rows is not None:
+        s3 = 3.0 * np.degrees(np.asarray(sigma_rows[:, 2], dtype=float))
+        lim = np.maximum(lim, np.where(np.isfinite(s3), s3, np.inf))
+    # NaN errors count (a lost solution is no better than a wrong one), as in the lock-out
+    return np.fmax(np.where(np.isnan(level), np.inf, level), e[:, 2] / lim)
+
+
 def ekf_anees(score: dict) -> dict | None:
     """{"anees", "lo", "hi", "inside", "n", "n_eff"} of the EKF in ``score`` (None: no
     covariance); the band is for the effective number of independent epochs."""
@@ -124,9 +152,13 @@ def run_metrics(truth, run, score: dict, outages=()) -> dict:
     t = T["t_s"].to_numpy(float)
     avail = gnss_available(t, run.gnss_valid_t_s, outages)
     lock = {p: longest_excursion_s(t, errs[p].pos_h_m, avail) for p in AIDED if p in errs}
+    att = {p: longest_excursion_s(t, attitude_badness(errs[p].rpy_rad, _rows(run.sigmas.get(p), run.row0)),
+                                  avail, threshold=1.0)
+           for p in AIDED if p in errs}
     ratios = master_ratios(score)
     finite = [r["ratio"] for r in ratios if not math.isnan(r["ratio"])]
     return {"lockout_s": lock, "lockout": any(v > LOCKOUT_S for v in lock.values()),
+            "attitude_s": att, "attitude_failure": any(v > LOCKOUT_S for v in att.values()),
             "gnss_available_share": float(avail.mean()) if avail.size else 0.0,
             "anees": ekf_anees(score), "ratios": ratios,
             "ratio_failures": [r for r in ratios if not r["ok"]],
@@ -198,10 +230,13 @@ def summarize(rows: list[dict]) -> dict:
         for f in r["ratio_failures"]:
             k = f"{f['mode']}/{f['metric']}"
             cells[k] = cells.get(k, 0) + 1
+    att_platform = {p: sum(1 for r in ok if r.get("attitude_s", {}).get(p, 0.0) > LOCKOUT_S) for p in AIDED}
     inside = sum(1 for r in with_anees if r["anees"]["inside"])
     return {"runs": len(rows), "ok": len(ok), "failed": len(rows) - len(ok),
             "lockout_runs": sum(1 for r in ok if r["lockout"]),
             "lockout_runs_per_platform": per_platform,
+            "attitude_failure_runs": sum(1 for r in ok if r.get("attitude_failure")),
+            "attitude_failure_runs_per_platform": att_platform,
             "anees_runs": len(with_anees),
             "anees_in_band_share": inside / len(with_anees) if with_anees else None,
             "ratio_failure_runs": sum(1 for r in ok if r["ratio_failures"]),
@@ -210,6 +245,6 @@ def summarize(rows: list[dict]) -> dict:
                             for r in rows if r["status"] != "ok"]}
 
 
-__all__ = ["AIDED", "battery_groups", "LOCKOUT_ERR_M", "LOCKOUT_S", "RATIO_MAX", "RATIO_METRICS", "RATIO_MIN_MODE_S",
+__all__ = ["AIDED", "attitude_badness", "battery_groups", "HEADING_ERR_DEG", "LEVEL_ERR_DEG", "LOCKOUT_ERR_M", "LOCKOUT_S", "RATIO_MAX", "RATIO_METRICS", "RATIO_MIN_MODE_S",
            "ekf_anees", "gnss_available", "longest_excursion_s", "master_ratios", "run_group",
            "run_metrics", "summarize"]

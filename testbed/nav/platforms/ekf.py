@@ -197,7 +197,8 @@ class EkfPlatform(Platform):
                  sideslip_sigma_mps: float = 1.0, wind_sigma_mps: float = 10.0,
                  wind_walk_mps_per_sqrt_s: float = 0.05, sideslip_min_speed_mps: float = 10.0,
                  yaw_accel_floor_mps2: float = 0.5, sideslip_adapt_s: float = 30.0,
-                 sideslip_max_vz_mps: float = 1.5):
+                 sideslip_max_vz_mps: float = 1.5, yaw_lost_rad: float = 15.0 * DEG,
+                 yaw_lost_ratio: float = 3.0):
         super().__init__(init, t_s, ctx)
         if scale_factors is not None:
             gyro_errors, accel_scale = ("scale", True) if scale_factors else ("bias", False)
@@ -242,6 +243,8 @@ class EkfPlatform(Platform):
         self.yaw_ref_trust = float(yaw_ref_trust_rad)
         self.yaw_reset_min = float(yaw_reset_min_rad)
         self.yaw_reset_after_s = float(yaw_reset_after_s)
+        self.yaw_lost_rad = float(yaw_lost_rad)
+        self.yaw_lost_ratio = float(yaw_lost_ratio)
         self.nis_window_s = float(nis_window_s)
         self.bias_freeze_yaw = float(bias_freeze_yaw_rad)
         self.bias_freeze_after_reset_s = float(bias_freeze_after_reset_s)
@@ -674,8 +677,7 @@ class EkfPlatform(Platform):
             P[sl, g] = P[g, g]
             P[g, sl] = P[g, g]
         self._raise_variance(K.I_E + 2, (30.0 * DEG) ** 2)
-        for j in range(3):
-            self._raise_variance(K.I_BG + j, self._bias0[0] ** 2)
+        self._raise_heading_bias()
         if kind == "gnss_vel":
             # at once, not spread: a reset is a step by nature
             dv = self.x[sl].copy()
@@ -685,6 +687,23 @@ class EkfPlatform(Platform):
         self.events.append((t_tick, f"{kind} reset"))
         self._last_reset_t = t_tick
         self._reset_next = False
+
+    def _raise_heading_bias(self) -> None:
+        """After a reset: the gyro bias about the vertical (the one that turns the heading,
+        and the one a lost heading was explained with) goes back to its initial variance.
+        Only that direction: raising all three let a steady banked turn right after a
+        heading reset write ~1 deg/s into the x gyro (a rotation about the specific force,
+        which the velocity does not see, held by that x bias), the level then 4-15 deg
+        off for minutes with sigmas of 1 deg."""
+        q = self.sd.state[6:10]
+        C = np.empty((3, 3))
+        K.dcm_into(q[0], q[1], q[2], q[3], C)
+        u = C[2, :]                                  # n-down in b: row 2 of C_nb
+        g = slice(K.I_BG, K.I_BG + 3)
+        var = float(u @ self.P[g, g] @ u)
+        add = self._bias0[0] ** 2 - var
+        if add > 0.0:
+            self.P[g, g] += add * np.outer(u, u)
 
     def _raise_variance(self, i, var) -> None:
         """Set P[i, i] to at least var, keeping the correlations (scaling row and column)."""
@@ -717,7 +736,12 @@ class EkfPlatform(Platform):
         # rejected or innovations inconsistent of late): a consistent filter's own heading is
         # not overruled by a reference that is confident after one turn
         trouble = self._inconsistent or t_tick - self._last_vel_reject_t <= 5.0
-        if abs(d) <= lim or not trouble:
+        # or when the filter does not know its heading and the reference does: a filter
+        # whose heading sigma is tens of degrees is outside its linear model, and the first
+        # turn would write the heading error into the level (the steady turn then hides
+        # it: a rotation about the specific force is not seen by the velocity)
+        lost = s_f > max(self.yaw_lost_ratio * sig_r, self.yaw_lost_rad) and abs(d) > self.yaw_reset_min
+        if not lost and (abs(d) <= lim or not trouble):
             self._yaw_bad_since = None
             return
         if self._yaw_bad_since is None:
@@ -732,8 +756,7 @@ class EkfPlatform(Platform):
         self.P[e, :] = 0.0
         self.P[:, e] = 0.0
         self.P[e, e] = sig_r ** 2
-        for j in range(3):
-            self._raise_variance(K.I_BG + j, self._bias0[0] ** 2)
+        self._raise_heading_bias()
         self.info["yaw_resets"] += 1
         self.events.append((t_tick, f"heading reset by {math.degrees(-d):+.1f} deg"))
         self._last_reset_t = t_tick
