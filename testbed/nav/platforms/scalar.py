@@ -135,8 +135,6 @@ class ScalarPlatform(Platform):
     settle_s : drift learning resumes this long after the last manoeuvre [s]
     c_w : drift gain cap as a fraction of its angle's gain (c_w = 1/4: critical damping
         of the angle-drift loop)
-    psi_forget_s : the time over which a heading-observable run's rotation counts in the
-        heading-sigma floor of its scale-factor error [s] (:meth:`_psi_floor`)
     psi_window_s, psi_gap_s : heading-drift measurement: heading corrections over the first
         psi_window_s of a heading-observable run that follows at least psi_gap_s without one
     max_att_rate_dps : limit of the attitude removal rate [deg/s] (1 deg/s: 0.005 deg per
@@ -162,7 +160,7 @@ class ScalarPlatform(Platform):
                  max_att_rate_dps: float = 1.0, q_scale: float = 1.0, q_pos_m2ps: float = 0.01,
                  gnss_height: bool = False, crab_walk_deg_rts: float = 0.05,
                  v_min_mps: float = 10.0, a_track_mps2: float = 0.3, c_sig: float = 2.0,
-                 min_interval_s: float = 0.9, k_gate: float = 2.0, psi_forget_s: float = 60.0):
+                 min_interval_s: float = 0.9, k_gate: float = 2.0):
         super().__init__(init, t_s, ctx)
         self.k_gate = float(k_gate)
         self.t_ewma = float(t_ewma_s)
@@ -173,7 +171,6 @@ class ScalarPlatform(Platform):
         self.c_w = float(c_w)
         self.c_sig = float(c_sig)
         self.psi_window = float(psi_window_s)
-        self.psi_forget = float(psi_forget_s)
         self.psi_gap = float(psi_gap_s)
         self.max_rate = math.radians(max_att_rate_dps)
         self.gnss_height = bool(gnss_height)
@@ -467,7 +464,7 @@ class ScalarPlatform(Platform):
                 # heading drift accumulated over the gap
                 self.sess = [self.t_psi, ts, 0.0, self.Ppsi]
             self.Ppsi = (1.0 - g_eff) * Mpsi
-            self._psi_floor(h2, FD, rot, Mpsi, ts, g_eff)
+            self._psi_floor(h2, FD, rot, Mpsi)
             self.s_wd = 0.0
             self.t_psi = ts
             if self.sess is not None:
@@ -545,7 +542,7 @@ class ScalarPlatform(Platform):
         accelerometer misalignment."""
         return math.hypot(ctx_bias_sigma(self.ctx)[1] / self.g, self._mis_a)
 
-    def _psi_floor(self, h2, FD, rot, Mpsi, ts, gain):
+    def _psi_floor(self, h2, FD, rot, Mpsi):
         """The heading error a heading-observable run leaves unseen by the heading filter
         (its variance assumes the tilt errors independent of the heading's; they are not):
         an apparent-tilt error e reads as a heading error e F_D / |H|, and the filter takes
@@ -558,14 +555,7 @@ class ScalarPlatform(Platform):
         if self.t_psi < self.t_prev:                # a new heading-observable run
             self.run_h2, self.run_rot, self.run_M = h2, 0.0, Mpsi
         self.run_h2 = max(self.run_h2, h2)
-        # the rotation's scale-factor error is a heading *rate* (s_g w) that the heading
-        # filter follows with its lag dt / gain: what it leaves is the rotation over that
-        # lag (at most ``psi_forget_s``), not the whole run's (a 5 min spiral otherwise
-        # claimed an 80 deg heading sigma for a 3 deg error, and the master left the
-        # better heading aside)
-        dt = max(ts - self.t_psi, 0.0)
-        lag = min(dt / gain, self.psi_forget) if gain > 0.0 else self.psi_forget
-        self.run_rot = self.run_rot * math.exp(-dt / max(lag, 1e-3)) + rot
+        self.run_rot += rot
         amp = FD * FD / self.run_h2
         self.psi_fl = (min(self.tilt_b ** 2 * amp, self.run_M)
                        + (self.sf * self.run_rot) ** 2 * max(amp, 1.0))
