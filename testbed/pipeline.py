@@ -343,7 +343,8 @@ def run_mission(mission_path, aircraft: str | None = None, imu: str = "book-mems
     cb, close = (progress or _silent)(f"navigating {mission.name}", t_end)
     t0 = time.perf_counter()
     try:
-        run = navigate(streams["imu"], streams["gnss"], streams["baro"], cfg, progress=cb)
+        run = navigate(streams["imu"], streams["gnss"], streams["baro"], cfg, progress=cb,
+                       airspeed=streams.get("airspeed"))
     finally:
         close()
     wall["navigate"] = time.perf_counter() - t0

@@ -152,3 +152,39 @@ def test_battery_slice_goals(slice_rows):
     assert s["lockout_runs"] == 0, s["lockout_runs_per_platform"]
     med = float(np.median([r["anees"]["anees"] for r in slice_rows]))
     assert 5.0 <= med <= 13.0, med
+
+
+# ------------------------------------------------- a failure the battery found
+@pytest.fixture(scope="module")
+def lost_heading_into_a_spiral():
+    """Generated mission 8 of base seed 2026 on tb-uav (30 min plan, 9 min flown): two
+    straights (200 s, the book-mems z-gyro bias turning the ekf's unobserved heading 130 deg
+    off, honestly: sigma 140 deg), then a 29 deg-bank climbing spiral of 250 s."""
+    from testbed.pipeline import run_mission
+    from testbed.scoring import run_errors
+    r = run_mission("random-3008401835-8-30min", aircraft="tb-uav", imu="book-mems", seed=2,
+                    flight_seed=0)
+    T, errs = run_errors(r.truth, r.run)
+    return r, T, errs
+
+
+def test_lost_heading_entering_a_steady_turn_does_not_tilt_the_ekf(lost_heading_into_a_spiral):
+    """The ekf takes the GNSS-velocity yaw reference as soon as that is confident and its own
+    heading is not (sigma > 3x the reference's and > 15 deg), and a reset raises only the
+    vertical gyro bias's variance.  Before: the reset came 20 s into the turn, after the
+    filter had written its 90-130 deg heading error into the level and ~1 deg/s into the x
+    gyro; the steady turn then held a rotation about the specific force that the velocity
+    does not see (pitch -15 deg, heading -24 deg, claimed 0.9 / 2.8 deg) for 250 s, and the
+    master followed it (longest hidden attitude failure: ekf 236 s, master 198 s; level
+    15.6 deg).  Now: none longer than the battery's 30 s for the ekf or the master
+    (measured 2.5 s / 0 s), and the ekf's level within 2 deg from 25 s after the turn's
+    entry to the end of the spiral (measured 1.4 deg)."""
+    r, T, errs = lost_heading_into_a_spiral
+    t = T["t_s"].to_numpy(float)
+    avail = B.gnss_available(t, r.run.gnss_valid_t_s)
+    for p in ("ekf", "master"):
+        bad = B.attitude_badness(errs[p].rpy_rad, np.asarray(r.run.sigmas[p])[r.run.row0:])
+        assert B.longest_excursion_s(t, bad, avail, threshold=1.0) <= B.LOCKOUT_S, p
+    spiral = (t >= 230.0) & (t <= 450.0)
+    level = np.degrees(np.abs(errs["ekf"].rpy_rad[spiral, :2])).max()
+    assert level < 2.0, level

@@ -68,6 +68,8 @@ class NavConfig:
     #: the fixes are valid this long before their ``t_s`` [s] (a log that time-stamps a fix
     #: when it arrives): t_s -= gnss_latency_s, ``t_avail_s`` (else the old t_s) kept
     gnss_latency_s: float = 0.0
+    #: use the airspeed stream where one is given (the ``ekf``'s true-airspeed updates)
+    air_data: bool = True
     platforms: tuple = PLATFORM_NAMES
     params: dict = field(default_factory=dict)
     master: bool = True
@@ -117,6 +119,8 @@ class Context:
     #: the shared heading reference (:class:`testbed.nav.yaw_gsf.YawGsf`), advanced and aided
     #: before the platforms at every tick
     yaw_ref: object = None
+    #: whether the run has an airspeed stream (the filters' airspeed states)
+    airspeed: bool = False
 
     def body_rate_at(self, t_s: float) -> np.ndarray:
         """Compensated body rate [rad/s] of the row covering t_s."""
@@ -198,11 +202,29 @@ def _baro_rows(t, baro, offset_m):
     return h
 
 
-def navigate(imu, gnss, baro=None, config: NavConfig | None = None, progress=None) -> NavRun:
+def _tas_rows(t, airspeed):
+    """Measured true airspeed [m/s] on the IMU rows (the row at or after each sample), NaN
+    where none; None without a stream.  Readings of 0 (the sensor's below-threshold
+    output) are not measurements."""
+    if airspeed is None or len(airspeed) == 0 or "tas_mps" not in airspeed:
+        return None
+    v = np.full(len(t), np.nan)
+    ta = airspeed["t_s"].to_numpy(float)
+    va = airspeed["tas_mps"].to_numpy(float)
+    ok = np.isfinite(ta) & np.isfinite(va) & (va > 0.0)
+    r = np.searchsorted(t, ta[ok])
+    keep = r < len(t)
+    v[r[keep]] = va[ok][keep]
+    return v
+
+
+def navigate(imu, gnss, baro=None, config: NavConfig | None = None, progress=None,
+             airspeed=None) -> NavRun:
     """Run alignment, every platform of ``config.platforms`` and the master over the streams.
 
     imu : IMU stream (t_s [s], dthx..z [rad], dvx..z [m/s]); gnss : GNSS fixes; baro :
-    baro stream (t_s, baro_alt_m) or None.  progress : callable(t_s) or None.
+    baro stream (t_s, baro_alt_m) or None; airspeed : airspeed stream (t_s, tas_mps [m/s])
+    or None (used when ``config.air_data``).  progress : callable(t_s) or None.
     """
     from testbed.nav.alignment import gnss_velocity_noise
     cfg = config or NavConfig()
@@ -244,6 +266,7 @@ def navigate(imu, gnss, baro=None, config: NavConfig | None = None, progress=Non
     ctx.bias_sigma = ((pr.gyro_bias_instability_radps if al.gyro_bias_b_radps is not None
                        else max(pr.gyro_bias_radps, pr.gyro_bias_instability_radps)),
                       pr.accel_bias_mps2)
+    ctx.airspeed = bool(cfg.air_data and airspeed is not None and len(airspeed) > 0)
     init = InitState(row0, al.lat_rad, al.lon_rad, al.alt_m, np.asarray(al.v_n_mps, float),
                      np.asarray(al.q_nb, float), np.asarray(al.sigma_rpy_rad, float),
                      np.asarray(al.sigma_v_n_mps, float), np.asarray(al.sigma_pos_ned_m, float))
@@ -265,6 +288,7 @@ def navigate(imu, gnss, baro=None, config: NavConfig | None = None, progress=Non
     interval = float(np.median(np.diff([f.t_s for f in fixes]))) if len(fixes) > 2 else 1.0
     ticks = _tick_rows(t, row0, fix_rows, min(interval, 1.0))
     hb = _baro_rows(t, baro, al.baro_offset_m)
+    tas = _tas_rows(t, airspeed) if cfg.air_data else None
     dts = np.diff(t, prepend=t[0] - (t[1] - t[0]))
     a = row0
     dth[a] = 0.0
@@ -275,7 +299,8 @@ def navigate(imu, gnss, baro=None, config: NavConfig | None = None, progress=Non
     for b in ticks:
         comp.apply(dts[a + 1:b + 1], dth_raw[a + 1:b + 1], dv_raw[a + 1:b + 1],
                    dth[a + 1:b + 1], dv[a + 1:b + 1])
-        blk = Block(a, b, t[a:b + 1], dth[a:b + 1], dv[a:b + 1], hb[a:b + 1])
+        blk = Block(a, b, t[a:b + 1], dth[a:b + 1], dv[a:b + 1], hb[a:b + 1],
+                    None if tas is None else tas[a:b + 1])
         avail = []
         while j < len(fixes) and fix_rows[j] <= b:
             avail.append(fixes[j])
@@ -321,6 +346,6 @@ def navigate(imu, gnss, baro=None, config: NavConfig | None = None, progress=Non
     run.gravity = cfg.gravity
     if cfg.master:
         from testbed.nav.master import run_master
-        del dth_raw, dv_raw, dts, hb            # the master's peak need not hold them too
+        del dth_raw, dv_raw, dts, hb, tas       # the master's peak need not hold them too
         run_master(run)
     return run

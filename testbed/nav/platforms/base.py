@@ -76,6 +76,8 @@ class Block:
     dtheta_rad: np.ndarray
     dv_mps: np.ndarray
     baro_alt_m: np.ndarray       # baro height (offset applied) per row, NaN where no sample
+    #: measured true airspeed [m/s] per row, NaN where no sample; None: no airspeed sensor
+    tas_mps: np.ndarray | None = None
 
     @property
     def dt_s(self) -> float:

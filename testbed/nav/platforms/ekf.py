@@ -7,7 +7,8 @@ bias [rad/s] and accelerometer bias [m/s^2] in b, baro height error (baro - trut
 16 states; + 3 GNSS position error states (``gnss_error_states=True``, default); + the gyro
 error matrix (``gyro_errors="matrix"``, default: 9 states, scale factors and misalignments;
 ``"scale"``: the 3 scale factors; ``"bias"``: none) + 3 accelerometer scale factors
-(``accel_scale=True``, default).
+(``accel_scale=True``, default); for a fixed wing 2 wind states (north, east [m/s]), and
+with an airspeed stream 2 airspeed-sensor states (scale factor, offset [m/s]).
 
 Why the gyro error matrix by default: an uncalibrated MEMS gyro's scale factor and
 misalignment (1 % and 10 mrad for ``book-mems``) turn a long orbit at 15 deg/s into an
@@ -43,6 +44,14 @@ R).  Latency: the measurement is formed at ``fix.t_s`` from the stored solution 
 at the tick, the correction commands applied in that interval added back.  Baro: the
 block's last sample, h_ins(t - baro_lag_s) - h_baro = -dr_D - b_baro.
 
+Air data (a fixed wing, ``ctx.airspeed``): at each tick, airborne and above the sideslip
+row's speed, the true airspeed: the INS's |v - w| through the sensor's scale factor and offset less the
+mean reading of the block's last ``airspeed_window_s``; its variance follows its innovations
+(gusts) as the sideslip's does.  With GNSS it learns the wind along the track (the sideslip
+the wind across it) and the sensor's errors; in an outage the two air-data rows hold the
+velocity to the wind's uncertainty: dead reckoning on air data (smooth-cruise, c172x, seed
+101, 120 s outage at 600 s: 19 m against 117 m without, industrial-mems).
+
 Gating and recovery (the filter that never loses itself):
 
 * **Gates on the innovation vector**: position (3 dof), velocity (3 dof) and baro (1 dof)
@@ -58,7 +67,12 @@ Gating and recovery (the filter that never loses itself):
   when the reference is confident (sigma below ``yaw_ref_trust_rad``) and the filter's
   heading differs from it by more than 3 sigma of both (and ``yaw_reset_min_rad``) for
   ``yaw_reset_after_s``, the heading is reset to the reference's with its variance; the
-  next rejected position / velocity group is then reset at once.
+  next rejected position / velocity group is then reset at once.  Also, whatever the
+  trouble, when the filter's own heading sigma exceeds ``yaw_lost_ratio`` times the
+  reference's and ``yaw_lost_rad`` (it does not know its heading, the reference does): a
+  filter tens of degrees off enters the first turn outside its linear model and writes the
+  heading error into the level.  A reset raises the variance of the gyro bias about the
+  vertical only (the one that turns the heading).
 * **Divergence monitor**: the normalized innovation squared of the GNSS groups, summed
   over ``nis_window_s``, against its chi-square 99.9 % bound: above it the filter is
   *inconsistent*: its covariance is scaled by the excess (at most 10x, once per window) so
@@ -113,7 +127,8 @@ GYRO_ERRORS = ("bias", "scale", "matrix")
 HEALTHY, INCONSISTENT, RESET = 0, 1, 2
 
 #: info counter per measurement kind: (rejected, used)
-_INFO_KEYS = {k: (f"{k}_rejected", f"{k}_used") for k in ("gnss_pos", "gnss_vel", "baro", "sideslip")}
+_INFO_KEYS = {k: (f"{k}_rejected", f"{k}_used")
+              for k in ("gnss_pos", "gnss_vel", "baro", "sideslip", "airspeed")}
 
 
 def _skew(v):
@@ -198,7 +213,9 @@ class EkfPlatform(Platform):
                  wind_walk_mps_per_sqrt_s: float = 0.05, sideslip_min_speed_mps: float = 10.0,
                  yaw_accel_floor_mps2: float = 0.5, sideslip_adapt_s: float = 30.0,
                  sideslip_max_vz_mps: float = 1.5, yaw_lost_rad: float = 15.0 * DEG,
-                 yaw_lost_ratio: float = 3.0):
+                 yaw_lost_ratio: float = 3.0, airspeed_sigma_mps: float = 0.5,
+                 airspeed_scale_sigma: float = 0.05, airspeed_bias_sigma_mps: float = 1.0,
+                 airspeed_window_s: float = 0.25):
         super().__init__(init, t_s, ctx)
         if scale_factors is not None:
             gyro_errors, accel_scale = ("scale", True) if scale_factors else ("bias", False)
@@ -223,6 +240,11 @@ class EkfPlatform(Platform):
         self.i_w = -1
         if wind_states:
             self.i_w, n = n, n + 2
+        # the airspeed sensor's scale factor and offset (tas_meas = (1 + k) tas + b), with
+        # the wind states and an airspeed stream
+        self.i_as = -1
+        if wind_states and getattr(ctx, "airspeed", False):
+            self.i_as, n = n, n + 2
         self.n = n
         self.gyro_errors = gyro_errors
         if error_states not in ("estimate", "consider"):
@@ -253,6 +275,12 @@ class EkfPlatform(Platform):
         self.sideslip_adapt_s = float(sideslip_adapt_s)
         self.sideslip_max_vz = float(sideslip_max_vz_mps)
         self._slip_e = self.sideslip_r
+        self.tas_r = float(airspeed_sigma_mps) ** 2
+        self._tas_e = self.tas_r
+        self.tas_window = float(airspeed_window_s)
+        #: airspeed scale factor and offset [m/s] estimates (the airspeed states' loop)
+        self.tas_k = 0.0
+        self.tas_b = 0.0
         self.yaw_a0 = float(yaw_accel_floor_mps2)
         self._yaw_coupling = 1.0
         self._last_vel = None                    # (t_s, v_n) of the last GNSS velocity
@@ -307,6 +335,9 @@ class EkfPlatform(Platform):
         if self.i_w >= 0:
             d[self.i_w:self.i_w + 2] = float(wind_sigma_mps) ** 2
             self.Qc[self.i_w:self.i_w + 2] = float(wind_walk_mps_per_sqrt_s) ** 2
+        if self.i_as >= 0:
+            d[self.i_as] = float(airspeed_scale_sigma) ** 2
+            d[self.i_as + 1] = float(airspeed_bias_sigma_mps) ** 2
         self.P = np.diag(np.maximum(d, 1e-12))
         self._level_bias_correlation(init, p0)
         # stabilizing noise: the bias may drift by its prior sigma over *_stab_s
@@ -349,6 +380,7 @@ class EkfPlatform(Platform):
         self.info = {"updates": 0, "gnss_pos_rejected": 0, "gnss_vel_rejected": 0,
                      "baro_rejected": 0, "gnss_pos_used": 0, "gnss_vel_used": 0, "baro_used": 0,
                      "sideslip_used": 0, "sideslip_rejected": 0,
+                     "airspeed_used": 0, "airspeed_rejected": 0,
                      "gnss_pos_resets": 0, "gnss_vel_resets": 0, "yaw_resets": 0,
                      "inflations": 0}
 
@@ -552,9 +584,9 @@ class EkfPlatform(Platform):
             # Hb @ pend: -pend_D - pend_baro
             z = np.array([(h_ins - hb[k]) + (-pend[K.I_R + 2] - pend[K.I_BB])])
             groups.append(("baro", self._Hb0, z, np.array([self.baro_r]), None))
-        g = self._sideslip_row(blk)
-        if g is not None:
-            groups.append(g)
+        for g in (self._sideslip_row(blk), self._airspeed_row(blk)):
+            if g is not None:
+                groups.append(g)
         info = self.info
         if groups:
             info["updates"] += 1
@@ -602,14 +634,51 @@ class EkfPlatform(Platform):
         H[0, self.i_w:self.i_w + 2] = -c[:2]
         z = float(c @ u)
         # turbulence: the lateral gusts make the sideslip noisier (and correlated) than in
-        # calm air; the measurement's variance follows what its innovations show (a running
-        # mean of nu^2 - H P H^T over ``sideslip_adapt_s``), never below the calm figure
-        hph = float(H[0] @ self.P @ H[0])
-        nu = z - float(H[0] @ self.x)
-        a = min(1.0, max(blk.dt_s, 0.0) / self.sideslip_adapt_s)
-        self._slip_e += a * (nu * nu - hph - self._slip_e)
-        r = max(self.sideslip_r, self._slip_e)
+        # calm air
+        self._slip_e, r = self._adapted_r(H[0], z, blk.dt_s, self._slip_e, self.sideslip_r)
         return ("sideslip", H, np.array([z]), np.array([r]), None)
+
+    def _adapted_r(self, h, z, dt_s, e, r_calm):
+        """(new running mean, variance) of a pseudo-measurement whose noise the weather
+        sets: its variance follows what its innovations show (a running mean e of
+        nu^2 - h P h^T over ``sideslip_adapt_s``), never below the calm figure ``r_calm``."""
+        hph = float(h @ self.P @ h)
+        nu = z - float(h @ self.x)
+        a = min(1.0, max(dt_s, 0.0) / self.sideslip_adapt_s)
+        e += a * (nu * nu - hph - e)
+        return e, max(r_calm, e)
+
+    def _airspeed_row(self, blk: Block):
+        """The true-airspeed measurement at the tick, or None: the INS's air speed
+        |v - w| (w = (w_N, w_E, 0), the wind states') through the sensor's scale factor and
+        offset, less the mean reading over the block's last ``airspeed_window_s``.  With
+        the sideslip row it observes the wind along and across the track while GNSS is
+        there, and the velocity when it is not: dead reckoning on air data.  Airborne (as
+        the sideslip row judges it) and fast enough; unlike the sideslip, in climbs too (the
+        speed does not care about the P-factor's sideslip)."""
+        if self.i_as < 0 or blk.tas_mps is None or not self._airborne:
+            return None
+        tas = blk.tas_mps[1:]
+        rows = np.flatnonzero(np.isfinite(tas) & (blk.t_s[1:] >= blk.t_s[-1] - self.tas_window)) + 1
+        if rows.size == 0:
+            return None
+        rr = blk.a + rows
+        u = self.sol.v_n_mps[rr] - np.array([self.wind[0], self.wind[1], 0.0])
+        spd = np.linalg.norm(u, axis=1)
+        s_ins = float(spd.mean())
+        if s_ins < self.sideslip_min_speed:
+            return None
+        uh = (u / spd[:, None]).mean(axis=0)       # the unit air velocity over the rows
+        kk = 1.0 + self.tas_k
+        H = np.zeros((1, self.n))
+        H[0, K.I_V:K.I_V + 3] = kk * uh
+        H[0, self.i_w:self.i_w + 2] = -kk * uh[:2]
+        H[0, self.i_as] = s_ins
+        H[0, self.i_as + 1] = 1.0
+        z = kk * s_ins + self.tas_b - float(blk.tas_mps[rows].mean())
+        # gusts along the probe, as across it for the sideslip
+        self._tas_e, r = self._adapted_r(H[0], z, blk.dt_s, self._tas_e, self.tas_r)
+        return ("airspeed", H, np.array([z]), np.array([r]), None)
 
     def _apply_group(self, kind, H, z, r, fix, t_tick) -> None:
         """Gate one measurement vector on its chi-square; apply it, or count the rejection
@@ -856,6 +925,10 @@ class EkfPlatform(Platform):
         if self.i_w >= 0:
             self.wind -= x[self.i_w:self.i_w + 2]
             x[self.i_w:self.i_w + 2] = 0.0
+        if self.i_as >= 0:
+            self.tas_k -= float(x[self.i_as])
+            self.tas_b -= float(x[self.i_as + 1])
+            x[self.i_as:self.i_as + 2] = 0.0
         d = self.P.diagonal()
         sg = np.sqrt(d[K.I_BG:K.I_BG + 3])
         g0, g1, g2 = sg.tolist()
