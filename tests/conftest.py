@@ -38,3 +38,23 @@ class Flights:
 @pytest.fixture(scope="session")
 def flights() -> Flights:
     return Flights()
+
+
+#: set by .ci/run: a test that needs a client tool (MAVSDK, a headless browser) fails there
+#: instead of skipping, so CI cannot pass without running it
+IN_CI = os.environ.get("TESTBED_CI", "") not in ("", "0")
+
+
+def need(what: str, reason: str):
+    """Skip the test locally for want of ``what`` (``reason`` says why); fail it in CI."""
+    if IN_CI:
+        pytest.fail(f"{what} is required in CI (TESTBED_CI is set): {reason}")
+    pytest.skip(f"{what}: {reason}")
+
+
+def import_or_need(module: str, minversion: str | None = None):
+    """``pytest.importorskip`` locally; in CI a missing module fails the test."""
+    try:
+        return pytest.importorskip(module, minversion=minversion)
+    except pytest.skip.Exception as e:
+        need(module, str(e))

@@ -3,8 +3,9 @@
 mavlogdump.py), HIL output, the handshake answers, a stream over UDP that garbage does not
 stop, whom a stream listens to (a second sender on another port changes nothing, the peer
 and the allowed are answered, --read-only answers nobody; udpout, udpin, tcpin on loopback),
-the CLI's input errors, a mission file as SOURCE, and MAVProxy as a real ground station
-receiving a real-time stream at IMU 100 Hz.
+the CLI's input errors, a mission file as SOURCE, MAVProxy as a real ground station
+receiving a real-time stream at IMU 100 Hz, and MAVSDK (4.x) as a client reading the
+vehicles' mode, health, battery, in-air state, GPS and position.
 
 Nothing here asserts a duration or a rate of the machine: real-time streams are checked by
 their outcome (packets, contents, answers), with generous hang guards; timing figures are
@@ -1128,3 +1129,140 @@ def test_stream_json_is_strict(run_dir, tmp_path, capsys):
         raise ValueError(f"not JSON: {c}")
     d = json.loads(capsys.readouterr().out, parse_constant=strict)
     assert d["sent"] == d["planned"] > 0 and d["late_p50_ms"] is None and d["late_max_ms"] is None
+
+
+# ---------------------------------------------------------------------------
+# MAVSDK (the native MAVSDK-Python 4.x), a client library, in real time
+# ---------------------------------------------------------------------------
+
+def _with_mag(run_dir, d):
+    """A copy of the run directory (symlinks) with a recorded magnetometer (mag.parquet, as
+    `testbed sense --mag` writes it): MAVSDK 4.x takes the magnetometer's calibration from
+    SYS_STATUS's MAG bit only, so only a vehicle that has one can be "all ok" to it."""
+    from testbed.stream.hil import ideal_mag
+    d.mkdir()
+    for f in run_dir.iterdir():
+        (d / f.name).symlink_to(f)
+    t, b = ideal_mag(load_run(d).truth)
+    pd.DataFrame({"t_s": t, "mx_uT": b[:, 0], "my_uT": b[:, 1], "mz_uT": b[:, 2]}).to_parquet(d / "mag.parquet")
+    return d
+
+
+def _subsequence(got, sent) -> bool:
+    it = iter(sent)
+    return all(any(x == y for y in it) for x in got)
+
+
+def _runs_of(xs) -> list:
+    return [x for k, x in enumerate(xs) if k == 0 or x != xs[k - 1]]
+
+
+def test_mavsdk_reads_the_vehicles(run, run_dir, tmp_path):
+    """MAVSDK 4.x (pip `mavsdk`, the native library, no mavsdk_server) as a ground-station
+    client of an 18 s stream at twice real time: it discovers the master (1) and truth (2)
+    vehicles and reads back the run's values: the flight mode names (MANUAL until the master
+    is aligned, then its detected mode: ACRO in the maneuver, POSCTL in smooth flight with a
+    fix; the truth MISSION), health_all_ok (false until aligned with a fix, then true),
+    the battery (the modelled pack's voltage, current, remaining charge), in-air, GPS info
+    (satellites and fix type of the receiver's epochs) and the position (each a row of
+    nav.parquet or the truth, to its degE7/mm quantisation).  Which packets arrive is not
+    asserted beyond "some of each" (a loaded machine may drop datagrams): every value read
+    must be one the run sent, in the order sent."""
+    from conftest import import_or_need
+    mavsdk = import_or_need("mavsdk", minversion="4")
+    from mavsdk.plugins.telemetry import Telemetry
+    from pymavlink import mavutil
+
+    from testbed.stream.status import BATTERY
+    d = _with_mag(run_dir, tmp_path / "mag-run")
+    port = _free_udp_port()
+    cfg = mavsdk.Configuration.create_with_component_type(mavsdk.ComponentType.GROUND_STATION)
+    got: dict = {}
+    lock = threading.Lock()
+
+    def keep(sysid, name):
+        def cb(value, _ud=None):
+            with lock:
+                got.setdefault((sysid, name), []).append(value)
+        return cb
+
+    result = {}
+    with mavsdk.Mavsdk(cfg) as m:
+        assert m.add_any_connection(f"udpin://127.0.0.1:{port}") == mavsdk.ConnectionResult.SUCCESS
+        th = threading.Thread(target=lambda: result.update(out=stream_run(
+            d, StreamConfig(duration_s=18.0), to=f"udpout:127.0.0.1:{port}", speed=2.0, tlog=tmp_path / "s.tlog")))
+        th.start()
+        tels = {}
+        deadline = time.monotonic() + 120.0          # a hang guard, not a timing figure
+        while len(tels) < 2 and th.is_alive() and time.monotonic() < deadline:
+            for s in m.get_systems():
+                sid = s.get_system_id()
+                if sid in (1, 2) and sid not in tels:
+                    tels[sid] = t = Telemetry(s)
+                    for name in ("flight_mode", "health_all_ok", "health", "battery", "in_air", "landed_state",
+                                 "gps_info", "position"):
+                        getattr(t, "subscribe_" + name)(keep(sid, name))
+            time.sleep(0.05)
+        th.join(timeout=300.0)
+        time.sleep(0.5)                              # the last callbacks
+        for t in tels.values():
+            t.destroy()
+    assert not th.is_alive() and sorted(tels) == [1, 2]
+    plan, rep = result["out"]
+    assert rep.sent == rep.planned and rep.send_errors == 0
+    sent = [m for _, m, _ in read_tlog(tmp_path / "s.tlog")]
+
+    def sent_of(kind, sysid):
+        return [m for m in sent if m.get_type() == kind and m.get_srcSystem() == sysid]
+
+    # flight mode: the names MAVProxy shows for the same heartbeats, in their order
+    for sysid, last in ((1, "POSCTL"), (2, "MISSION")):
+        names = [mavutil.mode_string_v10(h) for h in sent_of("HEARTBEAT", sysid)]
+        modes = [f.name for f in got[(sysid, "flight_mode")]]
+        assert _subsequence(_runs_of(modes), _runs_of(names)), (modes, names)
+        assert modes[-1] == names[-1] == last
+    assert _runs_of([mavutil.mode_string_v10(h) for h in sent_of("HEARTBEAT", 1)]) == ["MANUAL", "ACRO", "POSCTL"]
+
+    # health: the master is not all ok before it is aligned, all ok once it is (GPS fix, a
+    # magnetometer, home); the truth from the start
+    ok = got[(1, "health_all_ok")]      # (subscribed once discovered: maybe after the alignment)
+    assert ok[-1] is True and _runs_of(ok) in ([False, True], [True])
+    h = got[(1, "health")][-1]
+    assert (h.is_gyrometer_calibration_ok and h.is_accelerometer_calibration_ok and h.is_magnetometer_calibration_ok
+            and h.is_global_position_ok and h.is_local_position_ok and h.is_home_position_ok)
+    assert got[(2, "health_all_ok")][-1] is True
+
+    # battery: BATTERY_STATUS's pack (3 cells, each in whole mV) at its whole seconds
+    k = np.arange(19.0)
+    volts = {round(3 * round(float(BATTERY.cell_v(x)) * 1000) * 1e-3, 3) for x in k}
+    left = {round(float(BATTERY.remaining(x)) * 100) for x in k}
+    for sysid in (1, 2):
+        bs = [b for b in got[(sysid, "battery")] if b.battery_function != 0]     # BATTERY_STATUS's
+        assert bs and all(round(b.voltage_v, 3) in volts and b.remaining_percent in left for b in bs)
+        assert all(b.current_battery_a == pytest.approx(1.2, abs=1e-6) for b in bs)
+        assert 12.5 < bs[-1].voltage_v <= 12.6
+
+    # in the air: the truth from the start, the master once its ground detection runs (aligned)
+    assert set(got[(2, "in_air")]) == {True}
+    assert got[(1, "in_air")][-1] is True and _runs_of(got[(1, "in_air")]) in ([False, True], [True])
+    assert got[(1, "landed_state")][-1].name == "IN_AIR"
+
+    # GPS info of the receiver's epochs delivered in those 18 s
+    g = run.gnss[run.gnss["t_avail_s"].to_numpy() <= 18.0]
+    epochs = set(zip(g["num_sats"].astype(int), g["fix_type"].astype(int)))
+    gi = got[(1, "gps_info")]
+    assert gi and all((x.num_satellites, int(x.fix_type)) in epochs for x in gi)
+    assert int(gi[-1].fix_type) == 3 and gi[-1].num_satellites >= 6
+
+    # position: each one a row of the master's solution (nav.parquet) or of the truth
+    for sysid, lat, lon, alt in ((1, run.nav["master.lat_rad"], run.nav["master.lon_rad"], run.nav["master.alt_m"]),
+                                 (2, run.truth["lat_rad"], run.truth["lon_rad"], run.truth["alt_m"])):
+        key = {(int(a), int(b)): c for a, b, c in zip(np.round(np.degrees(lat.to_numpy()) * 1e7),
+                                                     np.round(np.degrees(lon.to_numpy()) * 1e7), alt.to_numpy())
+               if np.isfinite(c)}
+        ps = got[(sysid, "position")]
+        assert len(ps) > 10
+        for p in ps:
+            a = key[(round(p.latitude_deg * 1e7), round(p.longitude_deg * 1e7))]
+            assert p.absolute_altitude_m == pytest.approx(a, abs=1e-3)
+            assert p.relative_altitude_m == pytest.approx(a - plan.home[2], abs=1e-3)
