@@ -95,25 +95,7 @@ workers_arg = int_arg(1, MAX_WORKERS)
 
 
 # ------------------------------------------------------------- JSON output
-def json_text(obj, indent=None, default=None) -> str:
-    """Strict JSON of ``obj`` (what every ``--json`` prints): NaN and infinities become
-    ``null`` (``json.dumps`` would write ``NaN``, which strict parsers reject), numpy scalars
-    and arrays plain numbers and lists."""
-    return json.dumps(_finite(obj), indent=indent, allow_nan=False, default=default)
-
-
-def _finite(x):
-    if isinstance(x, dict):
-        return {k: _finite(v) for k, v in x.items()}
-    if isinstance(x, (list, tuple)):
-        return [_finite(v) for v in x]
-    if type(x).__module__ == "numpy" and hasattr(x, "tolist"):
-        x = x.tolist()
-        if isinstance(x, list):
-            return _finite(x)
-    if isinstance(x, float) and not math.isfinite(x):
-        return None
-    return x
+from testbed.jsontext import json_text  # noqa: E402  (also cli.json_text, as the tests call it)
 
 
 # ------------------------------------------------------------- output paths
@@ -154,9 +136,20 @@ def out_file(path, option: str, create_dir: bool = True) -> Path:
 
 
 def _progress_bar(total_s: float | None, enabled: bool, desc: str):
-    """(callback(sim_t_s), close()) for a tqdm bar in simulated seconds; no-op when disabled."""
+    """(callback(sim_t_s), close()) for progress in simulated seconds on stderr: a tqdm bar
+    on a terminal, else a line every few seconds (:mod:`testbed.progress`); no-op when
+    disabled."""
     if not enabled:
         return None, (lambda: None)
+    from testbed.progress import LineBar
+    if not sys.stderr.isatty():
+        line = LineBar(round(total_s) if total_s else None, desc, "sim s")
+
+        def cb_line(t_s: float) -> None:
+            if line.total is not None and t_s > line.total:
+                line.total = round(t_s * 1.1)
+            line.update(t_s - line.n)
+        return cb_line, line.close
     from tqdm import tqdm
     bar = tqdm(total=round(total_s) if total_s else None, unit="sim s", desc=desc, leave=False, dynamic_ncols=True,
                bar_format="{desc}: {n:.0f}/{total_fmt} sim s [{elapsed}<{remaining}, {rate_fmt}]"
@@ -193,7 +186,7 @@ def cmd_fly(a) -> int:
     from testbed.plots import plot_flight
 
     _, truth, meta, cached, out = _load_truth(a.mission, a.aircraft, a.imu_rate, a.seed,
-                                              show_progress=sys.stdout.isatty() and not a.json,
+                                              show_progress=True,
                                               use_cache=not a.no_cache, out=a.out)
     write_truth(out, truth, meta)
     files = [str(out / "truth.parquet"), str(out / "run.json")]
@@ -216,7 +209,7 @@ def cmd_closure(a) -> int:
     from testbed.closure import closure_summary
 
     _, truth, meta, _, _ = _load_truth(a.mission, a.aircraft, a.imu_rate, a.seed,
-                                       show_progress=sys.stdout.isatty() and not a.json)
+                                       show_progress=True)
     r = closure_summary(truth, meta, gravity=a.gravity)
     if a.json:
         print(json_text(r, indent=2))
@@ -284,7 +277,8 @@ def _nav_rate_arg(text, mission: str, aircraft, imu: str):
 
 
 def _run(mission: str, aircraft, imu: str, gnss: str, outage, seed: int, out, as_json: bool,
-         calibration=None, unit_seed=None, nav_rate=None, plot_format: str = "png") -> int:
+         calibration=None, unit_seed=None, nav_rate=None, plot_format: str = "png",
+         all_platforms: bool = False) -> int:
     from testbed.pipeline import run_mission, write_run
     from testbed.scoring import format_score
 
@@ -292,10 +286,10 @@ def _run(mission: str, aircraft, imu: str, gnss: str, outage, seed: int, out, as
     nav_rate_hz = _nav_rate_arg(nav_rate, mission, aircraft, imu)
     out = Path(out) if out else _default_run_dir(mission, imu, seed)
     r = run_mission(mission, aircraft=aircraft, imu=imu, gnss=gnss, outages=outages, seed=seed,
-                    progress=_progress(sys.stdout.isatty() and not as_json),
+                    progress=_progress(True),
                     calibration=calibration, unit_seed=unit_seed,
                     before_flight=lambda: out_dir(out, "--out"))
-    paths = write_run(r, out, nav_rate_hz=nav_rate_hz, plot_format=plot_format)
+    paths = write_run(r, out, nav_rate_hz=nav_rate_hz, plot_format=plot_format, all_platforms=all_platforms)
     if as_json:
         print(json_text(r.score, indent=2))
         return EXIT_OK
@@ -315,7 +309,7 @@ def _run(mission: str, aircraft, imu: str, gnss: str, outage, seed: int, out, as
 def cmd_run(a) -> int:
     """Fly (cached), sense, navigate, score; print the per-mode table or the JSON."""
     return _run(a.mission, a.aircraft, a.imu, a.gnss, a.outage, a.seed, a.out, a.json,
-                a.calibration, a.unit_seed, a.nav_rate, a.plot_format)
+                a.calibration, a.unit_seed, a.nav_rate, a.plot_format, a.all_platforms)
 
 
 def _heading_arg(text: str):
@@ -337,10 +331,10 @@ def cmd_replay(a) -> int:
                    imu_instance=a.imu_instance, reference=a.reference, start_s=a.start, end_s=a.end,
                    vehicle=a.vehicle, align=a.align, initial_heading_deg=heading,
                    gnss_latency_s=a.gnss_latency,
-                   progress=_progress_bar(None, sys.stdout.isatty() and not a.json, "replaying")[0])
+                   progress=_progress_bar(None, True, "replaying")[0])
     paths = write_replay(r, out)
     if a.json:
-        print(json.dumps(r.score, indent=2))
+        print(json_text(r.score, indent=2))
         return EXIT_OK
     print(format_replay(r))
     print("wrote " + ", ".join(str(p) for p in paths))
@@ -350,7 +344,7 @@ def cmd_replay(a) -> int:
 def cmd_demo(a) -> int:
     """``testbed run`` on the demo mission (c172x, book-mems, single GNSS, seed 1)."""
     return _run(a.mission, a.aircraft, "book-mems", "single", [], a.seed, a.out, False,
-                plot_format=a.plot_format)
+                plot_format=a.plot_format, all_platforms=a.all_platforms)
 
 
 def _vector3(text: str | None, option: str) -> tuple[float, float, float]:
@@ -584,6 +578,9 @@ def build_parser() -> argparse.ArgumentParser:
                          "the IMU rate; the scores use the full-rate solution)")
     sp.add_argument("--plot-format", choices=FIGURE_FORMATS, default="png",
                     help="figure files: png (default), or pdf / svg (vector, for a paper)")
+    sp.add_argument("--all-platforms", action="store_true",
+                    help="errors figure: every platform (default: the master and the two platforms "
+                         "with the smallest overall horizontal RMS)")
     sp.set_defaults(func=cmd_run)
 
     sp = sub.add_parser("replay", help="run the multiplatform INS on a recorded flight log (ArduPilot .bin, "
@@ -716,6 +713,9 @@ def build_parser() -> argparse.ArgumentParser:
     sp.add_argument("--out", metavar="DIR", default="runs/demo", help="run directory (default runs/demo)")
     sp.add_argument("--plot-format", choices=FIGURE_FORMATS, default="png",
                     help="figure files: png (default), or pdf / svg (vector, for a paper)")
+    sp.add_argument("--all-platforms", action="store_true",
+                    help="errors figure: every platform (default: the master and the two platforms "
+                         "with the smallest overall horizontal RMS)")
     sp.set_defaults(func=cmd_demo)
 
     sp = sub.add_parser("generate", help="write random missions (testbed.flight.generator): "
@@ -745,7 +745,7 @@ def cmd_campaign(a) -> int:
     c = load_campaign(a.file, calibration=a.calibration)
     out_dir(a.out, "--out")
     r = run_campaign(c, a.out, engine=a.engine, workers=a.workers, scheduler=a.scheduler,
-                     progress=sys.stderr.isatty() and not a.json, grace_s=a.grace)
+                     progress=True, grace_s=a.grace)
     if a.json:
         print(json_text(r))
     elif r["interrupted"]:
@@ -800,7 +800,7 @@ def cmd_regress(a) -> int:
     with tempfile.TemporaryDirectory(prefix="testbed-regress-") as tmp:
         out = a.out or tmp
         r = run_campaign(c, out, engine=a.engine, workers=a.workers,
-                         progress=sys.stderr.isatty() and not a.json)
+                         progress=True)
         if r["interrupted"]:              # Ctrl-C: a part of the campaign compares to nothing
             print(f"interrupted: {r['ok'] + r['failed']} runs stored, {r['dropped']} dropped; nothing compared",
                   file=sys.stderr)
@@ -855,7 +855,7 @@ def cmd_stream(a) -> int:
     elif src.is_file() and src.suffix == ".toml":
         from testbed.pipeline import run_mission, write_run
         run_dir = _default_run_dir(str(src), "book-mems", 1)       # run_mission's defaults
-        r = run_mission(src, progress=_progress(sys.stderr.isatty() and not a.json),
+        r = run_mission(src, progress=_progress(True),
                         before_flight=lambda: out_dir(run_dir, "SOURCE's run directory"))
         write_run(r, run_dir, nav_rate_hz=a.nav_rate)      # nav.parquet at the stream's nav rate
         print(f"ran {src} into {run_dir}", file=sys.stderr)

@@ -401,6 +401,7 @@ SCORE_FILE = "score.json"
 NAV_FILE = "nav.parquet"
 ERRORS_PNG = "errors.png"
 MODES_PNG = "modes.png"
+SUMMARY_PNG = "summary.png"
 
 
 def _figure(name: str, fmt: str) -> str:
@@ -522,10 +523,13 @@ def _write_truth_of(result: RunResult, out: Path) -> list[Path]:
     return [write_truth(out, result.full_truth(), result.meta), out / META_FILE]
 
 
-def write_run(result: RunResult, out_dir, nav_rate_hz="default", plot_format: str = "png") -> list[Path]:
+def write_run(result: RunResult, out_dir, nav_rate_hz="default", plot_format: str = "png",
+              all_platforms: bool = False) -> list[Path]:
     """Write a run directory (created if needed), each file atomically; returns the paths:
-    ``score.json``, ``nav.parquet``, ``errors.png``, ``modes.png`` (``plot_format`` "pdf"
-    or "svg": ``errors.pdf``, ... instead), the truth
+    ``score.json`` (strict JSON: a figure that does not exist is ``null``), ``nav.parquet``,
+    ``errors.png`` (the master and the two platforms with the best overall horizontal RMS;
+    every platform with ``all_platforms``), ``modes.png``, ``summary.png`` (per-mode RMS bars
+    of every platform) (``plot_format`` "pdf" or "svg": ``errors.pdf``, ... instead), the truth
     (``truth.parquet`` and ``run.json``, as ``testbed fly`` writes them) and the sensed streams
     (``imu.parquet``, ``gnss.parquet``, ``baro.parquet``, ... and ``errors.json``, as
     ``testbed sense`` writes them), so that the directory holds everything the run saw.
@@ -537,7 +541,8 @@ def write_run(result: RunResult, out_dir, nav_rate_hz="default", plot_format: st
     ``imu_rate_hz``).  :class:`~testbed.errors.InputError` for another rate, before anything
     is written."""
     from testbed.io.rundir import atomic_output, nominal_imu_rate_hz
-    from testbed.plots import plot_errors, plot_modes
+    from testbed.jsontext import json_text
+    from testbed.plots import plot_errors, plot_mode_summary, plot_modes, shown_platforms
     from testbed.scoring import error_magnitudes
     from testbed.sensors.sense import write_streams
 
@@ -548,7 +553,7 @@ def write_run(result: RunResult, out_dir, nav_rate_hz="default", plot_format: st
     paths = [*_write_truth_of(result, out), *write_streams(out, result.streams, result.sensor_errors)]
     p = out / SCORE_FILE
     with atomic_output(p, "w") as f:
-        f.write(json.dumps(result.score, indent=2) + "\n")
+        f.write(json_text(result.score, indent=2) + "\n")
     paths.append(p)
 
     paths.append(write_nav_parquet(out / NAV_FILE, result.run, {
@@ -562,9 +567,11 @@ def write_run(result: RunResult, out_dir, nav_rate_hz="default", plot_format: st
     sigmas = {k: np.asarray(v)[r0:] for k, v in (result.run.sigmas or {}).items()}
     title = (f"{result.mission.name} | {result.mission.aircraft.name} | IMU {result.score['imu']} | "
              f"GNSS {result.gnss} | seed {result.seed}")
-    paths.append(plot_errors(t, errs, sigmas, labels, out / _figure(ERRORS_PNG, plot_format), title=title,
-                             outages=result.outages))
+    shown = shown_platforms(result.score.get("overall") or {}, errs, all_platforms=all_platforms)
+    paths.append(plot_errors(t, {p: errs[p] for p in shown}, sigmas, labels, out / _figure(ERRORS_PNG, plot_format),
+                             title=title, outages=result.outages))
     det = None if result.run.mode is None else np.asarray(result.run.mode)[r0:]
     paths.append(plot_modes(t, labels, det, out / _figure(MODES_PNG, plot_format),
                             title=title, accuracy=(result.score.get("mode_detection") or {}).get("accuracy")))
+    paths.append(plot_mode_summary(result.score, out / _figure(SUMMARY_PNG, plot_format), title=title))
     return paths

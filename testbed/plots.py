@@ -83,15 +83,24 @@ def _segment_names(meta: dict) -> dict[int, str]:
 
 def plot_flight(df: pd.DataFrame, meta: dict, path: str | os.PathLike,
                 width_px: int = 1600, height_px: int = 1000) -> Path:
-    """Write an overview figure of a flight (default 1600 x 1000 px; PNG, PDF or SVG by the
-    suffix of ``path``) and return its path.
+    """Write an overview figure of a flight (laid out at 1600 x 1000 px by default; PNG at
+    :data:`PNG_DPI`, PDF or SVG by the suffix of ``path``) and return its path: see
+    :func:`flight_figure`."""
+    path = Path(path)
+    figure_format(path)                 # a bad suffix is refused before the work
+    return save_figure(flight_figure(df, meta, width_px, height_px), path)
+
+
+def flight_figure(df: pd.DataFrame, meta: dict, width_px: int = 1600, height_px: int = 1000) -> Figure:
+    """The overview figure of a flight (matplotlib Figure on an Agg canvas, layout final):
+    the ground track coloured by motion mode with the segment starts labelled (no two labels
+    overlap: :func:`_place_labels`), altitude, true airspeed and bank against time.
 
     ``df``: truth table (:data:`testbed.io.schema.TRUTH_COLS`, SI units; uses
     t_s, lat_rad, lon_rad, alt_m, agl_m, tas_mps, roll_rad, segment, mode);
     ``meta``: run.json dict (mission, aircraft, seed and segment names are
     shown when present).  At most :data:`MAX_POINTS` points per line.
     """
-    path = Path(path)
     n = len(df)
     if n == 0:
         raise ValueError("plot_flight: empty truth table")
@@ -144,10 +153,6 @@ def plot_flight(df: pd.DataFrame, meta: dict, path: str | os.PathLike,
             clusters[-1][1].append(text)
         else:
             clusters.append((s, [text]))
-    for s, texts in clusters:
-        ax_trk.annotate("\n".join(texts), (ee[s], nn[s]), xytext=(7, 7), textcoords="offset points",
-                        fontsize=9, va="bottom",
-                        bbox=dict(boxstyle="round,pad=0.25", fc="white", ec="0.6", alpha=0.85))
     ax_trk.set_aspect("equal", adjustable="datalim")
     ax_trk.autoscale_view()
     ax_trk.margins(0.08)
@@ -195,8 +200,84 @@ def plot_flight(df: pd.DataFrame, meta: dict, path: str | os.PathLike,
     fig.suptitle(f"{title}  ({extra})" if title else extra, fontsize=14)
     for ax in fig.axes:
         ax.tick_params(labelsize=10)
+    # the segment labels last, on the final layout, each placed where it overlaps nothing
+    fig.canvas.draw()
+    fig.set_layout_engine("none")
+    _place_labels(ax_trk, [("\n".join(texts), (ee[s], nn[s])) for s, texts in clusters])
+    return fig
 
-    return save_figure(fig, path)
+
+def _label_offsets(max_pt: float = 400.0):
+    """Candidate (dx, dy) offsets [points] of a label from its point, nearest first: the four
+    diagonal neighbours, then a grid (16 pt apart vertically, 24 pt sideways) out to
+    ``max_pt``."""
+    steps = [(dx, dy) for dx in np.arange(-max_pt, max_pt + 1, 24.0) for dy in np.arange(-max_pt, max_pt + 1, 16.0)]
+    steps = [(7.0 if dx >= 0 else -7.0) + dx for dx, _ in steps], [(7.0 if dy >= 0 else -7.0) + dy for _, dy in steps]
+    dx, dy = np.asarray(steps[0]), np.asarray(steps[1])
+    order = np.lexsort((dx < 0, np.abs(dy), np.hypot(dx, 1.5 * dy)))
+    return list(zip(dx[order], dy[order]))
+
+
+def label_box(ann, renderer):
+    """The display box [px] of an annotation's label, its rounded frame included (the leader
+    line is not: ``Annotation.get_window_extent`` would span it to the point)."""
+    from matplotlib.text import Text
+    ann.update_positions(renderer)               # a new annotation is placed at draw time
+    box = Text.get_window_extent(ann, renderer)
+    pad = 0.25 * ann.get_fontsize() * renderer.points_to_pixels(1.0)     # boxstyle pad
+    return box.expanded((box.width + 2 * pad) / max(box.width, 1e-9), (box.height + 2 * pad) / max(box.height, 1e-9))
+
+
+def _place_labels(ax, labels) -> list:
+    """Annotate ``ax`` with ``labels`` [(text, (x, y) data)] so that no two label boxes
+    overlap, nor the axes' legend, each inside the axes where it fits (else the figure): a
+    label takes the nearest offset of :func:`_label_offsets` whose box is free (the
+    figure's layout is final by then); one moved beyond its neighbourhood gets a leader line."""
+    from matplotlib.transforms import Bbox
+    renderer = ax.figure.canvas.get_renderer()
+    px = renderer.points_to_pixels(1.0)
+    taken = []
+    leg = ax.get_legend()
+    if leg is not None:
+        taken.append(leg.get_window_extent(renderer))
+    offsets = _label_offsets()
+    out = []
+    style = dict(textcoords="offset points", fontsize=9, zorder=6,
+                 bbox=dict(boxstyle="round,pad=0.25", fc="white", ec="0.6", alpha=0.85))
+    pad = 0.25 * 9 * px                          # the frame's pad (boxstyle pad x fontsize)
+
+    def fits(box, region):
+        return (region.x0 <= box.x0 and box.x1 <= region.x1 and region.y0 <= box.y0 and box.y1 <= region.y1
+                and not any(box.overlaps(t) for t in taken))
+
+    for text, xy in labels:
+        probe = ax.annotate(text, xy, xytext=(7, 7), ha="left", va="bottom", **style)
+        b0 = label_box(probe, renderer)          # its size
+        probe.remove()
+        w, h = b0.width, b0.height
+        x, y = ax.transData.transform(xy)        # the point [px]
+        ann = None
+        for region in (ax.bbox, ax.figure.bbox):
+            for dx, dy in offsets:
+                x0 = x + dx * px - pad if dx > 0 else x + dx * px + pad - w
+                y0 = y + dy * px - pad if dy > 0 else y + dy * px + pad - h
+                if not fits(Bbox.from_bounds(x0, y0, w, h), region):
+                    continue
+                far = abs(dy) > 7 or abs(dx) > 7
+                ann = ax.annotate(text, xy, xytext=(dx, dy), ha="left" if dx > 0 else "right",
+                                  va="bottom" if dy > 0 else "top",
+                                  arrowprops=dict(arrowstyle="-", color="0.45", lw=0.7) if far else None, **style)
+                if fits(label_box(ann, renderer), region):     # as drawn, not only as computed
+                    break
+                ann.remove()
+                ann = None
+            if ann is not None:
+                break
+        if ann is None:                          # nowhere free: where it was always put
+            ann = ax.annotate(text, xy, xytext=(7, 7), ha="left", va="bottom", **style)
+        taken.append(label_box(ann, renderer))
+        out.append(ann)
+    return out
 
 
 # ---------------------------------------------------------------------------
@@ -267,15 +348,21 @@ def figure_format(path) -> str:
     return fmt
 
 
-def save_figure(fig, path) -> Path:
+#: Resolution of a PNG figure [dots per inch]: print quality.  The figures are laid out at
+#: 100 dpi (their ``width_px`` x ``height_px`` arguments), so a PNG has twice those pixels on
+#: each side; PDF and SVG are vector.
+PNG_DPI = 200
+
+
+def save_figure(fig, path, dpi: float = PNG_DPI) -> Path:
     """Write ``fig`` to ``path`` atomically, in the format its suffix names (a ``.pdf`` path
-    gets PDF, ``.svg`` SVG, ``.png`` PNG at the figure's dpi)."""
+    gets PDF, ``.svg`` SVG, ``.png`` PNG at ``dpi``, default :data:`PNG_DPI`)."""
     from testbed.io.rundir import atomic_output
     path = Path(path)
     fmt = figure_format(path)
     path.parent.mkdir(parents=True, exist_ok=True)
     with atomic_output(path, "wb") as f:
-        fig.savefig(f, dpi=fig.dpi, format=fmt)
+        fig.savefig(f, dpi=dpi, format=fmt)
     return path
 
 
@@ -296,11 +383,20 @@ _LOG_SAMPLE = 200_000
 
 def plot_errors(t_s, errors: dict, sigmas: dict, truth_modes, path, title: str = "",
                 outages=(), width_px: int = 1800, height_px: int = 1150, band_colors: dict | None = None) -> Path:
+    """Write :func:`errors_figure` to ``path`` (PNG at :data:`PNG_DPI`, PDF or SVG by its
+    suffix) and return the path."""
+    figure_format(path)
+    return save_figure(errors_figure(t_s, errors, sigmas, truth_modes, title, outages, width_px, height_px,
+                                     band_colors), path)
+
+
+def errors_figure(t_s, errors: dict, sigmas: dict, truth_modes, title: str = "", outages=(),
+                  width_px: int = 1800, height_px: int = 1150, band_colors: dict | None = None) -> Figure:
     """errors.png: |error| against time of every platform, six panels (roll, pitch,
     heading [deg], NED velocity norm [m/s], horizontal and vertical position [m]), the truth
     motion modes shaded, GNSS outages hatched, and each platform's predicted 3-sigma
-    (dashed, same colour) where its sigma is finite.  A panel whose values span more than
-    two decades gets a log y axis.  Lines are reduced to at most :data:`MAX_POINTS` bins,
+    (dashed, same colour) where its sigma is finite, clipped to the panel's range, which the
+    errors alone set.  A panel whose errors span more than two decades gets a log y axis.  Lines are reduced to at most :data:`MAX_POINTS` bins,
     each the bin's maximum, so no peak is lost.
 
     ``t_s`` (n,) the scored rows' times [s]; ``errors`` {platform: NavErrors on those rows
@@ -349,17 +445,18 @@ def plot_errors(t_s, errors: dict, sigmas: dict, truth_modes, path, title: str =
                     b = np.asarray(band(np.asarray(sg, float)), dtype=float)
                 if np.isfinite(b).any():
                     tb, bb = _bin_max(t, b)
-                    ax.plot(tb, bb, color=c, lw=0.9, ls="--", alpha=0.8, zorder=2)
-                    bs = b[::step]
-                    vals.append(bs[np.isfinite(bs) & (bs > 0)])
+                    # clipped to the errors' range (set below): a damped platform's 3-sigma
+                    # of tens of degrees would otherwise hide errors of one or two
+                    ax.plot(tb, bb, color=c, lw=0.9, ls="--", alpha=0.8, zorder=2, scalex=False, scaley=False)
         del e
     for ax, vals, (name, unit, _, _) in zip(axes, pos_vals, _ERROR_PANELS):
         v = np.concatenate(vals) if vals else np.zeros(0)
+        top = float(v.max()) if v.size else None
         if v.size and np.percentile(v, 99) > 100.0 * max(np.percentile(v, 5), 1e-12):
             ax.set_yscale("log")
-            ax.set_ylim(bottom=max(np.percentile(v, 1) / 2.0, 1e-6))
+            ax.set_ylim(max(np.percentile(v, 1) / 2.0, 1e-6), top * 1.5)
         else:
-            ax.set_ylim(bottom=0.0)
+            ax.set_ylim(0.0, top * 1.05 if top else None)
         ax.set_title(f"{name} error")
         ax.set_ylabel(f"|error| [{unit}]")
         ax.grid(True, alpha=0.35, which="both")
@@ -380,7 +477,7 @@ def plot_errors(t_s, errors: dict, sigmas: dict, truth_modes, path, title: str =
     fig.legend(handles=handles, loc="outside lower center", ncol=min(len(handles), 12), fontsize=10,
                frameon=False)
     fig.suptitle(f"navigation errors: {title}" if title else "navigation errors", fontsize=14)
-    return save_figure(fig, path)
+    return fig
 
 
 def plot_modes(t_s, truth_modes, detected, path, title: str = "", accuracy=None,
@@ -464,4 +561,67 @@ def plot_detected_modes(t_s, detected, path, title: str = "", gnss_t_s=None,
     ax.legend(loc="upper right", fontsize=9)
     what = "detected class (no truth modes in a log): " + ", ".join(f"{c} {100 * v:.0f} %" for c, v in shares.items())
     fig.suptitle(f"{what}\n{title}" if title else what, fontsize=12)
+    return save_figure(fig, path)
+
+
+# ---------------------------------------------------------------------------
+# which platforms a figure shows; the per-mode summary of a run
+# ---------------------------------------------------------------------------
+
+#: the figure of merit that ranks platforms for errors.png (overall horizontal position RMS)
+RANK_KEY = "pos_h_rms_m"
+
+
+def shown_platforms(overall: dict, names, best: int = 2, all_platforms: bool = False) -> list[str]:
+    """The platforms an errors figure shows, in ``names`` order: every one with
+    ``all_platforms``, else the master and the ``best`` others with the smallest
+    :data:`RANK_KEY` in ``overall`` ({platform: score row}; a missing or NaN figure ranks
+    last).  Without a master, the ``best + 1`` best."""
+    names = list(names)
+    if all_platforms:
+        return names
+
+    def rank(p):
+        v = (overall.get(p) or {}).get(RANK_KEY)
+        return float(v) if v is not None and np.isfinite(v) else np.inf
+    others = sorted((p for p in names if p != "master"), key=lambda p: (rank(p), names.index(p)))
+    keep = set(others[: best + (0 if "master" in names else 1)]) | ({"master"} & set(names))
+    return [p for p in names if p in keep]
+
+
+#: (score key, panel title, unit) of the per-mode summary chart
+_SUMMARY_PANELS = (("pos_h_rms_m", "horizontal position RMS", "m"), ("heading_rms_deg", "heading RMS", "deg"),
+                   ("vel_rms_mps", "velocity RMS", "m/s"))
+
+
+def plot_mode_summary(score: dict, path, title: str = "", width_px: int = 1600, height_px: int = 700) -> Path:
+    """summary.png of a run: per truth motion mode (and overall), one bar per platform of its
+    horizontal position, heading and velocity RMS (score.json's ``modes`` and ``overall``),
+    log axes (the free-inertial platforms' kilometres beside the aided ones' metres), the
+    master's bar outlined.  A figure that does not exist (NaN, null) leaves a gap."""
+    modes = dict(score.get("modes") or {})
+    groups = list(modes) + ["overall"]
+    rows = {**modes, "overall": score.get("overall") or {}}
+    platforms = list(score.get("platforms") or [])
+    fig = Figure(figsize=(width_px / 100, height_px / 100), dpi=100, layout="constrained")
+    FigureCanvasAgg(fig)
+    axes = fig.subplots(1, len(_SUMMARY_PANELS))
+    w = 0.8 / max(1, len(platforms))
+    x0 = np.arange(len(groups))
+    for ax, (key, name, unit) in zip(axes, _SUMMARY_PANELS):
+        for k, p in enumerate(platforms):
+            v = np.array([float((rows[g].get(p) or {}).get(key) or np.nan) for g in groups])
+            v = np.where(np.isfinite(v) & (v > 0), v, np.nan)
+            ax.bar(x0 + (k - (len(platforms) - 1) / 2) * w, v, w, color=PLATFORM_COLORS.get(p), label=p,
+                   edgecolor="k" if p == "master" else "none", lw=1.2)
+        ax.set_yscale("log")
+        ax.set_xticks(x0, groups, rotation=30, ha="right")
+        ax.set_title(name)
+        ax.set_ylabel(f"RMS [{unit}]")
+        ax.grid(True, axis="y", alpha=0.35, which="both")
+    handles = [Patch(facecolor=PLATFORM_COLORS.get(p, "0.5"), edgecolor="k" if p == "master" else "none", label=p)
+               for p in platforms]
+    fig.legend(handles=handles, loc="outside lower center", ncol=max(1, len(handles)), fontsize=10, frameon=False)
+    what = "errors per motion mode"
+    fig.suptitle(f"{what}: {title}" if title else what, fontsize=13)
     return save_figure(fig, path)

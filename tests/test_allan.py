@@ -438,4 +438,4 @@ def test_plot_allan_png(tmp_path, gyro_2h):
     specs = {"gyro": {"N": ARW, "B": BI, "K": RRW}, "accel": {"N": 0.037 / 60, "B": 13e-6 * G0}}
     p = A.plot_allan(curves, specs, tmp_path / "sub" / "allan.png", "test")
     img = imread(p)
-    assert img.shape[:2] == (700, 1400)
+    assert img.shape[:2] == (1400, 2800)              # 1400 x 700 px at 200 dpi

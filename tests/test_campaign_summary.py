@@ -209,7 +209,7 @@ def test_written_files_and_self_contained_report(camp, tmp_path):
     pngs = sorted(k for k in w if k.startswith("plots/"))
     # box plots: 2 metrics for the one (mission, grade); drift: the one cell with an outage
     assert pngs == ["plots/box_m1_g1_heading_rms_deg.png", "plots/box_m1_g1_pos_h_rms_m.png",
-                    "plots/drift_m1_g1_single_mid-60.png"]
+                    "plots/drift_m1_g1_single_mid-60.png", "plots/overview.png"]
     assert not (d / "plots" / "box_stale.png").exists() and (d / "plots" / "mine.png").exists()
     page = (d / "report.html").read_text()
     assert "<title>Campaign synthetic</title>" in page and "known distributions" in page
@@ -219,7 +219,13 @@ def test_written_files_and_self_contained_report(camp, tmp_path):
     assert len(imgs) == len(pngs)
     assert {base64.b64decode(i) for i in imgs} == {(d / p).read_bytes() for p in pngs}
     n_tables = sum(line.startswith("|---") for line in format_summary(s).splitlines())
-    assert page.count("<table>") == n_tables and '<td class="bad">NO</td>' in page
+    n_cells = len({(g["gnss"], g["schedule"]) for g in s["groups"]})          # one summary table each
+    assert page.count("<table>") == n_tables + n_cells and '<td class="bad">NO</td>' in page
+    # the page opens on the summary: the ekf is the best platform (half the master's RMS)
+    assert page.index('id="summary"') < page.index("<h2>Runs</h2>")
+    assert '<td class="t">all</td><td>20</td><td>ekf</td><td>10.5</td><td>21</td><td>2.00</td>' in page
+    # cell C has 3 runs: marked, with the note; A (20) and B (12) are not
+    assert '<td class="few">3†</td>' in page and '<td class="few">20' not in page and "fewer than 10 runs" in page
     write_summary(d, n_boot=2000, seed=0)
     assert (d / "summary.json").read_bytes() == first
 

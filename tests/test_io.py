@@ -339,7 +339,37 @@ def test_plot_flight_png(tmp_path, flight):
     p = plot_flight(df, meta, tmp_path / "flight.png")
     assert p.stat().st_size > 10_000
     img = mpimg.imread(p)
-    assert img.shape[:2] == (1000, 1600)
+    assert img.shape[:2] == (2000, 3200)          # laid out at 1600 x 1000 px, written at 200 dpi
+
+
+def _overlaps(boxes) -> list:
+    return [(i, j) for i in range(len(boxes)) for j in range(i + 1, len(boxes)) if boxes[i].overlaps(boxes[j])]
+
+
+@pytest.mark.parametrize("which", ["maneuvering", "crowded"])
+def test_flight_labels_do_not_overlap(flights, which):
+    """flight.png's segment labels, measured on the drawn figure: no two label boxes overlap,
+    none covers the track's legend, all inside the figure; on maneuvering (its first segments
+    start close together) and on a synthetic flight of 40 segments of 15 s in a tight circle."""
+    from testbed.plots import flight_figure, label_box
+    if which == "maneuvering":
+        df, meta = flights.get("maneuvering")
+    else:
+        df, meta = synthetic_truth(duration_s=600.0, rate_hz=20.0)
+        df = df.copy()
+        df["segment"] = (df["t_s"].to_numpy() // 15.0).astype(int)
+        meta = {**meta, "segments": [{"index": k, "name": f"{k}:leg"} for k in range(40)]}
+    fig = flight_figure(df, meta)
+    fig.canvas.draw()
+    r = fig.canvas.get_renderer()
+    ax = fig.axes[0]
+    labels = [label_box(a, r) for a in ax.texts]        # each label's framed text
+    assert len(labels) >= 5
+    assert _overlaps(labels) == []
+    leg = ax.get_legend().get_window_extent(r)
+    assert not any(b.overlaps(leg) for b in labels)
+    page = fig.bbox
+    assert all(page.x0 <= b.x0 and b.x1 <= page.x1 and page.y0 <= b.y0 and b.y1 <= page.y1 for b in labels)
 
 
 def test_plot_flight_vector_formats(tmp_path, flight):
@@ -363,7 +393,7 @@ def test_plot_flight_decimates_long_flight(tmp_path):
     assert len(idx) <= MAX_POINTS and idx[0] == 0 and idx[-1] == 123_456
     df, meta = synthetic_truth(duration_s=600.0, rate_hz=200.0)     # 120k samples
     p = plot_flight(df, meta, tmp_path / "long.png")
-    assert mpimg.imread(p).shape[:2] == (1000, 1600)
+    assert mpimg.imread(p).shape[:2] == (2000, 3200)
 
 
 def test_atomic_output_permissions_follow_umask(tmp_path):

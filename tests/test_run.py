@@ -283,7 +283,7 @@ def test_end_to_end_json_and_files(end_to_end):
     for p in s["platforms"]:
         for c in ("lat_rad", "vd_mps", "qz", "yaw_rad", "sigma_roll_rad", "sigma_d_m"):
             assert f"{p}.{c}" in nav.columns
-    for f in ("errors.png", "modes.png"):
+    for f in ("errors.png", "modes.png", "summary.png"):
         assert (out / f).read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
     if importlib.util.find_spec("testbed.nav.master") is None:
         pytest.skip("testbed/nav/master.py is absent: no master platform or mode detection yet")
@@ -398,3 +398,34 @@ def test_demo_prints_the_table(capsys, tmp_path):
     assert "mode detection: accuracy" in out
     s = json.loads((tmp_path / "demo" / "score.json").read_text())
     assert s["imu"] == "book-mems" and s["seed"] == 1 and s["outages"] == []
+
+
+def test_errors_figure_shows_the_best_and_clips_the_predicted_sigma():
+    """errors.png shows the master and the two platforms with the smallest overall horizontal
+    RMS (all with --all-platforms); a platform's predicted 3-sigma far above every error does
+    not set the panel's range (the errors do), so 1-degree errors are not squeezed flat."""
+    from testbed.plots import errors_figure, shown_platforms
+    overall = {"schuler": {"pos_h_rms_m": 6e4}, "self_damped": {"pos_h_rms_m": 7e3},
+               "gnss_damped": {"pos_h_rms_m": 15.0}, "ekf": {"pos_h_rms_m": 1.74},
+               "scalar": {"pos_h_rms_m": float("nan")}, "master": {"pos_h_rms_m": 1.70}}
+    names = list(overall)
+    assert shown_platforms(overall, names) == ["gnss_damped", "ekf", "master"]       # NaN ranks last
+    assert shown_platforms(overall, names, all_platforms=True) == names
+    assert shown_platforms({k: v for k, v in overall.items() if k != "master"}, names[:-1]) == [
+        "self_damped", "gnss_damped", "ekf"]
+    n = 2000
+    t = np.arange(n) * 0.1
+    rng = np.random.default_rng(3)
+    from testbed.scoring import MAGNITUDES
+    errs = {p: {k: np.abs(rng.normal(0.0, 1.0, n)) * (2.0 if p == "ekf" else 1.0) for k in MAGNITUDES}
+            for p in ("ekf", "master")}
+    sig = np.full((n, 9), np.radians(25.0))             # a 3-sigma of 75 deg against errors of ~3 deg
+    sig[:, 3:] = 100.0
+    fig = errors_figure(t, errs, {"ekf": sig}, np.array(["cruise"] * n))
+    assert len(MAGNITUDES) == len(fig.axes) == 6
+    panels = np.array(fig.axes).reshape(3, 2).T.ravel()          # attitude left, velocity/position right
+    for ax, k in zip(panels, MAGNITUDES):
+        top = max(errs[p][k].max() for p in errs)
+        lo, hi = ax.get_ylim()
+        assert ax.get_yscale() == "linear" and lo == 0.0 and hi == pytest.approx(top * 1.05)
+        assert sum(line.get_linestyle() == "--" for line in ax.get_lines()) == 1      # the band is drawn, clipped

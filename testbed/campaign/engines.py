@@ -207,6 +207,8 @@ def run_campaign(campaign, out_dir, engine: str = "local", workers: int | None =
                         stop.in_run = False
                     for f in ready:
                         collect(f, *pending.pop(f))
+                    if bar:
+                        bar.refresh()          # a line is due even while no run finishes
                 if pending:               # only after an interrupt: the runs in flight are dropped
                     dropped += sum(kind == "run" for kind, _ in pending.values())
                     ex.drop(list(pending))
@@ -232,9 +234,10 @@ def _infrastructure(e: BaseException) -> bool:
 
 
 def _bar(name: str, total: int):
-    from tqdm import tqdm
-    # tqdm's own rate and remaining-time estimate is the ETA; failed runs in the postfix
-    return tqdm(total=total, unit="run", desc=name, dynamic_ncols=True)
+    from testbed.progress import bar
+    # on a terminal tqdm's own rate and remaining-time estimate is the ETA; elsewhere a line
+    # every few seconds; failed runs in the postfix
+    return bar(total=total, desc=name, unit="run")
 
 
 __all__ = ["ENGINES", "execute", "flight_key", "fly", "run_campaign"]

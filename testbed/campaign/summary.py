@@ -19,6 +19,8 @@ never exceed the sample's maximum).
 
 from __future__ import annotations
 
+import math
+
 import json
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -385,6 +387,49 @@ def sections(summary: dict) -> list[Section]:
                                 ["platform", "statistic"] + [h for h, _ in RMS_HEADS], rows))
         out.append(sec)
     out += [_nees_section(summary), _drift_section(summary), _detection_section(summary)]
+    return out
+
+
+#: fewer runs than this and a statistic is marked as indicative (report.html: a dagger)
+FEW_RUNS = 10
+#: the figure of merit that names a mode's best platform (mean over runs)
+GLANCE_METRIC = "pos_h_rms_m"
+
+
+def glance(summary: dict) -> list[dict]:
+    """The report's opening summary, per campaign cell: ``{"cell": title, "modes": [{"mode",
+    "runs", "best", "best_m", "master_m", "ratio"}], "anees": {platform: (anees, inside, n)},
+    "drift": {platform: (after_s, p50, p95, n)}}``: per truth mode (and "all") the platform
+    other than the master with the smallest mean :data:`GLANCE_METRIC` over runs, that mean
+    and the master's [m], and the master's ratio to it (None without a master or a finite
+    best); the ANEES of the cell's platforms; the first outage's drift at the latest time
+    every run with it reaches."""
+    cells: dict[tuple, dict] = {}
+    for g in summary["groups"]:
+        c = cells.setdefault(_cell_of(g), {"cell": cell_title(g), "modes": {}, "anees": {}, "drift": {}})
+        c["modes"].setdefault(g["mode"], {})[g["platform"]] = (g["metrics"][GLANCE_METRIC]["mean"], g["n_runs"])
+    out = []
+    for key, c in cells.items():
+        rows = []
+        for mode, per in c["modes"].items():
+            others = {p: v for p, v in per.items() if p != "master" and v[0] is not None and math.isfinite(v[0])}
+            best = min(others, key=lambda p: others[p][0]) if others else None
+            master = per.get("master", (None, 0))[0]
+            bm = others[best][0] if best else None
+            ratio = master / bm if best and master is not None and bm > 0 else None
+            rows.append({"mode": mode, "runs": max(v[1] for v in per.values()), "best": best, "best_m": bm,
+                         "master_m": master, "ratio": ratio})
+        rows.sort(key=lambda r: r["mode"] == "all")
+        for e in summary["nees"]:
+            if _cell_of(e) == key:
+                c["anees"][e["platform"]] = (e["anees"], e["inside"], e["n"])
+        for e in summary["drift"]:
+            if _cell_of(e) == key:
+                k = [i for i, n in enumerate(e["n"]) if n and n == max(e["n"])]
+                if k:
+                    i = k[-1]
+                    c["drift"][e["platform"]] = (e["after_s"][i], e["p50"][i], e["p95"][i], e["n"][i])
+        out.append({"cell": c["cell"], "modes": rows, "anees": c["anees"], "drift": c["drift"]})
     return out
 
 

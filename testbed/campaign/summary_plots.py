@@ -31,7 +31,7 @@ from testbed.plots import PLATFORM_COLORS
 BOX_METRICS = (("pos_h_rms_m", "horizontal position RMS [m]"),
                ("heading_rms_deg", "heading RMS [deg]"))
 #: File-name prefixes of the figures (an earlier summary's leftovers are recognized by them).
-PREFIXES = ("box_", "drift_")
+PREFIXES = ("box_", "drift_", "overview")
 _DPI = 100
 
 
@@ -165,9 +165,38 @@ def drift_figures(summary: dict) -> list[SummaryFigure]:
     return out
 
 
+def overview_figure(summary: dict) -> SummaryFigure | None:
+    """``overview.png``, the chart of the report's opening summary: per truth mode, the
+    master's horizontal RMS over the best other platform's (means over runs; below 1 the
+    master is better), one bar per campaign cell, a line at 1.  None without a ratio."""
+    from testbed.campaign.summary import glance
+    cells = glance(summary)
+    modes = list(dict.fromkeys(r["mode"] for c in cells for r in c["modes"]))
+    if not any(r["ratio"] for c in cells for r in c["modes"]):
+        return None
+    fig = _new_figure(760, 300)
+    ax = fig.add_subplot(1, 1, 1)
+    w = 0.8 / max(1, len(cells))
+    for k, c in enumerate(cells):
+        by = {r["mode"]: r["ratio"] for r in c["modes"]}
+        v = [by.get(m) if by.get(m) is not None else np.nan for m in modes]
+        ax.bar(np.arange(len(modes)) + (k - (len(cells) - 1) / 2) * w, v, w, label=c["cell"])
+    ax.axhline(1.0, color="k", lw=1.0)
+    ax.set_xticks(range(len(modes)), modes)
+    ax.set_ylabel("master / best platform")
+    ax.set_title("horizontal position RMS of the master against the best platform, per mode")
+    ax.set_ylim(bottom=0.0)
+    ax.grid(True, axis="y", alpha=0.35)
+    if len(cells) > 1:
+        ax.legend(fontsize=8, loc="best")
+    return SummaryFigure("overview.png", "master against the best platform, per mode", _png(fig))
+
+
 def figures(ok: pd.DataFrame, summary: dict) -> list[SummaryFigure]:
-    """Every figure of a summary: box plots then drift plots (file names made unique)."""
-    figs = box_figures(ok) + drift_figures(summary)
+    """Every figure of a summary: the overview chart, box plots, drift plots (file names made
+    unique)."""
+    ov = overview_figure(summary)
+    figs = ([ov] if ov else []) + box_figures(ok) + drift_figures(summary)
     seen: set[str] = set()
     for f in figs:
         base, n = f.file[:-4], 2
@@ -177,4 +206,5 @@ def figures(ok: pd.DataFrame, summary: dict) -> list[SummaryFigure]:
     return figs
 
 
-__all__ = ["BOX_METRICS", "PREFIXES", "SummaryFigure", "box_figures", "drift_figures", "figures"]
+__all__ = ["BOX_METRICS", "PREFIXES", "SummaryFigure", "box_figures", "drift_figures", "figures",
+           "overview_figure"]
