@@ -343,8 +343,16 @@ def cmd_replay(a) -> int:
 
 def cmd_demo(a) -> int:
     """``testbed run`` on the demo mission (c172x, book-mems, single GNSS, seed 1)."""
-    return _run(a.mission, a.aircraft, "book-mems", "single", [], a.seed, a.out, False,
-                plot_format=a.plot_format, all_platforms=a.all_platforms)
+    rc = _run(a.mission, a.aircraft, "book-mems", "single", [], a.seed, a.out, False,
+              plot_format=a.plot_format, all_platforms=a.all_platforms)
+    print(DEMO_NOTE)
+    return rc
+
+
+#: the demo's last line: why two platforms' errors are kilometres (they are meant to be)
+DEMO_NOTE = ("note: schuler (free inertial) and self_damped take no GNSS position, so a MEMS IMU's "
+             "biases grow their position errors to kilometres; gnss_damped, ekf, scalar and the "
+             "master are the aided ones")
 
 
 def _vector3(text: str | None, option: str) -> tuple[float, float, float]:

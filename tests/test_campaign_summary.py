@@ -233,3 +233,47 @@ def test_written_files_and_self_contained_report(camp, tmp_path):
 def test_no_campaign_is_an_input_error(tmp_path):
     with pytest.raises(InputError, match="no campaign"):
         summarize(tmp_path)
+
+
+#: headless Chromium builds Playwright can drive by path (its own browser download cannot run
+#: here; Debian's packages: chromium-headless-shell, chromium)
+BROWSERS = ("/usr/bin/chromium-headless-shell", "/usr/lib/chromium/chromium-headless-shell", "/usr/bin/chromium")
+
+
+def test_report_in_a_headless_browser(camp, tmp_path):
+    """report.html in a real Chromium (Playwright, 800 x 900 px): no console error, no request
+    but the file itself and its data: URIs, every image decodes, no sideways scrolling, and
+    the summary comes first, inside the first screen."""
+    import os
+    import shutil
+    from conftest import import_or_need, need
+    sync_api = import_or_need("playwright.sync_api")
+    exe = os.environ.get("TESTBED_CHROMIUM") or next((b for b in BROWSERS if os.path.exists(b)), None)
+    if exe is None:
+        need("a headless Chromium", f"none of {', '.join(BROWSERS)} (apt-get install chromium-headless-shell)")
+    out, _ = camp
+    d = tmp_path / "c"
+    shutil.copytree(out, d)
+    write_summary(d, n_boot=200, seed=0)
+    url = (d / "report.html").as_uri()
+    errors, requests = [], []
+    with sync_api.sync_playwright() as pw:
+        browser = pw.chromium.launch(executable_path=exe, headless=True)
+        try:
+            page = browser.new_page(viewport={"width": 800, "height": 900})
+            page.on("console", lambda m: errors.append(m.text) if m.type == "error" else None)
+            page.on("pageerror", lambda exc: errors.append(str(exc)))
+            page.on("request", lambda r: requests.append(r.url))
+            page.goto(url, wait_until="load")
+            images = page.evaluate("Array.from(document.images).map(i => [i.complete, i.naturalWidth, i.naturalHeight])")
+            widths = page.evaluate("[document.documentElement.scrollWidth, document.documentElement.clientWidth,"
+                                   " document.body.scrollWidth]")
+            first_h2 = page.evaluate("document.querySelector('h2').textContent")
+            top = page.evaluate("document.getElementById('summary').getBoundingClientRect().top")
+        finally:
+            browser.close()
+    assert errors == []
+    assert [u for u in requests if not (u == url or u.startswith("data:"))] == []
+    assert len(images) == 4 and all(ok and w > 100 and h > 100 for ok, w, h in images)
+    assert widths[0] <= widths[1] and widths[2] <= widths[1], widths          # no horizontal scroll
+    assert first_h2 == "Summary" and top < 900

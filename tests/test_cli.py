@@ -161,3 +161,27 @@ def test_plot_format_option(tmp_path, capsys):
     with pytest.raises(SystemExit) as e:
         main(["fly", "maneuvering", "--out", str(tmp_path), "--plot-format", "jpg"])
     assert e.value.code == 2 and "'png', 'pdf', 'svg'" in capsys.readouterr().err
+
+
+def test_progress_lines_off_a_terminal(capsys):
+    """Off a terminal, progress is plain lines on stderr (none on stdout): DESC: N/TOTAL UNIT
+    (P %), postfix, elapsed; nothing before the first interval, a done line at close only
+    after a line was printed.  every_s=0 prints at each update (no clock is asserted)."""
+    import io
+    from testbed.progress import LineBar, bar
+    assert isinstance(bar(10, "x"), LineBar)               # pytest's stderr is not a terminal
+    f = io.StringIO()
+    b = LineBar(4, "small", "run", every_s=0.0, file=f)
+    b.update()
+    b.set_postfix(failed=1)
+    b.update(2)
+    b.close()
+    lines = f.getvalue().splitlines()
+    assert [x.rsplit(", ", 1)[0] for x in lines] == ["small: 1/4 run (25 %)", "small: 3/4 run (75 %), failed=1",
+                                                     "small: done, 3/4 run (75 %), failed=1"]
+    assert all(x.rsplit(", ", 1)[1].endswith(" s") for x in lines)
+    quiet = io.StringIO()
+    q = LineBar(None, "flying", "sim s", every_s=3600.0, file=quiet)
+    q.update(5.0)
+    q.close()
+    assert quiet.getvalue() == "" and capsys.readouterr().out == ""

@@ -396,6 +396,8 @@ def test_demo_prints_the_table(capsys, tmp_path):
     assert rc == 0, err
     assert out.startswith("maneuvering on c172x, IMU book-mems, seed 1")
     assert "mode detection: accuracy" in out
+    assert out.rstrip().splitlines()[-1] == cli.DEMO_NOTE and "kilometres" in cli.DEMO_NOTE
+    assert (tmp_path / "demo" / "summary.png").exists()
     s = json.loads((tmp_path / "demo" / "score.json").read_text())
     assert s["imu"] == "book-mems" and s["seed"] == 1 and s["outages"] == []
 
