@@ -209,7 +209,7 @@ def test_written_files_and_self_contained_report(camp, tmp_path):
     pngs = sorted(k for k in w if k.startswith("plots/"))
     # box plots: 2 metrics for the one (mission, grade); drift: the one cell with an outage
     assert pngs == ["plots/box_m1_g1_heading_rms_deg.png", "plots/box_m1_g1_pos_h_rms_m.png",
-                    "plots/drift_m1_g1_single_mid-60.png"]
+                    "plots/drift_m1_g1_single_mid-60.png", "plots/overview.png"]
     assert not (d / "plots" / "box_stale.png").exists() and (d / "plots" / "mine.png").exists()
     page = (d / "report.html").read_text()
     assert "<title>Campaign synthetic</title>" in page and "known distributions" in page
@@ -219,7 +219,13 @@ def test_written_files_and_self_contained_report(camp, tmp_path):
     assert len(imgs) == len(pngs)
     assert {base64.b64decode(i) for i in imgs} == {(d / p).read_bytes() for p in pngs}
     n_tables = sum(line.startswith("|---") for line in format_summary(s).splitlines())
-    assert page.count("<table>") == n_tables and '<td class="bad">NO</td>' in page
+    n_cells = len({(g["gnss"], g["schedule"]) for g in s["groups"]})          # one summary table each
+    assert page.count("<table>") == n_tables + n_cells and '<td class="bad">NO</td>' in page
+    # the page opens on the summary: the ekf is the best platform (half the master's RMS)
+    assert page.index('id="summary"') < page.index("<h2>Runs</h2>")
+    assert '<td class="t">all</td><td>20</td><td>ekf</td><td>10.5</td><td>21</td><td>2.00</td>' in page
+    # cell C has 3 runs: marked, with the note; A (20) and B (12) are not
+    assert '<td class="few">3†</td>' in page and '<td class="few">20' not in page and "fewer than 10 runs" in page
     write_summary(d, n_boot=2000, seed=0)
     assert (d / "summary.json").read_bytes() == first
 
@@ -227,3 +233,47 @@ def test_written_files_and_self_contained_report(camp, tmp_path):
 def test_no_campaign_is_an_input_error(tmp_path):
     with pytest.raises(InputError, match="no campaign"):
         summarize(tmp_path)
+
+
+#: headless Chromium builds Playwright can drive by path (its own browser download cannot run
+#: here; Debian's packages: chromium-headless-shell, chromium)
+BROWSERS = ("/usr/bin/chromium-headless-shell", "/usr/lib/chromium/chromium-headless-shell", "/usr/bin/chromium")
+
+
+def test_report_in_a_headless_browser(camp, tmp_path):
+    """report.html in a real Chromium (Playwright, 800 x 900 px): no console error, no request
+    but the file itself and its data: URIs, every image decodes, no sideways scrolling, and
+    the summary comes first, inside the first screen."""
+    import os
+    import shutil
+    from conftest import import_or_need, need
+    sync_api = import_or_need("playwright.sync_api")
+    exe = os.environ.get("TESTBED_CHROMIUM") or next((b for b in BROWSERS if os.path.exists(b)), None)
+    if exe is None:
+        need("a headless Chromium", f"none of {', '.join(BROWSERS)} (apt-get install chromium-headless-shell)")
+    out, _ = camp
+    d = tmp_path / "c"
+    shutil.copytree(out, d)
+    write_summary(d, n_boot=200, seed=0)
+    url = (d / "report.html").as_uri()
+    errors, requests = [], []
+    with sync_api.sync_playwright() as pw:
+        browser = pw.chromium.launch(executable_path=exe, headless=True)
+        try:
+            page = browser.new_page(viewport={"width": 800, "height": 900})
+            page.on("console", lambda m: errors.append(m.text) if m.type == "error" else None)
+            page.on("pageerror", lambda exc: errors.append(str(exc)))
+            page.on("request", lambda r: requests.append(r.url))
+            page.goto(url, wait_until="load")
+            images = page.evaluate("Array.from(document.images).map(i => [i.complete, i.naturalWidth, i.naturalHeight])")
+            widths = page.evaluate("[document.documentElement.scrollWidth, document.documentElement.clientWidth,"
+                                   " document.body.scrollWidth]")
+            first_h2 = page.evaluate("document.querySelector('h2').textContent")
+            top = page.evaluate("document.getElementById('summary').getBoundingClientRect().top")
+        finally:
+            browser.close()
+    assert errors == []
+    assert [u for u in requests if not (u == url or u.startswith("data:"))] == []
+    assert len(images) == 4 and all(ok and w > 100 and h > 100 for ok, w, h in images)
+    assert widths[0] <= widths[1] and widths[2] <= widths[1], widths          # no horizontal scroll
+    assert first_h2 == "Summary" and top < 900
