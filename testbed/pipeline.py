@@ -264,7 +264,7 @@ def factory_calibration(calibration, grade, seed: int, unit_seed: int | None):
 def run_mission(mission_path, aircraft: str | None = None, imu: str = "book-mems",
                 gnss: str = "single", outages=(), seed: int = 1, cache_dir=None,
                 progress=None, flight_seed: int | None = None, calibration=None,
-                unit_seed: int | None = None, before_flight=None) -> RunResult:
+                unit_seed: int | None = None, before_flight=None, mag: bool = False) -> RunResult:
     """Fly (from the truth cache when there), sense, navigate and score one mission.
 
     mission_path : mission TOML or a shipped mission's name (``"maneuvering"``); aircraft : airframe override; imu : IMU grade name or
@@ -280,7 +280,8 @@ def run_mission(mission_path, aircraft: str | None = None, imu: str = "book-mems
     and takes its residual uncertainties as its IMU prior.  unit_seed : the IMU part (its
     eq. 7.1 coefficients; None: a calibration file's part, else ``seed``).  before_flight : a
     callable run once every input is checked, before the flight (the CLI checks its output
-    directory there).  The outages are checked against the flight once it is known (before
+    directory there).  mag : the aircraft carries a magnetometer (the sensor model's default
+    :class:`~testbed.sensors.mag.MagSpec`; the ``ekf`` takes heading from it).  The outages are checked against the flight once it is known (before
     the sensors): each must start within it, and none may cover all of it.
 
     Every platform whose module exists runs, and the master when ``testbed.nav.master``
@@ -323,7 +324,9 @@ def run_mission(mission_path, aircraft: str | None = None, imu: str = "book-mems
     check_outages(mission.gnss_outages, *span, source=f"{mission.path}: gnss_outages")
 
     t0 = time.perf_counter()
-    suite = SensorSuite(imu=grade, gnss=spec, imu_unit_seed=part, **_gnss_context(spec, mission))
+    from testbed.sensors.mag import MagSpec
+    suite = SensorSuite(imu=grade, gnss=spec, imu_unit_seed=part, mag=MagSpec() if mag else None,
+                        **_gnss_context(spec, mission))
     streams, sensor_errors = sense(truth, suite, seed=int(seed),
                                    outages=list(extra) + list(mission.gnss_outages))
     applied = [(float(s), float(d)) for s, d in streams["gnss"].attrs.get("outages", [])]
@@ -344,7 +347,7 @@ def run_mission(mission_path, aircraft: str | None = None, imu: str = "book-mems
     t0 = time.perf_counter()
     try:
         run = navigate(streams["imu"], streams["gnss"], streams["baro"], cfg, progress=cb,
-                       airspeed=streams.get("airspeed"))
+                       airspeed=streams.get("airspeed"), mag=streams.get("mag"))
     finally:
         close()
     wall["navigate"] = time.perf_counter() - t0

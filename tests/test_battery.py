@@ -188,3 +188,25 @@ def test_lost_heading_entering_a_steady_turn_does_not_tilt_the_ekf(lost_heading_
     spiral = (t >= 230.0) & (t <= 450.0)
     level = np.degrees(np.abs(errs["ekf"].rpy_rad[spiral, :2])).max()
     assert level < 2.0, level
+
+
+def test_magnetometer_holds_the_heading_on_the_long_straight(lost_heading_into_a_spiral):
+    """The same flight with a magnetometer (`run_mission(mag=True)`: hard iron ~5 uT per
+    axis, soft iron ~3 %, the sensor model's defaults): the ekf's heading updates with the
+    hard iron as states keep the straight's heading within 20 deg (measured 18.7 deg at
+    most over the whole flight; without: 131 deg) and the whole flight's heading RMS under
+    8 deg (measured 4.8; without: 41), so no heading reset is needed (measured: none)."""
+    from testbed.pipeline import run_mission
+    from testbed.scoring import run_errors
+    r0, _, errs0 = lost_heading_into_a_spiral
+    r = run_mission("random-3008401835-8-30min", aircraft="tb-uav", imu="book-mems", seed=2,
+                    flight_seed=0, mag=True)
+    T, errs = run_errors(r.truth, r.run)
+    t = T["t_s"].to_numpy(float)
+    h = np.degrees(np.abs(errs["ekf"].rpy_rad[:, 2]))
+    h0 = np.degrees(np.abs(errs0["ekf"].rpy_rad[:, 2]))
+    straight = t < 200.0
+    assert h[straight].max() < 20.0 < h0[straight].max()
+    assert math.sqrt(np.mean(h ** 2)) < 8.0 < math.sqrt(np.mean(h0 ** 2))
+    assert r.run.info["filters"]["ekf"]["mag_used"] > 400
+    assert not [e for e in r.run.info["events"].get("ekf", []) if "heading" in e[1]]

@@ -386,3 +386,41 @@ def test_book_mems_predicted_sigma_is_honest(book_flight):
     assert np.all(share >= 0.97), share
     ratio = np.sqrt(np.mean(e.rpy_rad ** 2, axis=0) / np.mean(sig[:, :3] ** 2, axis=0))
     assert np.all((ratio > 0.3) & (ratio < 1.5)), ratio
+
+
+def test_a_heading_knocked_60_deg_off_is_reset_onto_the_reference(flight, monkeypatch):
+    """Fault injection: at the first fix after 200 s (maneuvering, c172x, industrial-mems,
+    seed 1: turns follow) the platform's strapdown is turned 60 deg about the vertical while
+    its heading filter still claims its sigma.  The GNSS-velocity heading reference, once
+    confident while the platform's own heading sigma says it is lost, resets it: one reset,
+    within 60 s of the fault (measured 10 s, by -52.6 deg: a maneuver follows), health 2 for
+    the 30 s after it, and the heading within 5 deg of the truth from 30 s after the reset
+    to the end (before: the scalar filter converged on its own over 60 s and stayed ~10 deg
+    off, claiming 2 deg, for the rest of the flight)."""
+    from testbed.nav.platforms import scalar as S
+    truth, streams, _, grade, _, _, _ = flight
+    hit = {}
+    orig = S.ScalarPlatform.aid
+
+    def aid(self, fixes, blk):
+        if not hit and fixes and float(blk.t_s[-1]) > 200.0:
+            hit["t"] = float(blk.t_s[-1])
+            self.sd.rotate_n(np.array([0.0, 0.0, math.radians(60.0)]))
+        return orig(self, fixes, blk)
+
+    monkeypatch.setattr(S.ScalarPlatform, "aid", aid)
+    cfg = NavConfig(prior=ImuPrior.from_grade(grade), grade=grade, platforms=("scalar",), master=False)
+    run = navigate(streams["imu"], streams["gnss"], streams["baro"], cfg)
+    ev = [(t, m) for t, m in run.info["events"].get("scalar", []) if "heading reset" in m]
+    assert len(ev) == 1 and hit["t"] < ev[0][0] < hit["t"] + 60.0, (hit, ev)
+    t_reset = ev[0][0]
+    t = run.t_s
+    h = np.asarray(run.health["scalar"])
+    assert (h[(t > t_reset + 1.0) & (t < t_reset + 29.0)] == 2).all()
+    assert (h[t > t_reset + 31.0] == 0).all()
+    from testbed.scoring import nav_errors
+    sol = run.solutions["scalar"]
+    k = int(np.searchsorted(t, t_reset + 30.0))
+    e = nav_errors(truth.iloc[k:], sol.lat_rad[k:], sol.lon_rad[k:], sol.alt_m[k:],
+                   sol.v_n_mps[k:], sol.q_nb[k:])
+    assert np.degrees(np.abs(e.rpy_rad[:, 2])).max() < 5.0

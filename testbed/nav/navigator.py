@@ -18,6 +18,8 @@ on logs as well as on simulated streams.  One pass:
 
 from __future__ import annotations
 
+import math
+
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -70,6 +72,13 @@ class NavConfig:
     gnss_latency_s: float = 0.0
     #: use the airspeed stream where one is given (the ``ekf``'s true-airspeed updates)
     air_data: bool = True
+    #: the Earth's field the ``ekf``'s magnetometer updates assume (with a mag stream):
+    #: declination (east +), inclination (down +) [deg], intensity [uT]; the defaults are
+    #: WMM2025 at the missions' flight area (47 N, 8 E, 1.5 km, 2026.0), as the sensor
+    #: model's: set your flight's
+    mag_declination_deg: float = 3.41
+    mag_inclination_deg: float = 63.11
+    mag_intensity_uT: float = 48.19
     platforms: tuple = PLATFORM_NAMES
     params: dict = field(default_factory=dict)
     master: bool = True
@@ -121,6 +130,8 @@ class Context:
     yaw_ref: object = None
     #: whether the run has an airspeed stream (the filters' airspeed states)
     airspeed: bool = False
+    #: the Earth's field in n [uT] when the run has a magnetometer stream, else None
+    mag_field_n_uT: np.ndarray | None = None
 
     def body_rate_at(self, t_s: float) -> np.ndarray:
         """Compensated body rate [rad/s] of the row covering t_s."""
@@ -218,13 +229,37 @@ def _tas_rows(t, airspeed):
     return v
 
 
+def _mag_rows(t, mag):
+    """Magnetometer readings [uT] (n, 3) on the IMU rows (the row at or after each
+    sample), NaN where none; None without a stream."""
+    cols = ["mx_uT", "my_uT", "mz_uT"]
+    if mag is None or len(mag) == 0 or not set(cols) <= set(mag.columns):
+        return None
+    m = np.full((len(t), 3), np.nan)
+    tm = mag["t_s"].to_numpy(float)
+    v = mag[cols].to_numpy(float)
+    ok = np.isfinite(tm) & np.isfinite(v).all(axis=1)
+    r = np.searchsorted(t, tm[ok])
+    keep = r < len(t)
+    m[r[keep]] = v[ok][keep]
+    return m
+
+
+def earth_field_n_uT(declination_deg: float, inclination_deg: float, intensity_uT: float) -> np.ndarray:
+    """The Earth's magnetic field in NED [uT] from declination (east +), inclination (down
+    +) [deg] and intensity [uT]."""
+    d, i = math.radians(declination_deg), math.radians(inclination_deg)
+    return intensity_uT * np.array([math.cos(i) * math.cos(d), math.cos(i) * math.sin(d), math.sin(i)])
+
+
 def navigate(imu, gnss, baro=None, config: NavConfig | None = None, progress=None,
-             airspeed=None) -> NavRun:
+             airspeed=None, mag=None) -> NavRun:
     """Run alignment, every platform of ``config.platforms`` and the master over the streams.
 
     imu : IMU stream (t_s [s], dthx..z [rad], dvx..z [m/s]); gnss : GNSS fixes; baro :
     baro stream (t_s, baro_alt_m) or None; airspeed : airspeed stream (t_s, tas_mps [m/s])
-    or None (used when ``config.air_data``).  progress : callable(t_s) or None.
+    or None (used when ``config.air_data``); mag : magnetometer stream (t_s, mx_uT, my_uT,
+    mz_uT: body FRD [uT]) or None.  progress : callable(t_s) or None.
     """
     from testbed.nav.alignment import gnss_velocity_noise
     cfg = config or NavConfig()
@@ -267,6 +302,10 @@ def navigate(imu, gnss, baro=None, config: NavConfig | None = None, progress=Non
                        else max(pr.gyro_bias_radps, pr.gyro_bias_instability_radps)),
                       pr.accel_bias_mps2)
     ctx.airspeed = bool(cfg.air_data and airspeed is not None and len(airspeed) > 0)
+    mrows = _mag_rows(t, mag)
+    if mrows is not None:
+        ctx.mag_field_n_uT = earth_field_n_uT(cfg.mag_declination_deg, cfg.mag_inclination_deg,
+                                              cfg.mag_intensity_uT)
     init = InitState(row0, al.lat_rad, al.lon_rad, al.alt_m, np.asarray(al.v_n_mps, float),
                      np.asarray(al.q_nb, float), np.asarray(al.sigma_rpy_rad, float),
                      np.asarray(al.sigma_v_n_mps, float), np.asarray(al.sigma_pos_ned_m, float))
@@ -300,7 +339,8 @@ def navigate(imu, gnss, baro=None, config: NavConfig | None = None, progress=Non
         comp.apply(dts[a + 1:b + 1], dth_raw[a + 1:b + 1], dv_raw[a + 1:b + 1],
                    dth[a + 1:b + 1], dv[a + 1:b + 1])
         blk = Block(a, b, t[a:b + 1], dth[a:b + 1], dv[a:b + 1], hb[a:b + 1],
-                    None if tas is None else tas[a:b + 1])
+                    None if tas is None else tas[a:b + 1],
+                    None if mrows is None else mrows[a:b + 1])
         avail = []
         while j < len(fixes) and fix_rows[j] <= b:
             avail.append(fixes[j])
@@ -346,6 +386,6 @@ def navigate(imu, gnss, baro=None, config: NavConfig | None = None, progress=Non
     run.gravity = cfg.gravity
     if cfg.master:
         from testbed.nav.master import run_master
-        del dth_raw, dv_raw, dts, hb, tas       # the master's peak need not hold them too
+        del dth_raw, dv_raw, dts, hb, tas, mrows    # the master's peak need not hold them
         run_master(run)
     return run

@@ -78,6 +78,8 @@ class Block:
     baro_alt_m: np.ndarray       # baro height (offset applied) per row, NaN where no sample
     #: measured true airspeed [m/s] per row, NaN where no sample; None: no airspeed sensor
     tas_mps: np.ndarray | None = None
+    #: magnetometer reading, body FRD [uT] per row (NaN rows where no sample); None: none
+    mag_uT: np.ndarray | None = None
 
     @property
     def dt_s(self) -> float:
@@ -192,6 +194,18 @@ class Platform:
         return antenna_error_at(self.t, blk.a, blk.b, s.lat_rad, s.lon_rad, s.alt_m, s.v_n_mps,
                                 s.q_nb, fix.t_s, self.ctx.lever_arm_b_m, self.ctx.dtheta_rad,
                                 fix.lat_rad, fix.lon_rad, fix.alt_m, fix.v_n_mps)
+
+    def confident_reference(self, blk: Block, trust_rad: float):
+        """(yaw [rad], its 1-sigma [rad]) of the shared GNSS-velocity heading reference
+        (``ctx.yaw_ref``, :mod:`testbed.nav.yaw_gsf`) at the block's last row when its sigma
+        is below ``trust_rad``; None when there is none or it is not confident."""
+        ref = getattr(self.ctx, "yaw_ref", None)
+        if ref is None:
+            return None
+        yaw_r, sig_r = ref.heading_at(blk.b)
+        if not (math.isfinite(yaw_r) and sig_r < trust_rad):
+            return None
+        return yaw_r, sig_r
 
     def fill_sigma(self, blk: Block, sig9) -> None:
         """Hold one 9-vector of 1-sigmas over the block's rows (a+1..b)."""

@@ -44,8 +44,8 @@ R).  Latency: the measurement is formed at ``fix.t_s`` from the stored solution 
 at the tick, the correction commands applied in that interval added back.  Baro: the
 block's last sample, h_ins(t - baro_lag_s) - h_baro = -dr_D - b_baro.
 
-Air data (a fixed wing, ``ctx.airspeed``): at each tick, airborne and above the sideslip
-row's speed, the true airspeed: the INS's |v - w| through the sensor's scale factor and offset less the
+Air data (a fixed wing, ``ctx.airspeed``): at each tick, airborne, above the sideslip row's
+speed and once the wind is known (``airspeed_wind_sigma_mps``), the true airspeed: the INS's |v - w| through the sensor's scale factor and offset less the
 mean reading of the block's last ``airspeed_window_s``; its variance follows its innovations
 (gusts) as the sideslip's does.  With GNSS it learns the wind along the track (the sideslip
 the wind across it) and the sensor's errors; in an outage the two air-data rows hold the
@@ -128,7 +128,7 @@ HEALTHY, INCONSISTENT, RESET = 0, 1, 2
 
 #: info counter per measurement kind: (rejected, used)
 _INFO_KEYS = {k: (f"{k}_rejected", f"{k}_used")
-              for k in ("gnss_pos", "gnss_vel", "baro", "sideslip", "airspeed")}
+              for k in ("gnss_pos", "gnss_vel", "baro", "sideslip", "airspeed", "mag")}
 
 
 def _skew(v):
@@ -215,7 +215,9 @@ class EkfPlatform(Platform):
                  sideslip_max_vz_mps: float = 1.5, yaw_lost_rad: float = 15.0 * DEG,
                  yaw_lost_ratio: float = 3.0, airspeed_sigma_mps: float = 0.5,
                  airspeed_scale_sigma: float = 0.05, airspeed_bias_sigma_mps: float = 1.0,
-                 airspeed_window_s: float = 0.25):
+                 airspeed_window_s: float = 0.25, mag_sigma_uT: float = 8.0,
+                 mag_hard_iron_sigma_uT: float = 10.0, mag_window_s: float = 0.25,
+                 mag_linear_deg: float = 40.0, airspeed_wind_sigma_mps: float = 2.0):
         super().__init__(init, t_s, ctx)
         if scale_factors is not None:
             gyro_errors, accel_scale = ("scale", True) if scale_factors else ("bias", False)
@@ -245,6 +247,11 @@ class EkfPlatform(Platform):
         self.i_as = -1
         if wind_states and getattr(ctx, "airspeed", False):
             self.i_as, n = n, n + 2
+        # the magnetometer's hard iron (body [uT]), with a magnetometer stream
+        self.mag_field = getattr(ctx, "mag_field_n_uT", None)
+        self.i_hi = -1
+        if self.mag_field is not None:
+            self.i_hi, n = n, n + 3
         self.n = n
         self.gyro_errors = gyro_errors
         if error_states not in ("estimate", "consider"):
@@ -278,6 +285,12 @@ class EkfPlatform(Platform):
         self.tas_r = float(airspeed_sigma_mps) ** 2
         self._tas_e = self.tas_r
         self.tas_window = float(airspeed_window_s)
+        self.tas_wind_var = float(airspeed_wind_sigma_mps) ** 2
+        self.mag_r = float(mag_sigma_uT) ** 2
+        self.mag_window = float(mag_window_s)
+        self.mag_linear_rad = math.radians(mag_linear_deg)
+        #: hard-iron estimate, body [uT] (the hard-iron states' loop)
+        self.hard_iron = np.zeros(3)
         #: airspeed scale factor and offset [m/s] estimates (the airspeed states' loop)
         self.tas_k = 0.0
         self.tas_b = 0.0
@@ -338,6 +351,8 @@ class EkfPlatform(Platform):
         if self.i_as >= 0:
             d[self.i_as] = float(airspeed_scale_sigma) ** 2
             d[self.i_as + 1] = float(airspeed_bias_sigma_mps) ** 2
+        if self.i_hi >= 0:
+            d[self.i_hi:self.i_hi + 3] = float(mag_hard_iron_sigma_uT) ** 2
         self.P = np.diag(np.maximum(d, 1e-12))
         self._level_bias_correlation(init, p0)
         # stabilizing noise: the bias may drift by its prior sigma over *_stab_s
@@ -380,7 +395,7 @@ class EkfPlatform(Platform):
         self.info = {"updates": 0, "gnss_pos_rejected": 0, "gnss_vel_rejected": 0,
                      "baro_rejected": 0, "gnss_pos_used": 0, "gnss_vel_used": 0, "baro_used": 0,
                      "sideslip_used": 0, "sideslip_rejected": 0,
-                     "airspeed_used": 0, "airspeed_rejected": 0,
+                     "airspeed_used": 0, "airspeed_rejected": 0, "mag_used": 0, "mag_rejected": 0,
                      "gnss_pos_resets": 0, "gnss_vel_resets": 0, "yaw_resets": 0,
                      "inflations": 0}
 
@@ -584,7 +599,7 @@ class EkfPlatform(Platform):
             # Hb @ pend: -pend_D - pend_baro
             z = np.array([(h_ins - hb[k]) + (-pend[K.I_R + 2] - pend[K.I_BB])])
             groups.append(("baro", self._Hb0, z, np.array([self.baro_r]), None))
-        for g in (self._sideslip_row(blk), self._airspeed_row(blk)):
+        for g in (self._sideslip_row(blk), self._airspeed_row(blk), self._mag_rows(blk, t_tick)):
             if g is not None:
                 groups.append(g)
         info = self.info
@@ -654,9 +669,18 @@ class EkfPlatform(Platform):
         offset, less the mean reading over the block's last ``airspeed_window_s``.  With
         the sideslip row it observes the wind along and across the track while GNSS is
         there, and the velocity when it is not: dead reckoning on air data.  Airborne (as
-        the sideslip row judges it) and fast enough; unlike the sideslip, in climbs too (the
-        speed does not care about the P-factor's sideslip)."""
+        the sideslip row judges it), fast enough and with the wind known to
+        ``airspeed_wind_sigma_mps``; unlike the sideslip, in climbs too (the speed does not
+        care about the P-factor's sideslip)."""
         if self.i_as < 0 or blk.tas_mps is None or not self._airborne:
+            return None
+        # only once the wind is known (a turn with GNSS has fixed it through the sideslip
+        # row): on a straight the wind, the heading and the sensor's scale factor and
+        # offset are not separable, and a filter linearized about a wrong wind finds
+        # information there that is not (air start, turbulence: wind 14 m/s off, heading 20
+        # deg off claiming 1 deg, for 150 s)
+        w = slice(self.i_w, self.i_w + 2)
+        if float(np.linalg.eigvalsh(self.P[w, w])[-1]) > self.tas_wind_var:
             return None
         tas = blk.tas_mps[1:]
         rows = np.flatnonzero(np.isfinite(tas) & (blk.t_s[1:] >= blk.t_s[-1] - self.tas_window)) + 1
@@ -679,6 +703,78 @@ class EkfPlatform(Platform):
         # gusts along the probe, as across it for the sideslip
         self._tas_e, r = self._adapted_r(H[0], z, blk.dt_s, self._tas_e, self.tas_r)
         return ("airspeed", H, np.array([z]), np.array([r]), None)
+
+    def _mag_rows(self, blk: Block, t_tick: float):
+        """The magnetometer at the tick, or None: the mean over the block's last
+        ``mag_window_s`` of C_bn B_n + h (the INS's attitude, the assumed Earth field, the
+        hard-iron estimate) less the reading, 3 rows.  Heading only: the attitude enters
+        through eps_D alone (the soft iron and the field's local error would otherwise
+        pass into the level, which the accelerometers and GNSS hold far better).  A filter
+        whose heading sigma is over ``mag_linear_deg`` (outside the linear model) takes the
+        magnetometer's heading instead when that is at least twice as good
+        (:meth:`_mag_heading_reset`); below it the rows apply every tick, so the heading,
+        the hard iron and the z gyro bias are learned together."""
+        if self.i_hi < 0 or blk.mag_uT is None:
+            return None
+        m = blk.mag_uT[1:]
+        rows = np.flatnonzero(np.isfinite(m[:, 0]) & (blk.t_s[1:] >= blk.t_s[-1] - self.mag_window)) + 1
+        if rows.size == 0:
+            return None
+        B = self.mag_field
+        Bx = np.array([[0.0, -B[2], B[1]], [B[2], 0.0, -B[0]], [-B[1], B[0], 0.0]])
+        C = np.empty((3, 3))
+        Hs = np.zeros((3, 3))
+        pred = np.zeros(3)
+        m_n = np.zeros(3)
+        for k in rows:
+            q = self.sol.q_nb[blk.a + k]
+            K.dcm_into(q[0], q[1], q[2], q[3], C)
+            pred += C.T @ B
+            Hs += C.T @ Bx
+            m_n += C @ (blk.mag_uT[k] - self.hard_iron)
+        pred /= rows.size
+        Hs /= rows.size
+        m_n /= rows.size
+        meas = blk.mag_uT[rows].mean(axis=0)
+        if self.P[K.I_E + 2, K.I_E + 2] > self.mag_linear_rad ** 2:
+            self._mag_heading_reset(m_n, t_tick)
+            return None
+        H = np.zeros((3, self.n))
+        H[:, K.I_E + 2] = Hs[:, 2]
+        H[:, self.i_hi:self.i_hi + 3] = np.eye(3)
+        z = pred + self.hard_iron - meas
+        return ("mag", H, z, np.full(3, self.mag_r), None)
+
+    def _mag_heading_reset(self, m_n, t_tick: float) -> None:
+        """Turn the strapdown about the vertical so the measured field's azimuth in n
+        (hard iron removed) is the declination, when that heading's sigma (the hard iron's
+        horizontal uncertainty and the reading's, over the horizontal field) is below half
+        the filter's own."""
+        B = self.mag_field
+        bh = math.hypot(B[0], B[1])
+        hi = slice(self.i_hi, self.i_hi + 3)
+        s_mag = math.sqrt(max(np.trace(self.P[hi, hi]) / 3.0, 0.0) + self.mag_r) / bh
+        e = K.I_E + 2
+        if s_mag * 2.0 > math.sqrt(self.P[e, e]):
+            return
+        psi = _wrap(math.atan2(m_n[1], m_n[0]) - math.atan2(B[1], B[0]))
+        self._reset_heading(psi, psi, s_mag ** 2, t_tick, " (magnetometer)")
+
+    def _reset_heading(self, turn_rad, err_rad, var, t_tick: float, why: str = "") -> None:
+        """Turn the strapdown about the vertical by -turn_rad (the heading error, pending
+        correction included), the heading state to zero with variance ``var`` [rad^2] and
+        no cross covariances, the vertical gyro bias's variance raised; logged as a reset
+        of -err_rad (the error the filter stood for)."""
+        e = K.I_E + 2
+        self.sd.rotate_n(np.array([0.0, 0.0, -turn_rad]))
+        self.x[e] = 0.0
+        self.P[e, :] = 0.0
+        self.P[:, e] = 0.0
+        self.P[e, e] = var
+        self._raise_heading_bias()
+        self.info["yaw_resets"] += 1
+        self.events.append((t_tick, f"heading reset by {math.degrees(-err_rad):+.1f} deg{why}"))
+        self._last_reset_t = t_tick
 
     def _apply_group(self, kind, H, z, r, fix, t_tick) -> None:
         """Gate one measurement vector on its chi-square; apply it, or count the rejection
@@ -788,13 +884,11 @@ class EkfPlatform(Platform):
 
     def _check_heading(self, blk: Block, t_tick: float) -> None:
         """The heading reset rule against the shared yaw reference."""
-        ref = getattr(self.ctx, "yaw_ref", None)
+        ref = self.confident_reference(blk, self.yaw_ref_trust)
         if ref is None:
-            return
-        yaw_r, sig_r = ref.heading_at(blk.b)
-        if not (math.isfinite(yaw_r) and sig_r < self.yaw_ref_trust):
             self._yaw_bad_since = None
             return
+        yaw_r, sig_r = ref
         q = self.sol.q_nb[blk.b]
         # the heading the filter stands for: the stored one less its pending correction
         yaw_f = _yaw_of(q) - float(self.x[K.I_E + 2])
@@ -819,16 +913,7 @@ class EkfPlatform(Platform):
             return
         # reset: turn the strapdown about the vertical onto the reference's heading; the
         # pending heading correction is part of what the reset replaces
-        e = K.I_E + 2
-        self.sd.rotate_n(np.array([0.0, 0.0, -_wrap(_yaw_of(self.sd.state[6:10]) - yaw_r)]))
-        self.x[e] = 0.0
-        self.P[e, :] = 0.0
-        self.P[:, e] = 0.0
-        self.P[e, e] = sig_r ** 2
-        self._raise_heading_bias()
-        self.info["yaw_resets"] += 1
-        self.events.append((t_tick, f"heading reset by {math.degrees(-d):+.1f} deg"))
-        self._last_reset_t = t_tick
+        self._reset_heading(_wrap(_yaw_of(self.sd.state[6:10]) - yaw_r), d, sig_r ** 2, t_tick)
         self._yaw_bad_since = None
         self._reset_next = True
 
@@ -929,6 +1014,9 @@ class EkfPlatform(Platform):
             self.tas_k -= float(x[self.i_as])
             self.tas_b -= float(x[self.i_as + 1])
             x[self.i_as:self.i_as + 2] = 0.0
+        if self.i_hi >= 0:
+            self.hard_iron -= x[self.i_hi:self.i_hi + 3]
+            x[self.i_hi:self.i_hi + 3] = 0.0
         d = self.P.diagonal()
         sg = np.sqrt(d[K.I_BG:K.I_BG + 3])
         g0, g1, g2 = sg.tolist()

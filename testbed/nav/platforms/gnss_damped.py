@@ -109,14 +109,12 @@ class GnssDampedPlatform(Platform):
         gyro (153 deg in a 4 h racetrack).  A first-order loop (``heading_tau_s``) onto the
         shared GNSS-velocity heading reference (:mod:`testbed.nav.yaw_gsf`) while that is
         confident (after each turn) bounds it; the n-frame yaw command goes to corr[2]."""
-        ref = getattr(self.ctx, "yaw_ref", None)
         c = self.sd.corr
         c[2] = 0.0
+        ref = self.confident_reference(blk, self.heading_trust)
         if ref is None:
             return
-        yaw_r, sig_r = ref.heading_at(blk.b)
-        if not (math.isfinite(yaw_r) and sig_r < self.heading_trust):
-            return
+        yaw_r, sig_r = ref
         q = self.sol.q_nb[blk.b]
         yaw = math.atan2(2.0 * (q[0] * q[3] + q[1] * q[2]), 1.0 - 2.0 * (q[2] ** 2 + q[3] ** 2))
         err = math.remainder(yaw - yaw_r, 2.0 * math.pi)

@@ -118,6 +118,9 @@ from testbed.nav.platforms.base import CHANNELS, Block, Platform
 from testbed.nav.platforms.schuler import ctx_bias_sigma
 from testbed.rotations import dcm_from_quat
 
+#: a platform that reset its heading reports health 2 for this long [s] (as the ekf does)
+RESET_HEALTH_S = 30.0
+
 
 class ScalarPlatform(Platform):
     """Appendix-B scalar adaptive estimation, closed loop on the platform's strapdown.
@@ -135,6 +138,8 @@ class ScalarPlatform(Platform):
     settle_s : drift learning resumes this long after the last manoeuvre [s]
     c_w : drift gain cap as a fraction of its angle's gain (c_w = 1/4: critical damping
         of the angle-drift loop)
+    yaw_ref_trust_deg, yaw_reset_min_deg, yaw_reset_after_s, yaw_lost_deg : the heading reset
+        against the shared yaw reference (:meth:`_check_heading`)
     psi_window_s, psi_gap_s : heading-drift measurement: heading corrections over the first
         psi_window_s of a heading-observable run that follows at least psi_gap_s without one
     max_att_rate_dps : limit of the attitude removal rate [deg/s] (1 deg/s: 0.005 deg per
@@ -160,7 +165,9 @@ class ScalarPlatform(Platform):
                  max_att_rate_dps: float = 1.0, q_scale: float = 1.0, q_pos_m2ps: float = 0.01,
                  gnss_height: bool = False, crab_walk_deg_rts: float = 0.05,
                  v_min_mps: float = 10.0, a_track_mps2: float = 0.3, c_sig: float = 2.0,
-                 min_interval_s: float = 0.9, k_gate: float = 2.0):
+                 min_interval_s: float = 0.9, k_gate: float = 2.0,
+                 yaw_ref_trust_deg: float = 10.0, yaw_reset_min_deg: float = 5.0,
+                 yaw_reset_after_s: float = 10.0, yaw_lost_deg: float = 15.0):
         super().__init__(init, t_s, ctx)
         self.k_gate = float(k_gate)
         self.t_ewma = float(t_ewma_s)
@@ -171,6 +178,13 @@ class ScalarPlatform(Platform):
         self.c_w = float(c_w)
         self.c_sig = float(c_sig)
         self.psi_window = float(psi_window_s)
+        self.yaw_ref_trust = math.radians(yaw_ref_trust_deg)
+        self.yaw_reset_min = math.radians(yaw_reset_min_deg)
+        self.yaw_reset_after_s = float(yaw_reset_after_s)
+        self.yaw_lost_rad = math.radians(yaw_lost_deg)
+        self._yaw_bad_since = None
+        self._last_reset_t = -math.inf
+        self.events: list[tuple[float, str]] = []
         self.psi_gap = float(psi_gap_s)
         self.max_rate = math.radians(max_att_rate_dps)
         self.gnss_height = bool(gnss_height)
@@ -208,6 +222,7 @@ class ScalarPlatform(Platform):
         self.psi = 0.0
         self.Ppsi = float(init.sigma_rpy_rad[2]) ** 2        # at the last heading update
         self.PwD = sg ** 2
+        self._PwD0 = self.PwD
         # heading error the drift left since the last heading update, 1-sigma [rad]: the sum
         # of the drift sigma over time (fully correlated: a bias), so what accrued while the
         # drift was unknown stays when the drift is learned later
@@ -244,7 +259,8 @@ class ScalarPlatform(Platform):
         self.tau = 1.0
         self._bg = ctx.comp.b_g.copy()                       # shared compensation seen
         self._ba = ctx.comp.b_a.copy()
-        self.info = {"fixes": 0, "psi_updates": 0, "drift_updates": 0, "psi_drift_updates": 0}
+        self.info = {"fixes": 0, "psi_updates": 0, "drift_updates": 0, "psi_drift_updates": 0,
+                     "yaw_resets": 0}
 
     # -- helpers ------------------------------------------------------------------------
     def _cum_at(self, t):
@@ -339,7 +355,68 @@ class ScalarPlatform(Platform):
         for fx in fixes:
             self._update(fx, blk)
         if self.info["fixes"] > n:
+            self._check_heading(blk)
             self._plan(blk)
+
+    def _check_heading(self, blk: Block) -> None:
+        """The heading reset against the shared GNSS-velocity yaw reference
+        (:mod:`testbed.nav.yaw_gsf`): when the reference is confident (sigma below
+        ``yaw_ref_trust_deg``) and the heading this platform stands for (the strapdown's less
+        the pending estimate) differs from it by more than 3 sigma of both and
+        ``yaw_reset_min_deg`` (or by ``yaw_reset_min_deg`` while this platform's heading
+        sigma is over 3 times the reference's and ``yaw_lost_deg``) at every fix for
+        ``yaw_reset_after_s``, the strapdown turns
+        about the vertical onto the reference and the heading filter restarts from its
+        sigma.  Why: the scalar heading filter sees the heading only through the
+        horizontal acceleration, without cross covariances; a turn that starts far off can
+        lock it onto a wrong heading that its variance calls good (the tuning battery: 16
+        of 96 runs with scalar's heading over 10 deg and over 3 of its sigmas for > 30 s;
+        c172x, book-mems: 170 deg off with a 4 deg sigma, the velocity 28 m/s off)."""
+        ref = self.confident_reference(blk, self.yaw_ref_trust)
+        if ref is None:
+            self._yaw_bad_since = None
+            return
+        yaw_r, sig_r = ref
+        D2 = self.cum[-1][1][2] - self._cum_at(self.t_prev)[2]
+        pend = self.psi + D2
+        w, x, y, z = self.sd.state[K.S_QW:K.S_QZ + 1].tolist()
+        yaw = math.atan2(2.0 * (w * z + x * y), 1.0 - 2.0 * (y * y + z * z))
+        d = math.remainder(yaw - pend - yaw_r, 2.0 * math.pi)
+        sig = getattr(self, "_sig", None)
+        s_f = float(sig[2]) if sig is not None else math.inf
+        lim = max(3.0 * math.hypot(s_f, sig_r), self.yaw_reset_min)
+        # or the platform's heading sigma says it does not know (its innovations raised it)
+        # while the reference does: its own filter would take minutes and end off
+        lost = s_f > max(3.0 * sig_r, self.yaw_lost_rad) and abs(d) > self.yaw_reset_min
+        ts = float(blk.t_s[-1])
+        if abs(d) <= lim and not lost:
+            self._yaw_bad_since = None
+            return
+        if self._yaw_bad_since is None:
+            self._yaw_bad_since = ts
+        if ts - self._yaw_bad_since < self.yaw_reset_after_s:
+            return
+        # the whole heading error (the pending estimate included) goes at once: a reset
+        turn = math.remainder(yaw - yaw_r, 2.0 * math.pi)
+        self.sd.rotate_n(np.array([0.0, 0.0, -turn]))
+        # the heading drift learned while lost goes with it: the drift about the vertical
+        # back to the shared compensation's, with its prior variance
+        C = dcm_from_quat(self.sd.state[K.S_QW:K.S_QZ + 1])
+        u = C[2, :]                                   # n-down in b
+        k = sum(a * b for a, b in zip(self.d_b, u.tolist()))
+        self.d_b = [a - k * b for a, b in zip(self.d_b, u.tolist())]
+        self.PwD = max(self.PwD, self._PwD0)
+        self.psi = -D2
+        self.Ppsi = sig_r * sig_r
+        self.s_wd = 0.0
+        self.psi_fl = 0.0
+        self.run_h2 = self.run_rot = self.run_M = 0.0
+        self.sess = None
+        self.t_psi = ts
+        self._yaw_bad_since = None
+        self._last_reset_t = ts
+        self.info["yaw_resets"] += 1
+        self.events.append((ts, f"heading reset by {math.degrees(-turn):+.1f} deg"))
 
     def _update(self, fx, blk: Block) -> None:
         ts = fx.t_s
@@ -606,6 +683,8 @@ class ScalarPlatform(Platform):
         # rows a+1..b were integrated before this tick's aid: their sigma is the one
         # end_block predicted
         self.fill_sigma(blk, self._sig)
+        if float(blk.t_s[-1]) - self._last_reset_t < RESET_HEALTH_S:
+            self.health[blk.a + 1:blk.b + 1] = 2      # reset of late: the master waits
 
     def _predicted_sigma(self, tb: float):
         """1-sigma (9,) at time tb from the filters' variances, grown since the last fix."""
