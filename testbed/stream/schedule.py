@@ -231,7 +231,7 @@ def build_plan(run: RunData, cfg: StreamConfig) -> Plan:
     truth = run.truth
     T0 = truth.iloc[0]
     home = (float(T0["lat_rad"]), float(T0["lon_rad"]), float(T0["alt_m"] - T0["agl_m"]))
-    vehicles = [Vehicle(MASTER_SYSID, "master", "master"), Vehicle(TRUTH_SYSID, "truth", "truth")]
+    vehicles = [Vehicle(MASTER_SYSID, "master", "master"), Vehicle(TRUTH_SYSID, run.truth_name, "truth")]
     vehicles += [Vehicle(PLATFORM_SYSIDS.get(p, 16 + i), p, p) for i, p in enumerate(singles)]
 
     dth = run.imu[["dthx_rad", "dthy_rad", "dthz_rad"]].to_numpy(float)
@@ -344,19 +344,25 @@ def build_plan(run: RunData, cfg: StreamConfig) -> Plan:
     tables += common(TRUTH_SYSID, np.ones(len(t_hb), bool), np.full(len(t_hb), S.MODE_NAMES["truth"], dtype=object),
                      S.truth_landed_state(truth_at(truth, t_hb)["mode"].to_numpy()))
     T = truth_at(truth, t_nav, with_mode=False)
-    extra = truth_cols(truth, t_nav, ["wx_radps", "wy_radps", "wz_radps", "tas_mps", "static_pressure_pa",
+    # a replay's reference may start after the IMU (or end before it): nothing to draw there
+    kt = np.flatnonzero(np.isfinite(T[["lat_rad", "qw"]].to_numpy(float)).all(axis=1))
+    t_tr = t_nav[kt]
+    T = T.iloc[kt]
+    extra = truth_cols(truth, t_tr, ["wx_radps", "wy_radps", "wz_radps", "tas_mps", "static_pressure_pa",
                                       "fx_mps2", "fy_mps2", "fz_mps2", "agl_m", "wind_n_mps", "wind_e_mps",
                                       "wind_d_mps"])
     st = {"lat": T["lat_rad"].to_numpy(), "lon": T["lon_rad"].to_numpy(), "alt": T["alt_m"].to_numpy(),
           "v": T[["vn_mps", "ve_mps", "vd_mps"]].to_numpy(), "q": T[["qw", "qx", "qy", "qz"]].to_numpy(),
           "rpy": T[["roll_rad", "pitch_rad", "yaw_rad"]].to_numpy()}
     eas_truth = M.eas_mps(extra[:, 3], extra[:, 4])
-    tables += _track(TRUTH_SYSID, t_nav, st, extra[:, 0:3], eas_truth, home)
-    tables += located(TRUTH_SYSID, t_nav, st, extra[:, 0:3], st["alt"], extra[:, 8], extra[:, 8], None,
+    tables += _track(TRUTH_SYSID, t_tr, st, extra[:, 0:3], eas_truth, home)
+    tables += located(TRUTH_SYSID, t_tr, st, extra[:, 0:3], st["alt"], extra[:, 8], extra[:, 8], None,
                       L.MAV_ESTIMATOR_TYPE_UNKNOWN)
-    i1 = S.every_second(t_nav, t_hb)
+    i1 = S.every_second(t_tr, t_hb)
+    if len(kt) < len(t_nav):
+        i1 = np.unique(i1)
     z = np.zeros(len(i1))
-    tables.append(S.wind_table(TRUTH_SYSID, t_nav[i1], extra[i1, 9:12], z, st["alt"][i1], z))
+    tables.append(S.wind_table(TRUTH_SYSID, t_tr[i1], extra[i1, 9:12], z, st["alt"][i1], z))
 
     # --- sensors of vehicle 1 ------------------------------------------------------------
     k_imu = np.arange(d_imu, n, d_imu)
@@ -387,7 +393,7 @@ def build_plan(run: RunData, cfg: StreamConfig) -> Plan:
         tables.append(H.hil_gps(MASTER_SYSID, g_avail[kg], gc["t_s"], g_fix[kg], gc["lat_rad"], gc["lon_rad"],
                                 gc["alt_m"], gv, gc["hdop"], gc["vdop"], gc["num_sats"], h_sig, gc["sigma_d_m"],
                                 eph=cfg.hil_eph))
-        tables.append(H.hil_state_quaternion(MASTER_SYSID, t_nav, st["q"], extra[:, 0:3], st["lat"], st["lon"],
+        tables.append(H.hil_state_quaternion(MASTER_SYSID, t_tr, st["q"], extra[:, 0:3], st["lat"], st["lon"],
                                              st["alt"], st["v"], eas_truth, extra[:, 3], extra[:, 5:8]))
 
     info = {"mission": run.nav_meta.get("mission", run.meta.get("mission", "")),

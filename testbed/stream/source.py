@@ -1,4 +1,6 @@
-"""What the stream reads: a run directory, as :func:`testbed.pipeline.write_run` leaves it.
+"""What the stream reads: a run directory, as :func:`testbed.pipeline.write_run` leaves it, or
+a replay directory of ``testbed replay`` (:mod:`testbed.stream.replay_dir`: the log's
+reference as vehicle 2).
 
 Read-only and validated up front, so that a directory missing a file or a column fails with a
 :class:`~testbed.errors.InputError` naming it before anything is sent (not halfway through a
@@ -49,6 +51,7 @@ class RunData:
     errors: dict               # errors.json ({} when absent)
     platforms: tuple           # solutions in nav.parquet, master first when present
     nav_stride: int = 1        # IMU samples per nav.parquet row (its schema's nav_stride)
+    truth_name: str = "truth"  # vehicle 2's name: "truth", or a replay's reference
 
     @property
     def imu_rate_hz(self) -> float:
@@ -70,26 +73,25 @@ def _parquet(path: Path, columns=None) -> pd.DataFrame:
 
 
 def load_run(run_dir) -> RunData:
-    """Read a run directory for streaming; :class:`InputError` naming what is missing."""
-    import pyarrow.parquet as pq
-
+    """Read a run directory (or a replay directory) for streaming; :class:`InputError`
+    naming what is missing."""
     from testbed.io.rundir import read_truth
+    from testbed.stream.replay_dir import is_replay_dir, load_replay_dir
 
     d = Path(run_dir)
     if not d.is_dir():
         raise InputError(f"{d}: not a directory (allowed: a run directory from `testbed run "
-                         f"MISSION --out DIR`, or a mission .toml file)")
+                         f"MISSION --out DIR`, a replay directory from `testbed replay LOG --out DIR`, "
+                         f"or a mission .toml file)")
+    if is_replay_dir(d):
+        return load_replay_dir(d)
     missing = [f for f in REQUIRED_FILES if not (d / f).is_file()]
     if missing:
         raise InputError(f"{d}: missing {', '.join(missing)} (a run directory from `testbed run "
                          f"MISSION --out DIR` holds them; stream the mission file to run it first)")
     truth, meta = read_truth(d)
     nav = _parquet(d / "nav.parquet", ["t_s"])
-    try:
-        raw = pq.read_schema(d / "nav.parquet").metadata or {}
-    except OSError as e:
-        raise InputError(f"{d / 'nav.parquet'}: cannot read its schema: {e}") from None
-    nav_meta = {k.decode(): v.decode() for k, v in raw.items() if not k.startswith(b"pandas")}
+    nav_meta = nav_metadata(d / "nav.parquet")
     tables = {f: _parquet(d / f, _COLUMNS[f]) for f in ("imu.parquet", "gnss.parquet",
                                                         "baro.parquet", "airspeed.parquet")}
     mag = _parquet(d / "mag.parquet", _COLUMNS["mag.parquet"]) if (d / "mag.parquet").is_file() else None
@@ -102,7 +104,28 @@ def load_run(run_dir) -> RunData:
         if not isinstance(errors, dict):
             raise InputError(f"{d / 'errors.json'}: expected a JSON object, got {type(errors).__name__}")
 
-    imu = tables["imu.parquet"]
+    for name, df in (("gnss.parquet", tables["gnss.parquet"]), ("baro.parquet", tables["baro.parquet"]),
+                     ("airspeed.parquet", tables["airspeed.parquet"])):
+        if len(df) == 0:
+            raise InputError(f"{d / name}: no samples")
+    platforms, stride = check_nav(d, nav, nav_meta, tables["imu.parquet"])
+    return RunData(d, truth, meta, nav, nav_meta, tables["imu.parquet"], tables["gnss.parquet"],
+                   tables["baro.parquet"], tables["airspeed.parquet"], mag, errors, platforms, stride)
+
+
+def nav_metadata(path: Path) -> dict:
+    """nav.parquet's schema metadata (mission, imu, gnss, seed, nav_stride, ...) as text."""
+    import pyarrow.parquet as pq
+    try:
+        raw = pq.read_schema(path).metadata or {}
+    except OSError as e:
+        raise InputError(f"{path}: cannot read its schema: {e}") from None
+    return {k.decode(): v.decode() for k, v in raw.items() if not k.startswith(b"pandas")}
+
+
+def check_nav(d: Path, nav: pd.DataFrame, nav_meta: dict, imu: pd.DataFrame) -> tuple[tuple, int]:
+    """(platforms, nav stride) of nav.parquet, checked against imu.parquet: one row per
+    stride IMU samples from the first, every platform's columns, a master solution."""
     ti, tn = imu["t_s"].to_numpy(float), nav["t_s"].to_numpy(float)
     if len(ti) < 2 or not np.all(np.diff(ti) > 0):
         raise InputError(f"{d / 'imu.parquet'}: column t_s needs two or more increasing times")
@@ -111,10 +134,6 @@ def load_run(run_dir) -> RunData:
         every = "one row per IMU sample" if stride == 1 else f"one row per {stride} IMU samples (its nav_stride)"
         raise InputError(f"{d / 'nav.parquet'}: t_s is not the IMU's ({len(tn)} rows, imu.parquet "
                          f"has {len(ti)}): the navigation solution must be {every}, from the first")
-    for name, df in (("gnss.parquet", tables["gnss.parquet"]), ("baro.parquet", tables["baro.parquet"]),
-                     ("airspeed.parquet", tables["airspeed.parquet"])):
-        if len(df) == 0:
-            raise InputError(f"{d / name}: no samples")
     names = [c[: -len(".lat_rad")] for c in nav.columns if c.endswith(".lat_rad")]
     platforms = tuple(sorted(names, key=lambda p: (p != "master", names.index(p))))
     for p in platforms:
@@ -124,8 +143,7 @@ def load_run(run_dir) -> RunData:
     if "master" not in platforms:
         raise InputError(f"{d / 'nav.parquet'}: no master solution (columns master.lat_rad, ...): "
                          f"the stream's vehicle 1 is the master filter")
-    return RunData(d, truth, meta, nav, nav_meta, imu, tables["gnss.parquet"],
-                   tables["baro.parquet"], tables["airspeed.parquet"], mag, errors, platforms, stride)
+    return platforms, stride
 
 
 def _nav_stride(path: Path, nav_meta: dict) -> int:

@@ -323,7 +323,13 @@ def innovation_ratios(run, solution: str, fixes: Fixes, gate: float = GATE_SIGMA
     out["pos_h"][ok] = (d[:, 0] ** 2 + d[:, 1] ** 2) / (g2 * (s2[:, 0] + s2[:, 1] + r2[:, 0] + r2[:, 1]))
     out["pos_v"][ok] = d[:, 2] ** 2 / (g2 * (s2[:, 2] + r2[:, 2]))
     rv2 = np.nan_to_num(fixes.vel_sigma_mps[ok] ** 2)
-    out["vel"][ok] = (dv ** 2).sum(axis=1) / (g2 * (s2[:, 3:6].sum(axis=1) + rv2.sum(axis=1)))
+    with np.errstate(divide="ignore", invalid="ignore"):
+        out["vel"][ok] = (dv ** 2).sum(axis=1) / (g2 * (s2[:, 3:6].sum(axis=1) + rv2.sum(axis=1)))
+    # a zero sigma (a replay whose receiver's velocity sigma is unknown, a collapsed
+    # covariance) makes a ratio overflow a MAVLink float: the largest float32 says "far out"
+    big = float(np.finfo(np.float32).max)
+    for x in ("vel", "pos_h", "pos_v"):
+        out[x] = np.where(np.isnan(out[x]), np.nan, np.minimum(out[x], big))
     return out
 
 
