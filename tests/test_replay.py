@@ -154,7 +154,14 @@ def test_kfgins_export_reads_back(flown):
     g = pd.read_parquet(run / "gnss.parquet")
     g = g[g["fix_type"] > 0]
     assert len(rec.imu) == len(imu) and len(rec.gnss) == len(g)
-    np.testing.assert_allclose(rec.imu["t_s"], imu["t_s"] - imu["t_s"].iloc[0], atol=1e-6)
+    # times on whole nanoseconds of the text: testbed run's own, exactly
+    assert np.array_equal(rec.imu["t_s"].to_numpy(), imu["t_s"].to_numpy() - imu["t_s"].iloc[0])
+    assert np.array_equal(rec.gnss["t_s"].to_numpy(), g["t_s"].to_numpy())
+    # the receiver's delivery (0.11 s after the epoch) from gnss_vel.txt's 14th column
+    assert np.array_equal(rec.gnss["t_avail_s"].to_numpy(), g["t_avail_s"].to_numpy())
+    assert np.allclose(rec.gnss["t_avail_s"] - rec.gnss["t_s"], 0.11, rtol=0, atol=1e-9)
+    row = (root / "kfgins" / "gnss_vel.txt").read_text().splitlines()[0].split()
+    assert len(row) == 14 and len((root / "kfgins" / "gnss.txt").read_text().splitlines()[0].split()) == 7
     np.testing.assert_allclose(rec.imu[["dthx_rad", "dvz_mps"]].to_numpy()[1:],
                                imu[["dthx_rad", "dvz_mps"]].to_numpy()[1:], rtol=1e-12, atol=1e-18)
     np.testing.assert_allclose(rec.gnss[["vn_mps", "ve_mps", "vd_mps"]], g[["vn_mps", "ve_mps", "vd_mps"]], atol=1e-6)
@@ -396,21 +403,15 @@ def replays(flown):
     and the KF-GINS set against its .nav (kind truth)."""
     root, run, logs = flown
     return {fmt: _replay_json(logs[fmt], root / f"out-{fmt}", *extra)
-            for fmt, extra in (("ulog", []), ("ardupilot-bin", ["--reference", run]))}
+            for fmt, extra in (("ulog", []), ("ardupilot-bin", ["--reference", run]), ("kfgins", []))}
 
 
-def _kfgins_replay(flown):
-    root, _, logs = flown
-    return _replay_json(logs["kfgins"], root / "out-kfgins")
-
-
-@pytest.mark.parametrize("fmt", ["ulog", "ardupilot-bin", pytest.param("kfgins", marks=pytest.mark.slow)])
+@pytest.mark.parametrize("fmt", ["ulog", "ardupilot-bin", "kfgins"])
 def test_replay_scores_against_the_truth(flown, replays, fmt):
     """Each format replays end to end, names its reference, and ekf and master are within
-    :data:`BOUNDS` of the truth (the KF-GINS replay behind -m slow: its reader is tested
-    on the same export in the default suite, test_kfgins_export_reads_back)."""
+    :data:`BOUNDS` of the truth."""
     root, _, _ = flown
-    s, rp = replays[fmt] if fmt in replays else _kfgins_replay(flown)
+    s, rp = replays[fmt]
     kind = "autopilot-ekf" if fmt == "ulog" else "truth"
     assert s["reference"]["kind"] == kind and rp["reference"]["kind"] == kind
     assert s["reference"]["source"] == rp["reference"]["source"] and s["reference"]["source"]
@@ -452,11 +453,25 @@ def test_formats_agree(replays):
 #: (attitude [rad], lat/lon [rad], alt [m], velocity [m/s]) max differences over every
 #: platform and sample.  ULog: float32 increments and float64 fixes, so the navigation is
 #: testbed run's to float32 rounding (nav.parquet stores attitude and velocity as float32:
-#: 2.4e-7 rad); DataFlash: fixes at 1e-7 deg and 1 cm; KF-GINS text: 9-10 digits.
+#: 2.4e-7 rad); DataFlash: fixes at 1e-7 deg and 1 cm.
 #: Measured (attitude, lat/lon, alt, velocity): ulog 6.0e-7 rad, 1.5e-10 rad, 2.5e-5 m,
-#: 3.5e-5 m/s; ardupilot-bin 2.5e-6 rad, 7.4e-10 rad, 2.0e-3 m, 1.7e-4 m/s.  (KF-GINS text
-#: is not there yet: 7e-3 rad, 8e-6 rad, 3 m, 1.2 m/s apart, from the first epochs on.)
-ROUND_TRIP = {"ulog": (1e-6, 1e-9, 1e-4, 1e-4), "ardupilot-bin": (1e-5, 3e-9, 0.01, 1e-3)}
+#: 3.5e-5 m/s; ardupilot-bin 2.5e-6 rad, 7.4e-10 rad, 2.0e-3 m, 1.7e-4 m/s.
+#: KF-GINS text: increments written with 17 significant digits (exact), lat/lon with 12
+#: decimals of a degree (half a unit: 8.7e-15 rad), heights, velocities, STDs and baro
+#: heights with 9 decimals (5e-10), pressures with 6, times with 9 (read back on whole
+#: nanoseconds, exact); the bounds are 10 half-units of the printed digits (the filters
+#: carry an input's rounding along) and, for the float32 columns of nav.parquet (attitude,
+#: velocity), one float32 spacing at the column's largest value: "f32".  Measured: attitude 7.5e-9 rad
+#: (float32 spacing at 0.1 rad), lat/lon 4.7e-15 rad, alt 9.8e-10 m, velocity 3.0e-8 m/s
+#: (aided platforms: ekf, master, scalar; gnss_damped 1.8e-14 rad, 4.2e-9 m).  The free
+#: inertial platforms (schuler, self_damped) carry the alignment's tilt from the GNSS
+#: acceleration, whose velocities are rounded to 5e-10 m/s (5e-11 rad over the 1 s between
+#: fixes), as g t^2 / 2 over the 57 s after it: 8e-7 m, 1.3e-13 rad; bound 4x that
+#: (:data:`ROUND_TRIP_FREE`; measured 3.2e-13 rad, 1.4e-8 m).
+ROUND_TRIP = {"ulog": (1e-6, 1e-9, 1e-4, 1e-4), "ardupilot-bin": (1e-5, 3e-9, 0.01, 1e-3),
+              "kfgins": ("f32", 10 * np.radians(0.5e-12), 10 * 0.5e-9, "f32")}
+ROUND_TRIP_FREE = {"kfgins": {p: ("f32", 4 * 1.3e-13, 4 * 1.4e-8, "f32") for p in ("schuler", "self_damped")} |
+                   {"gnss_damped": ("f32", 4 * 1.8e-14, 4 * 4.2e-9, "f32")}}
 
 
 @pytest.mark.parametrize("fmt", sorted(ROUND_TRIP))
@@ -469,11 +484,11 @@ def test_round_trip_gives_testbed_runs_navigation(flown, replays, fmt):
     ka, kb = (np.round(x["t_s"].to_numpy() * 1e6).astype(np.int64) for x in (a, b))
     common, ia, ib = np.intersect1d(ka, kb, return_indices=True)
     assert len(common) >= 0.95 * len(a)
-    tol_att, tol_ll, tol_alt, tol_v = ROUND_TRIP[fmt]
     worst = {}
     for c in a.columns:
         if c == "t_s" or c not in b or a[c].dtype.kind != "f" or ".sigma" in c:
             continue
+        tol_att, tol_ll, tol_alt, tol_v = ROUND_TRIP_FREE.get(fmt, {}).get(c.split(".")[0], ROUND_TRIP[fmt])
         x, y = a[c].to_numpy(float)[ia], b[c].to_numpy(float)[ib]
         ok = np.isfinite(x) & np.isfinite(y)
         assert (np.isfinite(x) == np.isfinite(y)).all(), c
@@ -482,19 +497,94 @@ def test_round_trip_gives_testbed_runs_navigation(flown, replays, fmt):
             d = np.abs(np.angle(np.exp(1j * (x[ok] - y[ok]))))
         tol = (tol_ll if c.endswith(("lat_rad", "lon_rad")) else tol_alt if c.endswith("alt_m")
                else tol_v if c.endswith("_mps") else tol_att)
+        if tol == "f32" and d.size:     # one float32 spacing at the column's scale (stored as float32)
+            assert b[c].dtype == np.float32, c
+            tol = float(np.spacing(np.float32(np.abs(x[ok]).max())))
         worst[c] = float(d.max()) if d.size else 0.0
-        assert worst[c] <= tol, (c, worst[c], tol)
+        assert (d <= tol).all(), (c, worst[c], tol)
     assert any(c.startswith("master.") for c in worst) and "ekf.roll_rad" in worst
 
 
-@pytest.mark.slow
-def test_replay_twice_is_bit_identical(flown):
+def test_stream_of_a_replay_directory(flown, replays, tmp_path, capsys):
+    """issue 14 point 3: testbed stream takes a replay directory.  The .tlog (decoded by
+    pymavlink's parser) carries the master's solution as vehicle 1, the log's reference (the
+    autopilot's solution) as vehicle 2, ekf as 14 and the log's GNSS fixes, each equal to the
+    replay's own tables; it is dated on the log's GPS time, and the same command writes the
+    same bytes."""
+    from tests.test_stream import read_tlog
+    from testbed.scoring import truth_at
+    from testbed.stream.sender import tlog_epoch_us
+    root, _, _ = flown
+    d = root / "out-ulog"
+    p, p2 = tmp_path / "a.tlog", tmp_path / "b.tlog"
+    assert cli.main(["stream", str(d), "--speed", "0", "--tlog", str(p), "--platform", "ekf"]) == 0
+    err = capsys.readouterr().err
+    assert "reference (autopilot-ekf) (system 2)" in err, err
+    rec = read_tlog(p)
+    msgs = [m for _, m, _ in rec]
+    assert {m.get_srcSystem() for m in msgs} == {1, 2, 14}
+    nav = pd.read_parquet(d / "nav.parquet")
+    ref = pd.read_parquet(d / "reference.parquet")
+    rp = json.loads((d / "replay.json").read_text())
+    t_nav = nav["t_s"].to_numpy(float)
+    row_of = {int(round(x * 1000.0)): k for k, x in enumerate(t_nav)}
+
+    def by(sysid, kind):
+        return [m for m in msgs if m.get_srcSystem() == sysid and m.get_type() == kind]
+    for sysid, sol in ((1, "master"), (14, "ekf")):
+        gp = by(sysid, "GLOBAL_POSITION_INT")
+        k = np.array([row_of[m.time_boot_ms] for m in gp])
+        assert len(gp) > 500
+        assert np.abs(np.array([m.lat for m in gp]) * 1e-7 - np.degrees(nav[f"{sol}.lat_rad"].to_numpy()[k])).max() <= 0.5e-7 + 1e-12
+        assert np.abs(np.array([m.alt for m in gp]) * 1e-3 - nav[f"{sol}.alt_m"].to_numpy()[k]).max() <= 0.5e-3 + 1e-9
+    # vehicle 2: the reference, interpolated to the nav times (float32 attitude on the wire)
+    gp, aq = by(2, "GLOBAL_POSITION_INT"), by(2, "ATTITUDE_QUATERNION")
+    assert len(gp) > 500 and len(aq) == len(gp)
+    T = truth_at(ref, np.array([m.time_boot_ms for m in gp]) * 1e-3, with_mode=False)
+    assert np.abs(np.array([m.lat for m in gp]) * 1e-7 - np.degrees(T["lat_rad"].to_numpy())).max() <= 0.5e-7 + 1e-12
+    assert np.abs(np.array([m.lon for m in gp]) * 1e-7 - np.degrees(T["lon_rad"].to_numpy())).max() <= 0.5e-7 + 1e-12
+    assert np.abs(np.array([m.alt for m in gp]) * 1e-3 - T["alt_m"].to_numpy()).max() <= 0.5e-3 + 1e-9
+    assert np.abs(np.array([m.vx for m in gp]) * 1e-2 - T["vn_mps"].to_numpy()).max() <= 0.5e-2 + 1e-9
+    q = np.array([[m.q1, m.q2, m.q3, m.q4] for m in aq], np.float32)
+    assert np.array_equal(q, T[["qw", "qx", "qy", "qz"]].to_numpy().astype(np.float32))
+    # the log's fixes as GPS_RAW_INT, and the heartbeats at 1 Hz over the log
+    g = pd.read_parquet(d / "gnss.parquet")
+    g = g[g["fix_type"] > 0]
+    raw = by(1, "GPS_RAW_INT")
+    assert len(raw) == len(g)
+    assert np.abs(np.array([m.lat for m in raw]) * 1e-7 - np.degrees(g["lat_rad"].to_numpy())).max() <= 0.5e-7 + 1e-12
+    span = t_nav[-1] - t_nav[0]
+    assert len(by(2, "HEARTBEAT")) == int(span) + 1
+    # dated on the log's GPS time, deterministic
+    epoch = tlog_epoch_us({"gps_week": rp["gps_time_of_t0"]["week"], "gps_sow_s": rp["gps_time_of_t0"]["sow_s"]})
+    assert rec[0][0] == epoch + round(t_nav[0] * 1e6)
+    assert cli.main(["stream", str(d), "--speed", "0", "--tlog", str(p2), "--platform", "ekf"]) == 0
+    assert p.read_bytes() == p2.read_bytes()
+
+
+def test_stream_of_a_replay_directory_missing_its_reference(flown, tmp_path, capsys):
+    root, _, _ = flown
+    d = tmp_path / "rp"
+    shutil.copytree(root / "out-ulog", d)
+    (d / "reference.parquet").unlink()
+    rc = cli.main(["stream", str(d), "--speed", "0", "--tlog", str(tmp_path / "x.tlog")])
+    err = capsys.readouterr().err
+    assert rc == cli.EXIT_BAD_INPUT and f"{d}: missing reference.parquet" in err, err
+    assert not (tmp_path / "x.tlog").exists()
+
+
+def test_replay_twice_is_bit_identical(flown, replays):
+    """The same log replayed again: the same score.json and replay.json, and nav.parquet
+    and every stream table equal bit for bit."""
     root, _, logs = flown
-    a, _ = _replay_json(logs["ulog"], root / "twice-a")
-    b, _ = _replay_json(logs["ulog"], root / "twice-b")
-    assert a == b
-    pd.testing.assert_frame_equal(pd.read_parquet(root / "twice-a" / "nav.parquet"),
-                                  pd.read_parquet(root / "twice-b" / "nav.parquet"), check_exact=True)
+    a, ra = replays["kfgins"]
+    b, rb = _replay_json(logs["kfgins"], root / "twice")
+    assert a == b and ra == rb
+    for f in ("nav", "imu", "gnss", "baro", "reference"):
+        x, y = (pd.read_parquet(root / d / f"{f}.parquet") for d in ("out-kfgins", "twice"))
+        pd.testing.assert_frame_equal(x, y, check_exact=True)
+        assert all(np.array_equal(x[c].to_numpy(), y[c].to_numpy(), equal_nan=x[c].dtype.kind == "f")
+                   for c in x.columns), f
 
 
 # ---------------------------------------------------------------------------

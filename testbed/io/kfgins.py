@@ -145,8 +145,9 @@ def _write_rows(path, fmt: str, columns: list[np.ndarray]) -> Path:
     return path
 
 
-def _load(path, min_cols: int, what: str) -> np.ndarray:
-    """Load a KF-GINS text file (space/comma/tab separated) as (N, min_cols) float64."""
+def _load(path, min_cols: int, what: str, max_cols: int | None = None) -> np.ndarray:
+    """Load a KF-GINS text file (space/comma/tab separated) as (N, min_cols) float64
+    (up to ``max_cols`` columns where the file has more)."""
     path = Path(path)
     try:
         text = path.read_text(encoding="utf-8")
@@ -167,7 +168,7 @@ def _load(path, min_cols: int, what: str) -> np.ndarray:
         raise InputError(f"{path}: not a KF-GINS {what} file: {e}") from None
     if arr.shape[1] < min_cols:
         raise InputError(f"{path}: {arr.shape[1]} columns, a KF-GINS {what} file needs {min_cols}")
-    return arr[:, :min_cols]
+    return arr[:, :max(min_cols, max_cols or 0)]
 
 
 # ---------------------------------------------------------------------------
@@ -279,6 +280,11 @@ def read_gnss(path: str | os.PathLike, unwrap: bool = True) -> GnssText:
 #: KF-GINS's 13-column GNSS file (``GnssFileLoader``: a 13-column file holds the velocity):
 #: time, lat, lon, height, v N E D, position STD N E D, velocity STD N E D
 GNSS_VEL_FMT = GNSS_FMT + " %.9f %.9f %.9f %.9f %.9f %.9f"
+#: ... and this project's 14th column: the GPS second of week the fix was delivered (a
+#: receiver's latency: the fix is valid at column 1, usable from column 14).  KF-GINS
+#: ignores it: its loader takes the position STD from columns 8-10 of any line with more
+#: than 7 fields.
+GNSS_VEL_AVAIL_FMT = GNSS_VEL_FMT + " %.9f"
 
 
 class GnssVelText(NamedTuple):
@@ -291,27 +297,36 @@ class GnssVelText(NamedTuple):
     v_ned_mps: np.ndarray
     sigma_ned_m: np.ndarray
     sigma_v_ned_mps: np.ndarray
+    avail_sow_s: np.ndarray | None = None    # the 14th column (delivery time), when written
 
 
 def write_gnss_vel(path: str | os.PathLike, sow_s, lat_rad, lon_rad, alt_m, v_ned_mps, sigma_ned_m,
-                   sigma_v_ned_mps) -> Path:
+                   sigma_v_ned_mps, avail_sow_s=None) -> Path:
     """Write a 13-column KF-GINS GNSS file (position, velocity NED [m/s] and their STDs);
-    arguments as :func:`write_gnss` plus ``v_ned_mps`` and ``sigma_v_ned_mps`` (N, 3)."""
+    arguments as :func:`write_gnss` plus ``v_ned_mps`` and ``sigma_v_ned_mps`` (N, 3).
+    ``avail_sow_s``: the delivery times [GPS s of week] as a 14th column
+    (:data:`GNSS_VEL_AVAIL_FMT`; same week as ``sow_s``)."""
     t = _col("sow_s", sow_s)
     n = len(t)
     _, sow = split_week(0, t)
-    return _write_rows(path, GNSS_VEL_FMT,
-                       [sow, np.degrees(_col("lat_rad", lat_rad, n)), np.degrees(_col("lon_rad", lon_rad, n)),
-                        _col("alt_m", alt_m, n), _col("v_ned_mps", v_ned_mps, n, 3),
-                        _col("sigma_ned_m", sigma_ned_m, n, 3), _col("sigma_v_ned_mps", sigma_v_ned_mps, n, 3)])
+    cols = [sow, np.degrees(_col("lat_rad", lat_rad, n)), np.degrees(_col("lon_rad", lon_rad, n)),
+            _col("alt_m", alt_m, n), _col("v_ned_mps", v_ned_mps, n, 3),
+            _col("sigma_ned_m", sigma_ned_m, n, 3), _col("sigma_v_ned_mps", sigma_v_ned_mps, n, 3)]
+    if avail_sow_s is None:
+        return _write_rows(path, GNSS_VEL_FMT, cols)
+    # the delivery on the fix's week: a fix delivered past a rollover keeps counting
+    ta = _col("avail_sow_s", avail_sow_s, n)
+    return _write_rows(path, GNSS_VEL_AVAIL_FMT, cols + [sow + (ta - t)])
 
 
 def read_gnss_vel(path: str | os.PathLike, unwrap: bool = True) -> GnssVelText:
-    """Read a 13-column KF-GINS GNSS file back to SI units (:class:`GnssVelText`)."""
-    a = _load(path, 13, "GNSS (13-column, with velocity)")
+    """Read a 13-column KF-GINS GNSS file back to SI units (:class:`GnssVelText`; its
+    ``avail_sow_s`` from a 14th column where the file has one)."""
+    a = _load(path, 13, "GNSS (13-column, with velocity)", max_cols=14)
     t = unwrap_week(a[:, 0]) if unwrap else a[:, 0].copy()
+    avail = (t + (a[:, 13] - a[:, 0])) if a.shape[1] >= 14 else None
     return GnssVelText(t, np.radians(a[:, 1]), np.radians(a[:, 2]), a[:, 3].copy(), a[:, 4:7].copy(),
-                       a[:, 7:10].copy(), a[:, 10:13].copy())
+                       a[:, 7:10].copy(), a[:, 10:13].copy(), avail)
 
 
 BARO_FMT = "%.9f %.9f %.6f"

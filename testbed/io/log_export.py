@@ -247,8 +247,9 @@ def export_ulog(run, out_dir: Path) -> list[Path]:
 
 
 def kfgins_gnss_vel(run, out_dir: Path) -> list[Path]:
-    """``gnss_vel.txt`` (the 13-column KF-GINS GNSS file: position and velocity) and
-    ``baro.txt`` beside the KF-GINS export, when the run was sensed."""
+    """``gnss_vel.txt`` (the 13-column KF-GINS GNSS file: position and velocity, with the
+    fixes' delivery times as a 14th column) and ``baro.txt`` beside the KF-GINS export,
+    when the run was sensed."""
     from testbed.io import kfgins
     d = Path(run.run_dir)
     paths = []
@@ -256,10 +257,11 @@ def kfgins_gnss_vel(run, out_dir: Path) -> list[Path]:
         g = pd.read_parquet(d / "gnss.parquet")
         g = g[g["fix_type"] > 0]
         _, sow = run.gps_time(g["t_s"].to_numpy(float))
+        _, avail = run.gps_time((g["t_avail_s"] if "t_avail_s" in g else g["t_s"]).to_numpy(float))
         sig = g[["sigma_n_m", "sigma_e_m", "sigma_d_m"]].to_numpy(float)
         paths.append(kfgins.write_gnss_vel(out_dir / "gnss_vel.txt", sow, g["lat_rad"].to_numpy(), g["lon_rad"].to_numpy(),
                                            g["alt_m"].to_numpy(), g[["vn_mps", "ve_mps", "vd_mps"]].to_numpy(float), sig,
-                                           np.zeros_like(sig)))
+                                           np.zeros_like(sig), avail_sow_s=avail))
     if (d / "baro.parquet").is_file():
         b = pd.read_parquet(d / "baro.parquet")
         _, sow = run.gps_time(b["t_s"].to_numpy(float))

@@ -7,7 +7,8 @@ KF-GINS (``path`` the directory, or a file in it):
 
 * IMU: ``imu.txt`` (any case), else the one ``*imu*.txt`` (``truth_imu.txt`` last);
 * GNSS: a 13-column file (KF-GINS's GNSS file with velocity: time, lat, lon, height,
-  v N E D, position STD N E D, velocity STD N E D) named ``*gnss*.txt`` is preferred; a
+  v N E D, position STD N E D, velocity STD N E D; this project's optional 14th column:
+  when each fix was delivered, ``t_avail_s``) named ``*gnss*.txt`` is preferred; a
   7-column GNSS position file has no velocity, so the velocity is the central difference
   of the positions (recorded: ``derived``), its noise left for the navigator to estimate;
 * truth: the ``.nav`` file (``truth.nav`` first): it is the reference (kind ``truth``);
@@ -15,7 +16,7 @@ KF-GINS (``path`` the directory, or a file in it):
   week, baro altitude [m], static pressure [Pa].
 
 Times are GPS seconds of week (week rollovers undone); ``t_s`` = 0 at the first IMU
-sample, every file on that base.
+sample, every file on that base, snapped to whole nanoseconds (the text's 9 decimals).
 
 CSV / Parquet (``path`` a directory): ``imu``, ``gnss``, ``baro``, ``airspeed``, ``mag``
 (``.csv`` or ``.parquet``) in the canonical columns (as ``testbed sense`` and ``testbed
@@ -68,6 +69,7 @@ def read_kfgins_set(path: str | os.PathLike) -> Recording:
         warnings.simplefilter("ignore")
         imu = load_imu(imu_p, fmt="kfgins")
     sow0 = float(imu.attrs["gps_sow_s"])
+    imu["t_s"] = _ns(imu["t_s"].to_numpy(float))
     record["files"] = {"imu": str(imu_p)}
     check_imu(imu_p, imu, record, imu_p.name)
     record["imu"]["increments"] = "increments as written (KF-GINS IMU file)"
@@ -80,7 +82,9 @@ def read_kfgins_set(path: str | os.PathLike) -> Recording:
     elif _columns(gnss_p) >= 13:
         a = kfgins.read_gnss_vel(gnss_p)
         t = kfgins.unwrap_week(a.sow_s) - sow0
-        gnss = pd.DataFrame({"t_s": t, "lat_rad": a.lat_rad, "lon_rad": a.lon_rad, "alt_m": a.alt_m,
+        gnss = pd.DataFrame({"t_s": _ns(t), **({} if a.avail_sow_s is None else
+                                               {"t_avail_s": _ns(a.avail_sow_s - sow0)}),
+                             "lat_rad": a.lat_rad, "lon_rad": a.lon_rad, "alt_m": a.alt_m,
                              "vn_mps": a.v_ned_mps[:, 0], "ve_mps": a.v_ned_mps[:, 1], "vd_mps": a.v_ned_mps[:, 2],
                              "sigma_n_m": a.sigma_ned_m[:, 0], "sigma_e_m": a.sigma_ned_m[:, 1],
                              "sigma_d_m": a.sigma_ned_m[:, 2]})
@@ -93,18 +97,20 @@ def read_kfgins_set(path: str | os.PathLike) -> Recording:
         with warnings.catch_warnings():
             warnings.simplefilter("ignore")
             g = load_gnss(gnss_p, fmt="kfgins", t0_s=sow0)
+        g["t_s"] = _ns(g["t_s"].to_numpy(float))
         gnss = _with_derived_velocity(g)
         record.setdefault("gnss", {})["velocity"] = ("derived: central difference of the positions "
                                                      "(a 7-column KF-GINS GNSS file has no velocity)")
     if gnss_p is not None:
         record["files"]["gnss"] = str(gnss_p)
         finish_gnss_record(gnss_p, gnss, record, gnss_p.name)
-        record["gnss"]["latency"] = {"s": 0.0, "source": "KF-GINS times are the fixes' epochs"}
+        record["gnss"]["latency"] = {"s": 0.0, "source": "KF-GINS times are the fixes' epochs" + (
+            "; delivered at the 14th column's times" if "t_avail_s" in gnss else "")}
     baro = None
     bp = _find(d, ["baro.txt"], "baro*.txt")
     if bp is not None:
         b = np.loadtxt(bp, ndmin=2)
-        baro = pd.DataFrame({"t_s": kfgins.unwrap_week(b[:, 0]) - sow0, "baro_alt_m": b[:, 1],
+        baro = pd.DataFrame({"t_s": _ns(kfgins.unwrap_week(b[:, 0]) - sow0), "baro_alt_m": b[:, 1],
                              "pressure_pa": b[:, 2] if b.shape[1] > 2 else np.nan})
         record["files"]["baro"] = str(bp)
         record["baro"] = {"samples": int(len(baro)), "rate_hz": round(1.0 / nominal_dt(baro["t_s"]), 6)}
@@ -116,11 +122,20 @@ def read_kfgins_set(path: str | os.PathLike) -> Recording:
         with warnings.catch_warnings():
             warnings.simplefilter("ignore")
             tr = load_truth(nav_p, fmt="kfgins", t0_s=sow0)
+        tr["t_s"] = _ns(tr["t_s"].to_numpy(float))
         ref = truth_reference(tr)
         info = {"kind": "truth", "source": f"KF-GINS .nav {nav_p}"}
         record["files"]["truth"] = str(nav_p)
     return Recording(path, "kfgins", imu, gnss, baro, None, None, ref, info, None, 0.0, vel_sigma,
                      None, sow0, record)
+
+
+def _ns(t_s) -> np.ndarray:
+    """Times [s] from the first IMU sample snapped to whole nanoseconds: the text's seconds
+    of week have 9 decimals, so the difference of two of them is a whole number of ns, but
+    as float64 near 3e5 s each carries up to 3e-11 s of rounding that the subtraction keeps
+    (enough to move a sample across a window edge)."""
+    return np.round(np.asarray(t_s, np.float64) * 1e9) / 1e9
 
 
 def _with_derived_velocity(g: pd.DataFrame) -> pd.DataFrame:
