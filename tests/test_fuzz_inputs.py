@@ -692,21 +692,8 @@ def _ulog_without(w: World, t: Path, keep: tuple) -> Path:
 
 def _bin_without(w: World, t: Path, drop: tuple) -> Path:
     """The synthetic DataFlash log with every message of the types ``drop`` removed."""
-    from pymavlink import DFReader
-    src = _log(w, t, "ardupilot-bin")
-    data = src.read_bytes()
-    r = DFReader.DFReader_binary(str(src))
-    drop_ids = {i for i, f in r.formats.items() if f.name in drop}
-    out, k = bytearray(), 0
-    while k + 3 <= len(data):
-        mid = data[k + 2]
-        size = 89 if mid == 0x80 else r.formats[mid].len
-        if mid not in drop_ids:
-            out += data[k:k + size]
-        k += size
-    p = t / "without.bin"
-    p.write_bytes(bytes(out))
-    return p
+    from tests.test_replay import bin_without
+    return bin_without(_log(w, t, "ardupilot-bin"), drop, t / "without.bin")
 
 
 def _prior_file(t: Path, text: str) -> str:

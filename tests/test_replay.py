@@ -314,8 +314,26 @@ def _truncated(log: Path, n_bytes: int | None = None) -> Path:
     return log
 
 
+def bin_without(src: Path, drop: tuple, dest: Path) -> Path:
+    """The DataFlash log ``src`` with every message of the types ``drop`` removed, as ``dest``."""
+    from pymavlink import DFReader
+    data = src.read_bytes()
+    r = DFReader.DFReader_binary(str(src))
+    drop_ids = {i for i, f in r.formats.items() if f.name in drop}
+    out, k = bytearray(), 0
+    while k + 3 <= len(data):
+        mid = data[k + 2]
+        size = 89 if mid == 0x80 else r.formats[mid].len
+        if mid not in drop_ids:
+            out += data[k:k + size]
+        k += size
+    dest.write_bytes(bytes(out))
+    return dest
+
+
 BAD_LOGS = {
-    # name: (fmt, kwargs of synthetic_log, post-processing of the log, what the message says)
+    # name: (fmt, kwargs of synthetic_log, post-processing of the log, what the message says[,
+    # further arguments])
     "ulog IMU at 10 Hz": ("ulog", {"rate_hz": 10.0}, None, r"10 Hz.*too slow"),
     "bin IMU at 10 Hz": ("ardupilot-bin", {"rate_hz": 10.0}, None, r"10 Hz.*too slow"),
     "ulog of 2 s": ("ulog", {"duration_s": 2.0}, None, r"2\.00 s: too short"),
@@ -324,22 +342,30 @@ BAD_LOGS = {
     "bin truncated in the FMT": ("ardupilot-bin", {}, lambda p: _truncated(p, 200),
                                  r"run\.bin"),
     "ulog z up": ("ulog", {"imu": lambda im: im.assign(dvz_mps=-im["dvz_mps"])}, None, r"forward-right-down"),
+    "bin without IMU": ("ardupilot-bin", {}, lambda p: bin_without(p, ("IMU", "IMT"), p.with_name("noimu.bin")),
+                        r"noimu\.bin: .*IMU"),
+    "a DataFlash log read as ULog": ("ardupilot-bin", {}, None, r"run\.bin: not a ULog", ["--format", "ulog"]),
+    "a ULog read as DataFlash": ("ulog", {}, None, r"run\.ulg: ", ["--format", "ardupilot"]),
+    "a text file": ("ulog", {}, lambda p: (p.with_name("notes.txt").write_text("flight notes\n"),
+                                           p.with_name("notes.txt"))[1], r"notes\.txt: not a recognized"),
 }
 
 
 @pytest.mark.parametrize("case", list(BAD_LOGS), ids=list(BAD_LOGS))
 def test_bad_log_exit_2_names_the_file(tmp_path, capsys, case):
-    fmt, kw, post, says = BAD_LOGS[case]
+    """issue 14 point 7: a bad log exits 2 naming the file and what is wrong, and writes
+    nothing (no run directory, not even a partial one)."""
+    fmt, kw, post, says, *extra = BAD_LOGS[case]
     log = synthetic_log(tmp_path, fmt, **kw)
     if post:
         log = post(log)
     out = tmp_path / "out"
-    rc, _, err = _replay([log, "--out", out], capsys)
+    rc, _, err = _replay([log, "--out", out, *(extra[0] if extra else [])], capsys)
     assert rc == cli.EXIT_BAD_INPUT, err
     assert "Traceback" not in err and str(log) in err
     import re
     assert re.search(says, err), err
-    assert not out.exists()
+    assert not out.exists() and not list(tmp_path.glob(".out*"))
 
 
 @pytest.mark.parametrize("into", [1, 2, 9])
