@@ -323,6 +323,28 @@ def _heading_arg(text: str):
     return "log" if text == "log" else number_arg("DEG", -360, 360, field="--initial-heading")(text)
 
 
+def _triple_arg(name: str, limits):
+    """An argparse type: three comma-separated finite numbers within ``limits`` ((lo, hi) each)."""
+    def parse(text: str):
+        parts = text.split(",")
+        if len(parts) != 3:
+            raise argparse.ArgumentTypeError(f"{name}: {text!r} is not three comma-separated numbers "
+                                             f"(allowed: e.g. {','.join(str(lo) for lo, _ in limits)})")
+        return tuple(number_arg("X", lo, hi, field=name)(x) for x, (lo, hi) in zip(parts, limits))
+    parse.__name__ = "numbers"
+    return parse
+
+
+def _threshold_arg(text: str):
+    """--align-threshold NAME=VALUE (argparse type): (NAME, value); names and ranges are
+    checked by testbed.replay.align_kwargs."""
+    name, eq, value = text.partition("=")
+    if not eq or not name:
+        raise argparse.ArgumentTypeError(f"--align-threshold: {text!r} is not NAME=VALUE (allowed: e.g. "
+                                         f"min_static_s=10, static.accel_norm_mps2=0.3)")
+    return name.strip(), number_arg("VALUE", field=f"--align-threshold {name.strip()}")(value)
+
+
 def cmd_replay(a) -> int:
     """Replay a recorded flight log through the navigator; print the table against its reference."""
     from testbed.replay import format_replay, replay_log, write_replay
@@ -336,7 +358,8 @@ def cmd_replay(a) -> int:
     r = replay_log(a.log, fmt=a.format, imu_grade=a.imu_grade, imu_prior=a.imu_prior,
                    imu_instance=a.imu_instance, reference=a.reference, start_s=a.start, end_s=a.end,
                    vehicle=a.vehicle, align=a.align, initial_heading_deg=heading,
-                   gnss_latency_s=a.gnss_latency,
+                   gnss_latency_s=a.gnss_latency, align_thresholds=dict(a.align_threshold or ()),
+                   initial_attitude_deg=a.initial_attitude, initial_position=a.initial_position,
                    progress=_progress_bar(None, sys.stdout.isatty() and not a.json, "replaying")[0])
     paths = write_replay(r, out)
     if a.json:
@@ -613,7 +636,22 @@ def build_parser() -> argparse.ArgumentParser:
     sp.add_argument("--initial-heading", metavar="DEG|log", type=_heading_arg,
                     help="in-motion alignment with this initial heading (deg from north; log: the autopilot's), "
                          "level from the accelerometers")
-    sp.add_argument("--gnss-latency", metavar="S", type=number_arg("S", 0, 2, unit=" s"),
+    sp.add_argument("--initial-attitude", metavar="R,P,Y", dest="initial_attitude",
+                    type=_triple_arg("--initial-attitude", ((-180, 180), (-90, 90), (-360, 360))),
+                    help="in-motion alignment from this attitude (roll, pitch, yaw in deg; replaces the log's "
+                         "own and --initial-heading)")
+    sp.add_argument("--initial-position", metavar="LAT,LON,ALT", dest="initial_position",
+                    type=_triple_arg("--initial-position", ((-90, 90), (-180, 180), (-1000, 1e5))),
+                    help="initial position (deg, deg, m ellipsoidal) for the in-motion alignment, e.g. of a "
+                         "log without GNSS")
+    sp.add_argument("--align-threshold", metavar="NAME=VALUE", action="append", type=_threshold_arg,
+                    help="change an alignment limit (repeatable; SI units as named): min_static_s, "
+                         "max_static_s, min_speed_mps, level_window_s, max_track_change_rad, heading_window_s, "
+                         "min_heading_s, max_rate_radps, window_s, and the quiet-window tests "
+                         "static.NAME / steady.NAME with NAME gyro_norm_radps, accel_norm_mps2 (the |f| - g "
+                         "test), gyro_std_radps, accel_std_mps2, gyro_step_radps, accel_step_mps2")
+    sp.add_argument("--gnss-latency-s", "--gnss-latency", metavar="S", dest="gnss_latency",
+                    type=number_arg("S", 0, 2, unit=" s"),
                     help="the fixes are valid S seconds before they are logged (default: the log's, e.g. "
                          "EKF2_GPS_DELAY, GPA.lag; else 0)")
     sp.add_argument("--out", metavar="DIR", help="run directory (default runs/replay-<log name>)")

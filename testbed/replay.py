@@ -57,6 +57,42 @@ ALIGN_WINDOW_S = 2.0
 REPLAY_FILE = "replay.json"
 REFERENCE_FILE = "reference.parquet"
 ALIGN_CHOICES = ("auto", "ground", "air", "in-motion")
+#: ``--align-threshold NAME=VALUE``: the navigator's alignment limits a user may change, with
+#: their units and allowed range (:func:`testbed.nav.alignment.align`'s arguments; ``static.*``
+#: the ground alignment's static-interval tests, ``steady.*`` the air alignment's steady
+#: straight-flight tests: :class:`~testbed.nav.alignment.DetectorThresholds` fields)
+ALIGN_THRESHOLDS = {
+    "min_static_s": (1.0, 600.0), "max_static_s": (1.0, 3600.0), "min_speed_mps": (0.5, 100.0),
+    "level_window_s": (2.0, 600.0), "max_track_change_rad": (0.001, 1.0), "heading_window_s": (1.0, 600.0),
+    "min_heading_s": (0.5, 600.0), "max_rate_radps": (0.001, 1.0), "window_s": (0.1, 60.0),
+    **{f"{k}.{f}": (0.0, hi) for k in ("static", "steady")
+       for f, hi in (("gyro_norm_radps", 1.0), ("accel_norm_mps2", 5.0), ("gyro_std_radps", 1.0),
+                     ("accel_std_mps2", 10.0), ("gyro_step_radps", 1.0), ("accel_step_mps2", 10.0))},
+}
+
+
+def align_kwargs(thresholds: dict | None) -> dict:
+    """The ``align()`` keyword arguments of ``--align-threshold`` values ({NAME: value},
+    :data:`ALIGN_THRESHOLDS`); InputError naming a bad one."""
+    from testbed.nav.alignment import STATIC, STEADY_FLIGHT
+    kw, det = {}, {"static": {}, "steady": {}}
+    for k, v in (thresholds or {}).items():
+        if k not in ALIGN_THRESHOLDS:
+            raise InputError(format_problem(None, "--align-threshold", f"unknown name {k!r}",
+                                            list(ALIGN_THRESHOLDS)))
+        lo, hi = ALIGN_THRESHOLDS[k]
+        if isinstance(v, bool) or not isinstance(v, (int, float)) or not (lo <= float(v) <= hi):
+            raise InputError(format_problem(None, f"--align-threshold {k}", f"{v!r} is out of range",
+                                            f"{lo:g} .. {hi:g}"))
+        if "." in k:
+            det[k.split(".")[0]][k.split(".")[1]] = float(v)
+        else:
+            kw[k] = float(v)
+    if det["static"]:
+        kw["static_thresholds"] = replace(STATIC, **det["static"])
+    if det["steady"]:
+        kw["steady_thresholds"] = replace(STEADY_FLIGHT, **det["steady"])
+    return kw
 
 
 # ---------------------------------------------------------------------------
@@ -256,8 +292,10 @@ def _reference_attitude(ref, t_q):
     return tuple(float(x) for x in T[["qw", "qx", "qy", "qz"]].to_numpy()[0])
 
 
-def _in_motion(cfg, rec, ref, gnss_shifted, heading_deg, why):
-    """NavConfig for the in-motion alignment (module docstring), and its record."""
+def _in_motion(cfg, rec, ref, gnss_shifted, heading_deg, why, attitude_deg=None, position=None):
+    """NavConfig for the in-motion alignment (module docstring), and its record.
+    ``attitude_deg`` (roll, pitch, yaw) [deg] and ``position`` (lat_deg, lon_deg, alt_m):
+    the user's initial state."""
     from testbed.rotations import euler_from_quat
     t = rec.imu["t_s"].to_numpy(float)
     ok = _valid_fixes(gnss_shifted)
@@ -269,7 +307,11 @@ def _in_motion(cfg, rec, ref, gnss_shifted, heading_deg, why):
     rec_al = {"mode": "in-motion", "why": why, "epoch_s": float(t[ie])}
     kw = dict(align_mode="in-motion", align_t_s=te - ALIGN_WINDOW_S,
               align_kw={**cfg.align_kw, "window_s": ALIGN_WINDOW_S})
-    if not k.size:
+    if position is not None:
+        kw["initial_position"] = (math.radians(position[0]), math.radians(position[1]), float(position[2]))
+        rec_al["position"] = (f"given: {position[0]:g} deg, {position[1]:g} deg, {position[2]:g} m"
+                              + ("" if not k.size else " (GNSS fixes take over)"))
+    elif not k.size:
         pos = None
         if ref is not None:
             r = ref[np.isfinite(ref[["lat_rad", "lon_rad", "alt_m"]].to_numpy(float)).all(axis=1)]
@@ -279,7 +321,12 @@ def _in_motion(cfg, rec, ref, gnss_shifted, heading_deg, why):
         kw["initial_position"] = pos or (0.0, 0.0, 0.0)
         rec_al["position"] = ("no GNSS: the reference's position (not aided; position outputs unavailable)"
                               if pos else "no GNSS, no reference position: (0, 0, 0) (position outputs unavailable)")
-    if heading_deg == "log":
+    if attitude_deg is not None:
+        from testbed.rotations import quat_from_euler
+        r, p_, y = (math.radians(float(x)) for x in attitude_deg)
+        kw["initial_q_nb"] = tuple(float(x) for x in np.asarray(quat_from_euler(r, p_, y)).ravel())
+        rec_al["attitude"] = ("given: roll {:g}, pitch {:g}, yaw {:g} deg".format(*map(float, attitude_deg)))
+    elif heading_deg == "log":
         qh = _reference_attitude(ref, float(t[ie]))
         if qh is None:
             raise InputError("--initial-heading log: the log has no attitude of its own at the alignment epoch "
@@ -317,8 +364,14 @@ def _navigate(imu, gnss, baro, cfg, progress):
 
 def replay_log(path, fmt: str = "auto", imu_grade=None, imu_prior=None, imu_instance=None,
                reference=None, start_s=None, end_s=None, vehicle=None, align: str = "auto",
-               initial_heading_deg=None, gnss_latency_s=None, progress=None) -> ReplayResult:
-    """Read, navigate and score one log (module docstring); InputError on a bad log."""
+               initial_heading_deg=None, gnss_latency_s=None, progress=None, align_thresholds=None,
+               initial_attitude_deg=None, initial_position=None) -> ReplayResult:
+    """Read, navigate and score one log (module docstring); InputError on a bad log.
+
+    ``align_thresholds``: {NAME: value} of :data:`ALIGN_THRESHOLDS` (the navigator's
+    alignment limits); ``initial_attitude_deg`` (roll, pitch, yaw) [deg] and
+    ``initial_position`` (lat_deg, lon_deg, alt_m): an initial state for the in-motion
+    alignment (the attitude replaces the log's own and any heading)."""
     from testbed.io.importers.recorded import DEFAULT_GNSS_VEL_SIGMA_MPS
     from testbed.nav.alignment import AlignmentError
     from testbed.nav.navigator import NavConfig
@@ -328,6 +381,10 @@ def replay_log(path, fmt: str = "auto", imu_grade=None, imu_prior=None, imu_inst
         raise InputError(format_problem(None, "--align", f"unknown alignment {align!r}", ALIGN_CHOICES))
     if vehicle not in (None, "fixed-wing", "multirotor"):
         raise InputError(format_problem(None, "--vehicle", f"unknown vehicle {vehicle!r}", ["fixed-wing", "multirotor"]))
+    akw = align_kwargs(align_thresholds)
+    if initial_attitude_deg is not None and initial_heading_deg is not None:
+        raise InputError("--initial-attitude and --initial-heading: give one of them (allowed: an attitude, "
+                         "or a heading)")
     wall = {}
     t0 = time.perf_counter()
     prior, grade, prior_rec = _prior(imu_grade, imu_prior)
@@ -352,22 +409,25 @@ def replay_log(path, fmt: str = "auto", imu_grade=None, imu_prior=None, imu_inst
         vs_src = f"default {DEFAULT_GNSS_VEL_SIGMA_MPS} m/s (fewer than 12 fixes)"
     lat = (float(gnss_latency_s) if gnss_latency_s is not None else
            float(rec.gnss_latency_s) if rec.gnss_latency_s is not None else 0.0)
-    lat_src = ("--gnss-latency" if gnss_latency_s is not None else
+    lat_src = ("--gnss-latency-s" if gnss_latency_s is not None else
                rec.record.get("gnss", {}).get("latency", {}).get("source", "the log")
                if rec.gnss_latency_s is not None else "default 0 (not logged)")
     names, have_master = available_platforms()
     lever = tuple(rec.gnss_lever_arm_b_m) if rec.gnss_lever_arm_b_m is not None else (0.0, 0.0, 0.0)
     cfg = NavConfig(prior=prior, grade=grade, vehicle=veh, gnss_vel_sigma_mps=vs, gnss_latency_s=lat,
-                    gnss_lever_arm_b_m=lever, platforms=names, master=have_master)
+                    gnss_lever_arm_b_m=lever, platforms=names, master=have_master, align_kw=akw)
+    given = initial_attitude_deg is not None or initial_position is not None
     shifted = gnss.assign(t_s=gnss["t_s"] - lat) if len(gnss) else gnss
     align_rec = {}
     if n_fix == 0 and align in ("ground", "air"):
         raise InputError(format_problem(rec.path, "--align", f"{align} alignment needs GNSS fixes and the log has none",
                                         ["auto", "in-motion"]))
-    if align == "in-motion" or initial_heading_deg is not None or n_fix < 12:
+    if align == "in-motion" or initial_heading_deg is not None or given or n_fix < 12:
         why = ("--align in-motion" if align == "in-motion" else "--initial-heading" if initial_heading_deg is not None
+               else "--initial-attitude/--initial-position" if given
                else f"{n_fix} GNSS fixes: the navigator's own alignments need at least 12")
-        cfg, align_rec = _in_motion(cfg, rec, ref, shifted, initial_heading_deg, why)
+        cfg, align_rec = _in_motion(cfg, rec, ref, shifted, initial_heading_deg, why, initial_attitude_deg,
+                                    initial_position)
     elif align != "auto":
         cfg = replace(cfg, align_mode=align)
     t0 = time.perf_counter()
@@ -401,6 +461,9 @@ def replay_log(path, fmt: str = "auto", imu_grade=None, imu_prior=None, imu_inst
                    "gnss_lever_arm_b_m": {"m": list(lever), "source": "the log's parameters"
                                           if rec.gnss_lever_arm_b_m is not None else "default 0 (not logged)"},
                    "alignment": align_rec,
+                   "align_thresholds": {"given": dict(align_thresholds or {}),
+                                        "source": "--align-threshold" if align_thresholds else
+                                        "the navigator's defaults (testbed.nav.alignment)"},
                    "platforms": list(names), "master": bool(have_master)},
         "streams": rec.record, "row0": int(run.row0), "t_s": [float(rec.imu["t_s"].iloc[0]),
                                                                float(rec.imu["t_s"].iloc[-1])],

@@ -648,7 +648,8 @@ def align(imu, gnss, baro=None, mode: str = "ground", t_align_s=None, *,
           max_track_change_rad: float = 0.05, vel_sigma_mps=None, ground_sideslip_sigma_rad=0.003,
           air_sideslip_sigma_rad=0.03, wind_sigma_mps=10.0, gnss_lever_arm_b_m=(0.0, 0.0, 0.0),
           gravity: str = "j2", initial_q_nb=None, initial_heading_rad=None,
-          initial_sigma_rpy_rad=None, position=None) -> Alignment:
+          initial_sigma_rpy_rad=None, position=None, static_thresholds: DetectorThresholds = STATIC,
+          steady_thresholds: DetectorThresholds = STEADY_FLIGHT) -> Alignment:
     """Initial attitude, velocity and position from the IMU and GNSS streams.
 
     See the module docstring for the two procedures.
@@ -679,6 +680,10 @@ def align(imu, gnss, baro=None, mode: str = "ground", t_align_s=None, *,
         only (:func:`_align_in_motion`): the attitude (q_nb, scalar first) or only the heading
         [rad] given by the user or taken from the log's own solution, their 1-sigma (roll,
         pitch, yaw) [rad], and (lat_rad, lon_rad, alt_m) where there is no GNSS fix
+    static_thresholds, steady_thresholds : the quiet-window tests of the ground alignment's
+        static interval and of the air alignment's steady straight window
+        (:class:`DetectorThresholds`; default :data:`STATIC`, :data:`STEADY_FLIGHT`), e.g.
+        a wider |f| - g test for motors idling before take-off
 
     Raises
     ------
@@ -710,9 +715,10 @@ def align(imu, gnss, baro=None, mode: str = "ground", t_align_s=None, *,
         return _align_ground(t, dth, dv, g, first_row, g_mag, window_s or 1.0, min_static_s,
                              max_static_s, min_speed_mps, heading_window_s, min_heading_s,
                              max_rate_radps, ground_sideslip_sigma_rad, air_sideslip_sigma_rad,
-                             wind_sigma_mps, **kw)
+                             wind_sigma_mps, static=static_thresholds, **kw)
     return _align_air(t, dth, dv, g, first_row, g_mag, window_s or 5.0, level_window_s,
-                      min_speed_mps, max_track_change_rad, air_sideslip_sigma_rad, wind_sigma_mps, **kw)
+                      min_speed_mps, max_track_change_rad, air_sideslip_sigma_rad, wind_sigma_mps,
+                      steady=steady_thresholds, **kw)
 
 
 def _widened(th: DetectorThresholds, prior: ImuPrior, g_mag: float,
@@ -746,12 +752,12 @@ def _tilt_prior(prior, g_mag):
 
 def _align_ground(t, dth, dv, g, first_row, g_mag, window_s, min_static_s, max_static_s,
                   min_speed, heading_window_s, min_heading_s, max_rate, ground_slip, air_slip,
-                  wind_sigma, *, prior, vs, lever, gravity, baro):
+                  wind_sigma, *, prior, vs, lever, gravity, baro, static=STATIC):
     # --- 1. first static interval (IMU quiet, GNSS at rest) ---------------------------
     # at rest the mean rate is Earth rate plus the unknown gyro bias: widen that test by the
     # prior's 3-sigma bias norm (book-mems: 1.9 deg/s); the scatter and step tests and the
     # GNSS speed still tell rest from motion
-    th = _widened(STATIC, prior, g_mag, window_s)
+    th = _widened(static, prior, g_mag, window_s)
     iv = _quiet_intervals(t, dth, dv, first_row, window_s, th, g_mag, min_static_s + 2 * window_s)
     static_speed = max(0.5, 5.0 * float(np.hypot(vs[0], vs[1])))
     chosen = None
@@ -762,7 +768,7 @@ def _align_ground(t, dth, dv, g, first_row, g_mag, window_s, min_static_s, max_s
             break
     if chosen is None:
         found = ", ".join(f"[{a:.1f}, {b:.1f}]" for a, b in
-                          _quiet_intervals(t, dth, dv, first_row, window_s, STATIC, g_mag, 0.0)[:5])
+                          _quiet_intervals(t, dth, dv, first_row, window_s, static, g_mag, 0.0)[:5])
         raise AlignmentError(
             f"ground alignment: no static interval of at least {min_static_s:g} s with the GNSS at "
             f"rest after t = {t[first_row - 1]:g} s (static intervals found: {found or 'none'}); "
@@ -898,12 +904,12 @@ STEADY_WIDENING = (1.0, 2.0, 4.0, 8.0)
 
 
 def _align_air(t, dth, dv, g, first_row, g_mag, window_s, level_window_s, min_speed, max_turn,
-               air_slip, wind_sigma, *, prior, vs, lever, gravity, baro):
+               air_slip, wind_sigma, *, prior, vs, lever, gravity, baro, steady=STEADY_FLIGHT):
     # --- 1. first steady straight window at speed ----------------------------------------
     # the mean-rate test cannot tell an unknown gyro bias from a slow turn: widen it by the
     # prior's 3-sigma bias norm (1.9 deg/s for an uncalibrated book-mems part); the GNSS
     # track test below is what rejects turns, whatever the gyro
-    th0 = _widened(STEADY_FLIGHT, prior, g_mag, window_s)
+    th0 = _widened(steady, prior, g_mag, window_s)
     tg = g["t_s"]
     win = None
     # turbulence shakes the IMU past the steady-flight scatter and step tests while the
