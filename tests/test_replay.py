@@ -286,6 +286,106 @@ def test_record_names_gaps_repairs_and_clipping(tmp_path, fmt, monkeypatch):
     assert r["mag"]["samples"] == 1001 and "airspeed" in r["missing"]
 
 
+#: (format, exporter keywords, what the record says of the heights): the log's MSL heights
+#: with the geoid height N beside them (GPA.Und; ULog altitude_ellipsoid_m), and a ULog whose
+#: fixes have no ellipsoidal height, N taken from EKF2's vehicle_global_position
+HEIGHT_CASES = {
+    "bin MSL + GPA.Und": ("ardupilot-bin", {}, "ellipsoidal = GPS.Alt (MSL) + GPA.Und (median 47.25 m)"),
+    "ulog ellipsoidal": ("ulog", {}, "ellipsoidal (altitude_ellipsoid_m"),
+    "ulog MSL only": ("ulog", {"ellipsoid": False}, "ellipsoidal = MSL + 47.250 m, the geoid height EKF2 logs"),
+}
+
+
+@pytest.mark.parametrize("case", list(HEIGHT_CASES), ids=list(HEIGHT_CASES))
+def test_reader_converts_heights_vertical_speed_clocks_and_accuracies(tmp_path, case):
+    """issue 14 point 6, what the reader converts, not the user: MSL heights to ellipsoidal
+    (N = 47.25 m), the vertical speed as logged down-positive (a run descending at 3 m/s),
+    the board clock for every time (fix epoch: GPA.SMS / timestamp_sample; delivery: TimeUS /
+    timestamp, 50 ms later) and the GPS clock only to date t_s = 0, and the receiver's
+    reported accuracies as the fixes' sigmas (position) and the filters' velocity sigma."""
+    from testbed.io import log_export
+    from testbed.io.export import Run
+    from testbed.io.rundir import read_truth
+    fmt, kw, height = HEIGHT_CASES[case]
+    run = synthetic_sensed_run(tmp_path / "run", gnss=lambda g: g.assign(vd_mps=3.0))
+    truth, meta = read_truth(run)
+    (tmp_path / "log").mkdir()
+    write = log_export.export_ardupilot if fmt == "ardupilot-bin" else log_export.export_ulog
+    log = write(Run(run, truth, meta), tmp_path / "log", undulation_m=47.25, speed_accuracy_mps=0.35, **kw)[0]
+    rec = read_log(log)
+    g = pd.read_parquet(run / "gnss.parquet")
+    fixes = rec.gnss[rec.gnss["fix_type"] > 0]
+    assert len(fixes) == len(g)
+    cm = 0.006 if fmt == "ardupilot-bin" else 1e-6
+    np.testing.assert_allclose(fixes["alt_m"], g["alt_m"], rtol=0, atol=cm)
+    assert rec.record["gnss"]["height"].startswith(height), rec.record["gnss"]["height"]
+    k = np.searchsorted(truth["t_s"].to_numpy(), rec.reference["t_s"].to_numpy())
+    np.testing.assert_allclose(rec.reference["alt_m"], truth["alt_m"].to_numpy()[k], rtol=0, atol=cm + 1e-3)
+    np.testing.assert_allclose(fixes["vd_mps"], 3.0, rtol=0, atol=1e-5)
+    np.testing.assert_allclose(fixes["t_s"], g["t_s"], rtol=0, atol=1.5e-3)
+    np.testing.assert_allclose(fixes["t_avail_s"] - fixes["t_s"], 0.05, rtol=0, atol=1.5e-3)
+    sow = rec.gps_sow_s + rec.gps_week * 604800.0
+    assert abs(sow - (meta["gps_sow_s"] + meta["gps_week"] * 604800.0)) <= 1e-3
+    np.testing.assert_allclose(fixes[["sigma_n_m", "sigma_e_m", "sigma_d_m"]].to_numpy(),
+                               np.tile([1.5, 1.5, 3.0], (len(g), 1)), atol=0.01)
+    assert rec.gnss_vel_sigma_mps == pytest.approx((0.35,) * 3, abs=1e-6)
+
+
+class _Stop(BaseException):       # past the CLI's internal-error net (Exception)
+    pass
+
+
+def _alignment_call(monkeypatch, log, *argv):
+    """The arguments ``testbed replay LOG ARGV`` hands the navigator's alignment (the replay
+    stopped there: nothing navigated, nothing written), and the CLI's exit code."""
+    import testbed.nav.navigator as nav
+    seen = {}
+
+    def spy(imu, gnss, baro=None, **kw):
+        seen.update(kw, gnss=gnss)
+        raise _Stop
+    monkeypatch.setattr(nav, "align", spy)
+    with pytest.raises(_Stop):
+        cli.main(["replay", str(log), "--out", str(log.parent / "out"), *map(str, argv)])
+    return seen
+
+
+def test_alignment_thresholds_initial_state_and_latency_options(tmp_path, monkeypatch, capsys):
+    """issue 14 point 6: --align-threshold NAME=VALUE reaches testbed.nav.alignment.align (its
+    arguments, and the static / steady-flight quiet-window tests), --initial-attitude and
+    --initial-position give the in-motion alignment its state, --gnss-latency-s shifts the
+    fixes' epochs back and keeps when they were delivered."""
+    from testbed.nav.alignment import STATIC, STEADY_FLIGHT
+    from testbed.rotations import quat_from_euler
+    log = synthetic_log(tmp_path, "ulog")
+    kw = _alignment_call(monkeypatch, log, "--align", "ground", "--align-threshold", "min_static_s=8",
+                         "--align-threshold", "static.accel_norm_mps2=0.3", "--align-threshold",
+                         "steady.gyro_std_radps=0.05", "--gnss-latency-s", "0.2")
+    assert kw["min_static_s"] == 8.0
+    assert kw["static_thresholds"] == STATIC.__class__(**{**STATIC.__dict__, "accel_norm_mps2": 0.3})
+    assert kw["steady_thresholds"].gyro_std_radps == 0.05 and kw["steady_thresholds"].accel_norm_mps2 == \
+        STEADY_FLIGHT.accel_norm_mps2
+    g = pd.read_parquet(tmp_path / "run" / "gnss.parquet")
+    np.testing.assert_allclose(kw["gnss"]["t_s"], g["t_s"] - 0.2, atol=1e-6)
+    np.testing.assert_allclose(kw["gnss"]["t_avail_s"], g["t_avail_s"], atol=1e-6)
+    kw = _alignment_call(monkeypatch, log, "--initial-attitude", "5,-2,135", "--initial-position", "47.1,8.2,900")
+    assert np.allclose(kw["initial_q_nb"], quat_from_euler(*np.radians([5.0, -2.0, 135.0])), atol=1e-12)
+    assert kw["position"] == pytest.approx((np.radians(47.1), np.radians(8.2), 900.0))
+    assert not (tmp_path / "log" / "out").exists()
+    for argv, says in ((["--align-threshold", "min_static=8"], "--align-threshold: unknown name 'min_static'"),
+                       (["--align-threshold", "static.accel_norm_mps2=9"], "out of range"),
+                       (["--align-threshold", "min_static_s"], "is not NAME=VALUE"),
+                       (["--initial-attitude", "1,2"], "not three comma-separated numbers"),
+                       (["--initial-attitude", "0,0,0", "--initial-heading", "10"], "give one of them")):
+        try:
+            rc = cli.main(["replay", str(log), "--out", str(tmp_path / "bad"), *argv])
+        except SystemExit as e:          # argparse's own exit on a bad option value
+            rc = e.code
+        assert rc == cli.EXIT_BAD_INPUT
+        assert says in capsys.readouterr().err, argv
+        assert not (tmp_path / "bad").exists()
+
+
 def test_gnss_without_accuracy_gets_a_stated_default_not_nan(tmp_path):
     """A GNSS stream without sigma columns (a stream directory of Parquet tables): the record
     says which default replaced them, and the alignment and EKF see finite sigmas."""

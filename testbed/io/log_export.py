@@ -33,7 +33,12 @@ be, so a replay of the export scores against the truth (rounded to the log's fie
 the reference kind ``autopilot-ekf``; give ``--reference RUN_DIR`` to have it named truth.
 The receiver's speed accuracy is left out (0: not reported), as the simulated receiver
 reports none: the replay then estimates the velocity noise from the stream as ``testbed
-run`` does.  In the simulated world MSL is the ellipsoid (undulation 0).
+run`` does.  In the simulated world MSL is the ellipsoid (undulation 0); ``undulation_m``
+(N, the geoid's height above the ellipsoid) writes the MSL heights a receiver logs,
+ellipsoidal - N, with N in ``GPA.Und`` or beside them as ``altitude_ellipsoid_m`` /
+``alt_ellipsoid`` (``ellipsoid`` False: the fixes' ellipsoidal height zero, as a receiver
+driver without one leaves it, EKF2's still logged); ``speed_accuracy_mps`` a reported speed accuracy (``GPA.SAcc``,
+``s_variance_m_s``): for the readers' conversions.
 """
 
 from __future__ import annotations
@@ -99,7 +104,7 @@ def _vibe_rows(tus: np.ndarray, sat) -> tuple[np.ndarray, np.ndarray]:
     return tus[rows], count[rows]
 
 
-def export_ardupilot(run, out_dir: Path) -> list[Path]:
+def export_ardupilot(run, out_dir: Path, undulation_m: float = 0.0, speed_accuracy_mps: float = 0.0) -> list[Path]:
     """``run.bin``: the run as an ArduPilot DataFlash log (module docstring)."""
     from testbed.io.dataflash import DataFlashWriter
     s, lever = _streams(run)
@@ -144,11 +149,11 @@ def export_ardupilot(run, out_dir: Path) -> list[Path]:
     w.add("GPS", TimeUS=_us(t_av), I=0, Status=np.where(fix, np.maximum(g["fix_type"].to_numpy(), 2), 1),
           GMS=np.round(np.mod(sow, 604800.0) * 1e3).astype(np.int64), GWk=week + np.floor(sow / 604800.0),
           NSats=g["num_sats"].to_numpy() if "num_sats" in g else 10, HDop=np.nan_to_num(z("hdop")) if "hdop" in g else 1.0,
-          Lat=np.degrees(z("lat_rad")), Lng=np.degrees(z("lon_rad")), Alt=z("alt_m"),
+          Lat=np.degrees(z("lat_rad")), Lng=np.degrees(z("lon_rad")), Alt=z("alt_m") - undulation_m,
           Spd=np.hypot(vn, ve), GCrs=np.mod(np.degrees(np.arctan2(ve, vn)), 360.0), VZ=z("vd_mps"), U=1)
     w.add("GPA", TimeUS=_us(t_av), I=0, VDop=np.nan_to_num(z("vdop")) if "vdop" in g else 0.0, HAcc=hacc, VAcc=vacc,
-          SAcc=0.0, VV=1, SMS=np.round(g["t_s"].to_numpy(float) * 1e3 + BOOT_US / 1e3).astype(np.int64),
-          Und=0.0, lag=0.0)
+          SAcc=float(speed_accuracy_mps), VV=1, SMS=np.round(g["t_s"].to_numpy(float) * 1e3 + BOOT_US / 1e3).astype(np.int64),
+          Und=float(undulation_m), lag=0.0)
     if "baro" in s:
         b = s["baro"]
         w.add("BARO", TimeUS=_us(b["t_s"]), I=0, Alt=b["baro_alt_m"].to_numpy(float),
@@ -167,11 +172,12 @@ def export_ardupilot(run, out_dir: Path) -> list[Path]:
     w.add("XKF1", TimeUS=tr, C=0, Roll=rpy[:, 0], Pitch=rpy[:, 1], Yaw=np.mod(rpy[:, 2], 360.0),
           VN=r["vn_mps"].to_numpy(float), VE=r["ve_mps"].to_numpy(float), VD=r["vd_mps"].to_numpy(float))
     w.add("POS", TimeUS=tr, Lat=np.degrees(r["lat_rad"].to_numpy(float)), Lng=np.degrees(r["lon_rad"].to_numpy(float)),
-          Alt=r["alt_m"].to_numpy(float))
+          Alt=r["alt_m"].to_numpy(float) - undulation_m)
     return [w.write(Path(out_dir) / "run.bin")]
 
 
-def export_ulog(run, out_dir: Path) -> list[Path]:
+def export_ulog(run, out_dir: Path, undulation_m: float = 0.0, ellipsoid: bool = True,
+                speed_accuracy_mps: float = 0.0) -> list[Path]:
     """``run.ulg``: the run as a PX4 ULog (module docstring)."""
     from testbed.io.ulog_writer import ULogWriter
     s, lever = _streams(run)
@@ -208,10 +214,11 @@ def export_ulog(run, out_dir: Path) -> list[Path]:
                                      (F, "vel_e_m_s", 1), (F, "vel_d_m_s", 1), (U8, "fix_type", 1),
                                      (U8, "satellites_used", 1), (U8, "vel_ned_valid", 1)])
     w.add("vehicle_gps_position", timestamp=_us(t_av), timestamp_sample=_us(g["t_s"]), time_utc_usec=utc,
-          latitude_deg=np.degrees(z("lat_rad")), longitude_deg=np.degrees(z("lon_rad")), altitude_msl_m=z("alt_m"),
-          altitude_ellipsoid_m=z("alt_m"), eph=hacc, epv=vacc, hdop=np.nan_to_num(z("hdop")) if "hdop" in g else 0.0,
+          latitude_deg=np.degrees(z("lat_rad")), longitude_deg=np.degrees(z("lon_rad")), altitude_msl_m=z("alt_m") - undulation_m,
+          altitude_ellipsoid_m=z("alt_m") if ellipsoid else 0.0 * z("alt_m"), eph=hacc, epv=vacc, hdop=np.nan_to_num(z("hdop")) if "hdop" in g else 0.0,
           vdop=np.nan_to_num(z("vdop")) if "vdop" in g else 0.0, vel_n_m_s=z("vn_mps"), vel_e_m_s=z("ve_mps"),
           vel_d_m_s=z("vd_mps"), fix_type=np.where(fix, g["fix_type"].to_numpy(), 1),
+          s_variance_m_s=float(speed_accuracy_mps),
           satellites_used=g["num_sats"].to_numpy() if "num_sats" in g else 10, vel_ned_valid=fix.astype(np.uint8))
     if "baro" in s:
         b = s["baro"]
@@ -240,7 +247,7 @@ def export_ulog(run, out_dir: Path) -> list[Path]:
     w.topic("vehicle_global_position", [(U64, "timestamp", 1), (U64, "timestamp_sample", 1), (D, "lat", 1),
                                         (D, "lon", 1), (F, "alt", 1), (F, "alt_ellipsoid", 1)])
     w.add("vehicle_global_position", timestamp=tr, timestamp_sample=tr, lat=np.degrees(r["lat_rad"]),
-          lon=np.degrees(r["lon_rad"]), alt=r["alt_m"], alt_ellipsoid=r["alt_m"])
+          lon=np.degrees(r["lon_rad"]), alt=r["alt_m"] - undulation_m, alt_ellipsoid=r["alt_m"])
     w.topic("vehicle_status", [(U64, "timestamp", 1), (U8, "vehicle_type", 1), (U8, "is_vtol", 1)])
     w.add("vehicle_status", timestamp=tus[:1], vehicle_type=[2], is_vtol=[0])
     return [w.write(Path(out_dir) / "run.ulg")]

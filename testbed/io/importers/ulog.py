@@ -167,7 +167,8 @@ def read_ulog(path: str | os.PathLike, imu_instance: int | None = None) -> Recor
         gnss = empty_gnss()
     else:
         has = (np.asarray(g["timestamp_sample"]) > 0) if "timestamp_sample" in g else np.zeros(len(g["timestamp"]), bool)
-        cols, notes = _gnss_cols(g, np.where(has, tt(g, sample=True), tt(g, sample=False)), tt(g, sample=False))
+        cols, notes = _gnss_cols(g, np.where(has, tt(g, sample=True), tt(g, sample=False)), tt(g, sample=False),
+                                 _undulation(top))
         record["gnss"].update(notes)
         keys = ["t_s", "lat_rad", "lon_rad", "alt_m"]
         idx, _ = clean_rows(cols["t_s"], {"t": cols["t_s"]}, "gnss", record)
@@ -182,7 +183,9 @@ def read_ulog(path: str | os.PathLike, imu_instance: int | None = None) -> Recor
             utc = np.asarray(g["time_utc_usec"], np.float64)[idx]
             ok = (utc > 1e15) & ~nofix
             if ok.any():
-                gps_s = np.median(utc[ok] * 1e-6 - _GPS_EPOCH_UNIX_S + GPS_LEAP_S - cols["t_avail_s"][ok])
+                # time_utc_usec is the receiver's time of the fix: on the board clock that is
+                # its epoch (timestamp_sample), not when the autopilot received it
+                gps_s = np.median(utc[ok] * 1e-6 - _GPS_EPOCH_UNIX_S + GPS_LEAP_S - cols["t_s"][ok])
                 gps_week = int(gps_s // 604800)
                 gps_sow = float(gps_s - gps_week * 604800)
                 record["gnss"]["gps_time"] = {"of_t0": {"week": gps_week, "sow_s": gps_sow},
@@ -227,7 +230,18 @@ def read_ulog(path: str | os.PathLike, imu_instance: int | None = None) -> Recor
                      vel_sigma, gps_week, gps_sow, record, gnss_lever_arm_b_m=lever)
 
 
-def _gnss_cols(g, t_sample, t_avail):
+def _undulation(top) -> float | None:
+    """The geoid height N [m] (ellipsoidal - MSL) from vehicle_global_position where it logs
+    both heights (alt, alt_ellipsoid non-zero): the median difference; else None."""
+    gp = top.get("vehicle_global_position", {}).get(0)
+    if gp is None or "alt_ellipsoid" not in gp:
+        return None
+    ell, msl = np.asarray(gp["alt_ellipsoid"], np.float64), np.asarray(gp["alt"], np.float64)
+    ok = (ell != 0) & np.isfinite(ell) & np.isfinite(msl)
+    return float(np.median(ell[ok] - msl[ok])) if ok.any() else None
+
+
+def _gnss_cols(g, t_sample, t_avail, und_m=None):
     n = len(t_avail)
     notes = {}
     if "latitude_deg" in g:
@@ -243,6 +257,10 @@ def _gnss_cols(g, t_sample, t_avail):
     if ell is not None and np.any(ell != 0):
         alt = ell
         notes["height"] = "ellipsoidal (altitude_ellipsoid_m / alt_ellipsoid)"
+    elif und_m is not None:
+        alt = msl + und_m
+        notes["height"] = (f"ellipsoidal = MSL + {und_m:.3f} m, the geoid height EKF2 logs (median of "
+                           "vehicle_global_position alt_ellipsoid - alt): the fixes have no ellipsoidal height")
     else:
         alt = msl
         notes["height"] = ("MSL used as ellipsoidal: the log has no ellipsoidal height (positions "
@@ -287,12 +305,12 @@ def _reference(top, tt, record):
     gp = top.get("vehicle_global_position", {}).get(0)
     if gp is not None:
         tg = tt(gp, sample=False)
-        alt = gp.get("alt_ellipsoid", gp["alt"])
+        ell = "alt_ellipsoid" in gp and bool(np.any(np.asarray(gp["alt_ellipsoid"]) != 0))
+        alt = gp["alt_ellipsoid"] if ell else gp["alt"]
         p = np.column_stack([np.radians(np.asarray(gp["lat"], np.float64)),
                              np.radians(np.asarray(gp["lon"], np.float64)), np.asarray(alt, np.float64)])
         lla = tuple(resample(tg, p, t, 0.5).T)
-        parts.append("vehicle_global_position (lat, lon, " + ("alt_ellipsoid)" if "alt_ellipsoid" in gp
-                                                             else "alt MSL)"))
+        parts.append("vehicle_global_position (lat, lon, " + ("alt_ellipsoid)" if ell else "alt MSL)"))
     else:
         record.setdefault("missing", []).append("reference position (vehicle_global_position)")
     ref = reference_frame(t, q_nb=q, v_ned_mps=v, lla=lla)
