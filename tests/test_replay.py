@@ -754,3 +754,67 @@ def test_real_px4_log_replays_and_agrees_with_ekf2(tmp_path):
         o = s["overall"][p]
         assert max(o["roll_rms_deg"], o["pitch_rms_deg"]) < 1.0, (p, o)
         assert o["heading_rms_deg"] < 5.0 and o["pos_h_rms_m"] < 1.0, (p, o)
+
+
+# ---------------------------------------------------------------------------
+# further public logs, not committed (third-party data): tests/real_logs.py says where they
+# are looked for; a test is skipped when its log is not there
+# ---------------------------------------------------------------------------
+
+def _real(name: str) -> Path:
+    from tests.real_logs import find_real_log, search_dirs
+    p = find_real_log(name)
+    if p is None:
+        pytest.skip(f"{name} not found (with its SHA-256) in {', '.join(map(str, search_dirs()))}")
+    return p
+
+
+def test_real_hardware_log_without_gnss_replays_attitude_only(tmp_path):
+    """pyulog's sample.ulg (AUAV-X2.1 on a multirotor, real hardware, BSD-3): 69 s, IMU at
+    248 Hz, EKF2's attitude, no GPS.  The replay aligns in motion on the log's own attitude,
+    marks the position outputs unavailable, and its attitude agrees with EKF2's as an unaided
+    INS can (measured, all 67 s: ekf roll/pitch/heading 3.31 / 5.06 / 6.59 deg, master 2.33 /
+    3.09 / 6.59 deg; bounds 1.5x: a regression check, the issue's 1 deg goal is for a flight
+    with GPS)."""
+    s, rp = _replay_json(_real("px4_auav_x21_no_gps.ulg"), tmp_path / "out")
+    assert s["reference"]["kind"] == "autopilot-ekf" and "vehicle_attitude" in s["reference"]["source"]
+    assert rp["outputs_unavailable"] == ["position", "velocity (unaided)"]
+    al = rp["config"]["alignment"]
+    assert al["mode"] == "in-motion" and al["attitude"] == "the log's own (autopilot's) attitude at the epoch"
+    assert rp["config"]["vehicle"]["type"] == "multirotor" and rp["streams"]["imu"]["rate_hz"] == pytest.approx(248, abs=2)
+    bounds = {"ekf": (3.31, 5.06, 6.59), "master": (2.33, 3.09, 6.59)}
+    for p, b in bounds.items():
+        o = s["overall"][p]
+        got = (o["roll_rms_deg"], o["pitch_rms_deg"], o["heading_rms_deg"])
+        assert all(g < 1.5 * x for g, x in zip(got, b)), (p, got)
+        assert o["pos_h_rms_m"] is None or not np.isfinite(o["pos_h_rms_m"]), o   # no reference position
+
+
+@pytest.mark.slow
+def test_px4_sitl_quad_with_gps_replays(tmp_path):
+    """A PX4 v1.8 SITL quadrotor on the ground for 28.6 s with GPS (MIT, from px4-ulog-rs):
+    end to end against EKF2.  Measured (all 24 s after alignment): master roll/pitch/heading
+    0.105 / 2.30 / 0.131 deg, horizontal position 0.095 m; ekf 0.458 / 4.97 / 21.2 deg,
+    0.49 m: the ekf's heading and pitch do not hold on a stationary vehicle here (the issue's
+    goal is 1 / 5 deg); bounds 1.5x the measured, a regression check."""
+    s, rp = _replay_json(_real("px4_sitl_quad_gps.ulg"), tmp_path / "out")
+    assert s["reference"]["kind"] == "autopilot-ekf" and rp["streams"]["gnss"]["fixes"] > 200
+    for p, b in {"master": (0.105, 2.30, 0.131, 0.095), "ekf": (0.458, 4.97, 21.2, 0.49)}.items():
+        o = s["overall"][p]
+        got = (o["roll_rms_deg"], o["pitch_rms_deg"], o["heading_rms_deg"], o["pos_h_rms_m"])
+        assert all(g < 1.5 * x for g, x in zip(got, b)), (p, got)
+
+
+@pytest.mark.parametrize("name,says", [
+    ("px4_fmu_v3_imu_10hz.ulg", r"sensor_combined: the IMU is logged at 9\.62 Hz .*too slow"),
+    ("arducopter_sitl_imu_25hz.bin", r"IMU instance 0: the IMU is logged at 25 Hz .*too slow"),
+])
+def test_public_logs_with_a_slow_imu_are_refused(tmp_path, capsys, name, says):
+    """A real Pixhawk log of PX4's default logging profile (sensor_combined at 9.6 Hz) and an
+    ArduCopter SITL log written by ArduPilot itself (IMU logged at 25 Hz, ArduPilot's default):
+    exit 2 naming the file and the rate, nothing written."""
+    import re
+    log = _real(name)
+    rc, _, err = _replay([log, "--out", tmp_path / "out"], capsys)
+    assert rc == cli.EXIT_BAD_INPUT and str(log) in err and re.search(says, err), err
+    assert not (tmp_path / "out").exists()
