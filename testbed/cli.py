@@ -703,7 +703,8 @@ def build_parser() -> argparse.ArgumentParser:
     sp = sub.add_parser("stream", help="stream a run to ground stations as MAVLink 2 (master solution, truth, "
                                        "sensors; paced in real time) and/or write a .tlog")
     sp.add_argument("source", metavar="SOURCE",
-                    help="run directory (from testbed run --out DIR; streamed as it is) or a mission "
+                    help="run directory (from testbed run --out DIR; streamed as it is), replay directory "
+                         "(from testbed replay LOG --out DIR: the log's reference as vehicle 2) or a mission "
                          "file or shipped mission's name (run first, into runs/<mission>-book-mems-s1)")
     sp.add_argument("--to", metavar="ADDRESS",
                     help="udpout:HOST:PORT (default udpout:127.0.0.1:14550, where QGroundControl and "
