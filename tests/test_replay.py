@@ -681,6 +681,7 @@ def test_stream_of_a_replay_directory(flown, replays, tmp_path, capsys):
     assert np.abs(np.array([m.lat for m in raw]) * 1e-7 - np.degrees(g["lat_rad"].to_numpy())).max() <= 0.5e-7 + 1e-12
     span = t_nav[-1] - t_nav[0]
     assert len(by(2, "HEARTBEAT")) == int(span) + 1
+    assert {m.type for m in msgs if m.get_type() == "HEARTBEAT"} == {1}      # the log's fixed wing
     # dated on the log's GPS time, deterministic
     epoch = tlog_epoch_us({"gps_week": rp["gps_time_of_t0"]["week"], "gps_sow_s": rp["gps_time_of_t0"]["sow_s"]})
     assert rec[0][0] == epoch + round(t_nav[0] * 1e6)

@@ -14,7 +14,9 @@ the stream's truth vehicle carries beyond a reference is derived, never invented
 * airspeed and static pressure: the log's airspeed sensor and baro (NaN where it has none:
   a ground station shows the field as unknown); wind: unknown (NaN);
 * height above ground: above the reference's first altitude (a log has no terrain);
-* landed state: the master's detected class (ground -> on ground, else in the air).
+* landed state: the master's detected class (ground -> on ground, else in the air);
+* HEARTBEAT type: a quadrotor for a multirotor's log (``replay.json``'s vehicle), else a
+  fixed wing.
 
 A log without a baro or airspeed sensor gets a one-row table of NaN for it (the stream
 sends those fields as unknown).  Times are the replay's ``t_s``; the GPS time of ``t_s = 0``
@@ -176,5 +178,8 @@ def load_replay_dir(d: Path):
             "reference": replay.get("reference")}
     sig = ((replay.get("config") or {}).get("gnss_vel_sigma") or {}).get("sigma_mps")
     errors = {"gnss": {"spec": {"vel_sigma_mps": list(sig)}}} if sig else {}
+    from testbed.stream.mavlink_env import mavlink as L
+    multirotor = ((replay.get("config") or {}).get("vehicle") or {}).get("type") == "multirotor"
     return RunData(d, truth, meta, nav, nav_meta, imu, gnss, baro, airspeed, mag, errors, platforms, stride,
-                   truth_name=f"reference ({kind})")
+                   truth_name=f"reference ({kind})",
+                   mav_type=L.MAV_TYPE_QUADROTOR if multirotor else L.MAV_TYPE_FIXED_WING)

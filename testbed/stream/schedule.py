@@ -1,6 +1,7 @@
 """The packet plan: every packet of a stream, in time order, built before the first is sent.
 
-Vehicles (one MAVLink system each, component 1, ``MAV_TYPE_FIXED_WING``,
+Vehicles (one MAVLink system each, component 1, ``MAV_TYPE_FIXED_WING`` (a replay of a
+multirotor's log: ``MAV_TYPE_QUADROTOR``),
 ``MAV_AUTOPILOT_PX4`` with a PX4 custom mode: see :mod:`testbed.stream.status`).  Every
 vehicle sends the vehicle state at 1 Hz -- HEARTBEAT, SYS_STATUS, BATTERY_STATUS,
 EXTENDED_SYS_STATE, SYSTEM_TIME -- and GPS_RAW_INT per receiver epoch (the aircraft's one
@@ -285,7 +286,7 @@ def build_plan(run: RunData, cfg: StreamConfig) -> Plan:
 
     def common(sysid, valid_hb, names, landed) -> list:
         """The 1 Hz state of a vehicle and the receiver's fixes (the aircraft's one receiver)."""
-        return [M.heartbeat(sysid, t_hb, S.system_state(valid_hb), base_mode, MAV_TYPE_FIXED_WING,
+        return [M.heartbeat(sysid, t_hb, S.system_state(valid_hb), base_mode, run.mav_type,
                             MAV_AUTOPILOT_PX4, S.custom_modes(names)),
                 S.sys_status_table(sysid, t_hb, run.mag is not None, gnss_ok_hb, valid_hb, gyro_sat, accel_sat),
                 *S.battery_tables(sysid, t_hb), M.extended_sys_state(sysid, t_hb, landed),

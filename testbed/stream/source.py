@@ -52,6 +52,7 @@ class RunData:
     platforms: tuple           # solutions in nav.parquet, master first when present
     nav_stride: int = 1        # IMU samples per nav.parquet row (its schema's nav_stride)
     truth_name: str = "truth"  # vehicle 2's name: "truth", or a replay's reference
+    mav_type: int = 1          # HEARTBEAT type: MAV_TYPE_FIXED_WING (a replayed multirotor: QUADROTOR, 2)
 
     @property
     def imu_rate_hz(self) -> float:
