@@ -154,7 +154,14 @@ def test_kfgins_export_reads_back(flown):
     g = pd.read_parquet(run / "gnss.parquet")
     g = g[g["fix_type"] > 0]
     assert len(rec.imu) == len(imu) and len(rec.gnss) == len(g)
-    np.testing.assert_allclose(rec.imu["t_s"], imu["t_s"] - imu["t_s"].iloc[0], atol=1e-6)
+    # times on whole nanoseconds of the text: testbed run's own, exactly
+    assert np.array_equal(rec.imu["t_s"].to_numpy(), imu["t_s"].to_numpy() - imu["t_s"].iloc[0])
+    assert np.array_equal(rec.gnss["t_s"].to_numpy(), g["t_s"].to_numpy())
+    # the receiver's delivery (0.11 s after the epoch) from gnss_vel.txt's 14th column
+    assert np.array_equal(rec.gnss["t_avail_s"].to_numpy(), g["t_avail_s"].to_numpy())
+    assert np.allclose(rec.gnss["t_avail_s"] - rec.gnss["t_s"], 0.11, rtol=0, atol=1e-9)
+    row = (root / "kfgins" / "gnss_vel.txt").read_text().splitlines()[0].split()
+    assert len(row) == 14 and len((root / "kfgins" / "gnss.txt").read_text().splitlines()[0].split()) == 7
     np.testing.assert_allclose(rec.imu[["dthx_rad", "dvz_mps"]].to_numpy()[1:],
                                imu[["dthx_rad", "dvz_mps"]].to_numpy()[1:], rtol=1e-12, atol=1e-18)
     np.testing.assert_allclose(rec.gnss[["vn_mps", "ve_mps", "vd_mps"]], g[["vn_mps", "ve_mps", "vd_mps"]], atol=1e-6)
@@ -279,6 +286,106 @@ def test_record_names_gaps_repairs_and_clipping(tmp_path, fmt, monkeypatch):
     assert r["mag"]["samples"] == 1001 and "airspeed" in r["missing"]
 
 
+#: (format, exporter keywords, what the record says of the heights): the log's MSL heights
+#: with the geoid height N beside them (GPA.Und; ULog altitude_ellipsoid_m), and a ULog whose
+#: fixes have no ellipsoidal height, N taken from EKF2's vehicle_global_position
+HEIGHT_CASES = {
+    "bin MSL + GPA.Und": ("ardupilot-bin", {}, "ellipsoidal = GPS.Alt (MSL) + GPA.Und (median 47.25 m)"),
+    "ulog ellipsoidal": ("ulog", {}, "ellipsoidal (altitude_ellipsoid_m"),
+    "ulog MSL only": ("ulog", {"ellipsoid": False}, "ellipsoidal = MSL + 47.250 m, the geoid height EKF2 logs"),
+}
+
+
+@pytest.mark.parametrize("case", list(HEIGHT_CASES), ids=list(HEIGHT_CASES))
+def test_reader_converts_heights_vertical_speed_clocks_and_accuracies(tmp_path, case):
+    """issue 14 point 6, what the reader converts, not the user: MSL heights to ellipsoidal
+    (N = 47.25 m), the vertical speed as logged down-positive (a run descending at 3 m/s),
+    the board clock for every time (fix epoch: GPA.SMS / timestamp_sample; delivery: TimeUS /
+    timestamp, 50 ms later) and the GPS clock only to date t_s = 0, and the receiver's
+    reported accuracies as the fixes' sigmas (position) and the filters' velocity sigma."""
+    from testbed.io import log_export
+    from testbed.io.export import Run
+    from testbed.io.rundir import read_truth
+    fmt, kw, height = HEIGHT_CASES[case]
+    run = synthetic_sensed_run(tmp_path / "run", gnss=lambda g: g.assign(vd_mps=3.0))
+    truth, meta = read_truth(run)
+    (tmp_path / "log").mkdir()
+    write = log_export.export_ardupilot if fmt == "ardupilot-bin" else log_export.export_ulog
+    log = write(Run(run, truth, meta), tmp_path / "log", undulation_m=47.25, speed_accuracy_mps=0.35, **kw)[0]
+    rec = read_log(log)
+    g = pd.read_parquet(run / "gnss.parquet")
+    fixes = rec.gnss[rec.gnss["fix_type"] > 0]
+    assert len(fixes) == len(g)
+    cm = 0.006 if fmt == "ardupilot-bin" else 1e-6
+    np.testing.assert_allclose(fixes["alt_m"], g["alt_m"], rtol=0, atol=cm)
+    assert rec.record["gnss"]["height"].startswith(height), rec.record["gnss"]["height"]
+    k = np.searchsorted(truth["t_s"].to_numpy(), rec.reference["t_s"].to_numpy())
+    np.testing.assert_allclose(rec.reference["alt_m"], truth["alt_m"].to_numpy()[k], rtol=0, atol=cm + 1e-3)
+    np.testing.assert_allclose(fixes["vd_mps"], 3.0, rtol=0, atol=1e-5)
+    np.testing.assert_allclose(fixes["t_s"], g["t_s"], rtol=0, atol=1.5e-3)
+    np.testing.assert_allclose(fixes["t_avail_s"] - fixes["t_s"], 0.05, rtol=0, atol=1.5e-3)
+    sow = rec.gps_sow_s + rec.gps_week * 604800.0
+    assert abs(sow - (meta["gps_sow_s"] + meta["gps_week"] * 604800.0)) <= 1e-3
+    np.testing.assert_allclose(fixes[["sigma_n_m", "sigma_e_m", "sigma_d_m"]].to_numpy(),
+                               np.tile([1.5, 1.5, 3.0], (len(g), 1)), atol=0.01)
+    assert rec.gnss_vel_sigma_mps == pytest.approx((0.35,) * 3, abs=1e-6)
+
+
+class _Stop(BaseException):       # past the CLI's internal-error net (Exception)
+    pass
+
+
+def _alignment_call(monkeypatch, log, *argv):
+    """The arguments ``testbed replay LOG ARGV`` hands the navigator's alignment (the replay
+    stopped there: nothing navigated, nothing written), and the CLI's exit code."""
+    import testbed.nav.navigator as nav
+    seen = {}
+
+    def spy(imu, gnss, baro=None, **kw):
+        seen.update(kw, gnss=gnss)
+        raise _Stop
+    monkeypatch.setattr(nav, "align", spy)
+    with pytest.raises(_Stop):
+        cli.main(["replay", str(log), "--out", str(log.parent / "out"), *map(str, argv)])
+    return seen
+
+
+def test_alignment_thresholds_initial_state_and_latency_options(tmp_path, monkeypatch, capsys):
+    """issue 14 point 6: --align-threshold NAME=VALUE reaches testbed.nav.alignment.align (its
+    arguments, and the static / steady-flight quiet-window tests), --initial-attitude and
+    --initial-position give the in-motion alignment its state, --gnss-latency-s shifts the
+    fixes' epochs back and keeps when they were delivered."""
+    from testbed.nav.alignment import STATIC, STEADY_FLIGHT
+    from testbed.rotations import quat_from_euler
+    log = synthetic_log(tmp_path, "ulog")
+    kw = _alignment_call(monkeypatch, log, "--align", "ground", "--align-threshold", "min_static_s=8",
+                         "--align-threshold", "static.accel_norm_mps2=0.3", "--align-threshold",
+                         "steady.gyro_std_radps=0.05", "--gnss-latency-s", "0.2")
+    assert kw["min_static_s"] == 8.0
+    assert kw["static_thresholds"] == STATIC.__class__(**{**STATIC.__dict__, "accel_norm_mps2": 0.3})
+    assert kw["steady_thresholds"].gyro_std_radps == 0.05 and kw["steady_thresholds"].accel_norm_mps2 == \
+        STEADY_FLIGHT.accel_norm_mps2
+    g = pd.read_parquet(tmp_path / "run" / "gnss.parquet")
+    np.testing.assert_allclose(kw["gnss"]["t_s"], g["t_s"] - 0.2, atol=1e-6)
+    np.testing.assert_allclose(kw["gnss"]["t_avail_s"], g["t_avail_s"], atol=1e-6)
+    kw = _alignment_call(monkeypatch, log, "--initial-attitude", "5,-2,135", "--initial-position", "47.1,8.2,900")
+    assert np.allclose(kw["initial_q_nb"], quat_from_euler(*np.radians([5.0, -2.0, 135.0])), atol=1e-12)
+    assert kw["position"] == pytest.approx((np.radians(47.1), np.radians(8.2), 900.0))
+    assert not (tmp_path / "log" / "out").exists()
+    for argv, says in ((["--align-threshold", "min_static=8"], "--align-threshold: unknown name 'min_static'"),
+                       (["--align-threshold", "static.accel_norm_mps2=9"], "out of range"),
+                       (["--align-threshold", "min_static_s"], "is not NAME=VALUE"),
+                       (["--initial-attitude", "1,2"], "not three comma-separated numbers"),
+                       (["--initial-attitude", "0,0,0", "--initial-heading", "10"], "give one of them")):
+        try:
+            rc = cli.main(["replay", str(log), "--out", str(tmp_path / "bad"), *argv])
+        except SystemExit as e:          # argparse's own exit on a bad option value
+            rc = e.code
+        assert rc == cli.EXIT_BAD_INPUT
+        assert says in capsys.readouterr().err, argv
+        assert not (tmp_path / "bad").exists()
+
+
 def test_gnss_without_accuracy_gets_a_stated_default_not_nan(tmp_path):
     """A GNSS stream without sigma columns (a stream directory of Parquet tables): the record
     says which default replaced them, and the alignment and EKF see finite sigmas."""
@@ -307,8 +414,26 @@ def _truncated(log: Path, n_bytes: int | None = None) -> Path:
     return log
 
 
+def bin_without(src: Path, drop: tuple, dest: Path) -> Path:
+    """The DataFlash log ``src`` with every message of the types ``drop`` removed, as ``dest``."""
+    from pymavlink import DFReader
+    data = src.read_bytes()
+    r = DFReader.DFReader_binary(str(src))
+    drop_ids = {i for i, f in r.formats.items() if f.name in drop}
+    out, k = bytearray(), 0
+    while k + 3 <= len(data):
+        mid = data[k + 2]
+        size = 89 if mid == 0x80 else r.formats[mid].len
+        if mid not in drop_ids:
+            out += data[k:k + size]
+        k += size
+    dest.write_bytes(bytes(out))
+    return dest
+
+
 BAD_LOGS = {
-    # name: (fmt, kwargs of synthetic_log, post-processing of the log, what the message says)
+    # name: (fmt, kwargs of synthetic_log, post-processing of the log, what the message says[,
+    # further arguments])
     "ulog IMU at 10 Hz": ("ulog", {"rate_hz": 10.0}, None, r"10 Hz.*too slow"),
     "bin IMU at 10 Hz": ("ardupilot-bin", {"rate_hz": 10.0}, None, r"10 Hz.*too slow"),
     "ulog of 2 s": ("ulog", {"duration_s": 2.0}, None, r"2\.00 s: too short"),
@@ -317,22 +442,30 @@ BAD_LOGS = {
     "bin truncated in the FMT": ("ardupilot-bin", {}, lambda p: _truncated(p, 200),
                                  r"run\.bin"),
     "ulog z up": ("ulog", {"imu": lambda im: im.assign(dvz_mps=-im["dvz_mps"])}, None, r"forward-right-down"),
+    "bin without IMU": ("ardupilot-bin", {}, lambda p: bin_without(p, ("IMU", "IMT"), p.with_name("noimu.bin")),
+                        r"noimu\.bin: .*IMU"),
+    "a DataFlash log read as ULog": ("ardupilot-bin", {}, None, r"run\.bin: not a ULog", ["--format", "ulog"]),
+    "a ULog read as DataFlash": ("ulog", {}, None, r"run\.ulg: ", ["--format", "ardupilot"]),
+    "a text file": ("ulog", {}, lambda p: (p.with_name("notes.txt").write_text("flight notes\n"),
+                                           p.with_name("notes.txt"))[1], r"notes\.txt: not a recognized"),
 }
 
 
 @pytest.mark.parametrize("case", list(BAD_LOGS), ids=list(BAD_LOGS))
 def test_bad_log_exit_2_names_the_file(tmp_path, capsys, case):
-    fmt, kw, post, says = BAD_LOGS[case]
+    """issue 14 point 7: a bad log exits 2 naming the file and what is wrong, and writes
+    nothing (no run directory, not even a partial one)."""
+    fmt, kw, post, says, *extra = BAD_LOGS[case]
     log = synthetic_log(tmp_path, fmt, **kw)
     if post:
         log = post(log)
     out = tmp_path / "out"
-    rc, _, err = _replay([log, "--out", out], capsys)
+    rc, _, err = _replay([log, "--out", out, *(extra[0] if extra else [])], capsys)
     assert rc == cli.EXIT_BAD_INPUT, err
     assert "Traceback" not in err and str(log) in err
     import re
     assert re.search(says, err), err
-    assert not out.exists()
+    assert not out.exists() and not list(tmp_path.glob(".out*"))
 
 
 @pytest.mark.parametrize("into", [1, 2, 9])
@@ -396,21 +529,15 @@ def replays(flown):
     and the KF-GINS set against its .nav (kind truth)."""
     root, run, logs = flown
     return {fmt: _replay_json(logs[fmt], root / f"out-{fmt}", *extra)
-            for fmt, extra in (("ulog", []), ("ardupilot-bin", ["--reference", run]))}
+            for fmt, extra in (("ulog", []), ("ardupilot-bin", ["--reference", run]), ("kfgins", []))}
 
 
-def _kfgins_replay(flown):
-    root, _, logs = flown
-    return _replay_json(logs["kfgins"], root / "out-kfgins")
-
-
-@pytest.mark.parametrize("fmt", ["ulog", "ardupilot-bin", pytest.param("kfgins", marks=pytest.mark.slow)])
+@pytest.mark.parametrize("fmt", ["ulog", "ardupilot-bin", "kfgins"])
 def test_replay_scores_against_the_truth(flown, replays, fmt):
     """Each format replays end to end, names its reference, and ekf and master are within
-    :data:`BOUNDS` of the truth (the KF-GINS replay behind -m slow: its reader is tested
-    on the same export in the default suite, test_kfgins_export_reads_back)."""
+    :data:`BOUNDS` of the truth."""
     root, _, _ = flown
-    s, rp = replays[fmt] if fmt in replays else _kfgins_replay(flown)
+    s, rp = replays[fmt]
     kind = "autopilot-ekf" if fmt == "ulog" else "truth"
     assert s["reference"]["kind"] == kind and rp["reference"]["kind"] == kind
     assert s["reference"]["source"] == rp["reference"]["source"] and s["reference"]["source"]
@@ -452,11 +579,25 @@ def test_formats_agree(replays):
 #: (attitude [rad], lat/lon [rad], alt [m], velocity [m/s]) max differences over every
 #: platform and sample.  ULog: float32 increments and float64 fixes, so the navigation is
 #: testbed run's to float32 rounding (nav.parquet stores attitude and velocity as float32:
-#: 2.4e-7 rad); DataFlash: fixes at 1e-7 deg and 1 cm; KF-GINS text: 9-10 digits.
+#: 2.4e-7 rad); DataFlash: fixes at 1e-7 deg and 1 cm.
 #: Measured (attitude, lat/lon, alt, velocity): ulog 6.0e-7 rad, 1.5e-10 rad, 2.5e-5 m,
-#: 3.5e-5 m/s; ardupilot-bin 2.5e-6 rad, 7.4e-10 rad, 2.0e-3 m, 1.7e-4 m/s.  (KF-GINS text
-#: is not there yet: 7e-3 rad, 8e-6 rad, 3 m, 1.2 m/s apart, from the first epochs on.)
-ROUND_TRIP = {"ulog": (1e-6, 1e-9, 1e-4, 1e-4), "ardupilot-bin": (1e-5, 3e-9, 0.01, 1e-3)}
+#: 3.5e-5 m/s; ardupilot-bin 2.5e-6 rad, 7.4e-10 rad, 2.0e-3 m, 1.7e-4 m/s.
+#: KF-GINS text: increments written with 17 significant digits (exact), lat/lon with 12
+#: decimals of a degree (half a unit: 8.7e-15 rad), heights, velocities, STDs and baro
+#: heights with 9 decimals (5e-10), pressures with 6, times with 9 (read back on whole
+#: nanoseconds, exact); the bounds are 10 half-units of the printed digits (the filters
+#: carry an input's rounding along) and, for the float32 columns of nav.parquet (attitude,
+#: velocity), one float32 spacing at the column's largest value: "f32".  Measured: attitude 7.5e-9 rad
+#: (float32 spacing at 0.1 rad), lat/lon 4.7e-15 rad, alt 9.8e-10 m, velocity 3.0e-8 m/s
+#: (aided platforms: ekf, master, scalar; gnss_damped 1.8e-14 rad, 4.2e-9 m).  The free
+#: inertial platforms (schuler, self_damped) carry the alignment's tilt from the GNSS
+#: acceleration, whose velocities are rounded to 5e-10 m/s (5e-11 rad over the 1 s between
+#: fixes), as g t^2 / 2 over the 57 s after it: 8e-7 m, 1.3e-13 rad; bound 4x that
+#: (:data:`ROUND_TRIP_FREE`; measured 3.2e-13 rad, 1.4e-8 m).
+ROUND_TRIP = {"ulog": (1e-6, 1e-9, 1e-4, 1e-4), "ardupilot-bin": (1e-5, 3e-9, 0.01, 1e-3),
+              "kfgins": ("f32", 10 * np.radians(0.5e-12), 10 * 0.5e-9, "f32")}
+ROUND_TRIP_FREE = {"kfgins": {p: ("f32", 4 * 1.3e-13, 4 * 1.4e-8, "f32") for p in ("schuler", "self_damped")} |
+                   {"gnss_damped": ("f32", 4 * 1.8e-14, 4 * 4.2e-9, "f32")}}
 
 
 @pytest.mark.parametrize("fmt", sorted(ROUND_TRIP))
@@ -469,11 +610,11 @@ def test_round_trip_gives_testbed_runs_navigation(flown, replays, fmt):
     ka, kb = (np.round(x["t_s"].to_numpy() * 1e6).astype(np.int64) for x in (a, b))
     common, ia, ib = np.intersect1d(ka, kb, return_indices=True)
     assert len(common) >= 0.95 * len(a)
-    tol_att, tol_ll, tol_alt, tol_v = ROUND_TRIP[fmt]
     worst = {}
     for c in a.columns:
         if c == "t_s" or c not in b or a[c].dtype.kind != "f" or ".sigma" in c:
             continue
+        tol_att, tol_ll, tol_alt, tol_v = ROUND_TRIP_FREE.get(fmt, {}).get(c.split(".")[0], ROUND_TRIP[fmt])
         x, y = a[c].to_numpy(float)[ia], b[c].to_numpy(float)[ib]
         ok = np.isfinite(x) & np.isfinite(y)
         assert (np.isfinite(x) == np.isfinite(y)).all(), c
@@ -482,19 +623,95 @@ def test_round_trip_gives_testbed_runs_navigation(flown, replays, fmt):
             d = np.abs(np.angle(np.exp(1j * (x[ok] - y[ok]))))
         tol = (tol_ll if c.endswith(("lat_rad", "lon_rad")) else tol_alt if c.endswith("alt_m")
                else tol_v if c.endswith("_mps") else tol_att)
+        if tol == "f32" and d.size:     # one float32 spacing at the column's scale (stored as float32)
+            assert b[c].dtype == np.float32, c
+            tol = float(np.spacing(np.float32(np.abs(x[ok]).max())))
         worst[c] = float(d.max()) if d.size else 0.0
-        assert worst[c] <= tol, (c, worst[c], tol)
+        assert (d <= tol).all(), (c, worst[c], tol)
     assert any(c.startswith("master.") for c in worst) and "ekf.roll_rad" in worst
 
 
-@pytest.mark.slow
-def test_replay_twice_is_bit_identical(flown):
+def test_stream_of_a_replay_directory(flown, replays, tmp_path, capsys):
+    """issue 14 point 3: testbed stream takes a replay directory.  The .tlog (decoded by
+    pymavlink's parser) carries the master's solution as vehicle 1, the log's reference (the
+    autopilot's solution) as vehicle 2, ekf as 14 and the log's GNSS fixes, each equal to the
+    replay's own tables; it is dated on the log's GPS time, and the same command writes the
+    same bytes."""
+    from tests.test_stream import read_tlog
+    from testbed.scoring import truth_at
+    from testbed.stream.sender import tlog_epoch_us
+    root, _, _ = flown
+    d = root / "out-ulog"
+    p, p2 = tmp_path / "a.tlog", tmp_path / "b.tlog"
+    assert cli.main(["stream", str(d), "--speed", "0", "--tlog", str(p), "--platform", "ekf"]) == 0
+    err = capsys.readouterr().err
+    assert "reference (autopilot-ekf) (system 2)" in err, err
+    rec = read_tlog(p)
+    msgs = [m for _, m, _ in rec]
+    assert {m.get_srcSystem() for m in msgs} == {1, 2, 14}
+    nav = pd.read_parquet(d / "nav.parquet")
+    ref = pd.read_parquet(d / "reference.parquet")
+    rp = json.loads((d / "replay.json").read_text())
+    t_nav = nav["t_s"].to_numpy(float)
+    row_of = {int(round(x * 1000.0)): k for k, x in enumerate(t_nav)}
+
+    def by(sysid, kind):
+        return [m for m in msgs if m.get_srcSystem() == sysid and m.get_type() == kind]
+    for sysid, sol in ((1, "master"), (14, "ekf")):
+        gp = by(sysid, "GLOBAL_POSITION_INT")
+        k = np.array([row_of[m.time_boot_ms] for m in gp])
+        assert len(gp) > 500
+        assert np.abs(np.array([m.lat for m in gp]) * 1e-7 - np.degrees(nav[f"{sol}.lat_rad"].to_numpy()[k])).max() <= 0.5e-7 + 1e-12
+        assert np.abs(np.array([m.alt for m in gp]) * 1e-3 - nav[f"{sol}.alt_m"].to_numpy()[k]).max() <= 0.5e-3 + 1e-9
+    # vehicle 2: the reference, interpolated to the nav times (float32 attitude on the wire)
+    gp, aq = by(2, "GLOBAL_POSITION_INT"), by(2, "ATTITUDE_QUATERNION")
+    assert len(gp) > 500 and len(aq) == len(gp)
+    T = truth_at(ref, np.array([m.time_boot_ms for m in gp]) * 1e-3, with_mode=False)
+    assert np.abs(np.array([m.lat for m in gp]) * 1e-7 - np.degrees(T["lat_rad"].to_numpy())).max() <= 0.5e-7 + 1e-12
+    assert np.abs(np.array([m.lon for m in gp]) * 1e-7 - np.degrees(T["lon_rad"].to_numpy())).max() <= 0.5e-7 + 1e-12
+    assert np.abs(np.array([m.alt for m in gp]) * 1e-3 - T["alt_m"].to_numpy()).max() <= 0.5e-3 + 1e-9
+    assert np.abs(np.array([m.vx for m in gp]) * 1e-2 - T["vn_mps"].to_numpy()).max() <= 0.5e-2 + 1e-9
+    q = np.array([[m.q1, m.q2, m.q3, m.q4] for m in aq], np.float32)
+    assert np.array_equal(q, T[["qw", "qx", "qy", "qz"]].to_numpy().astype(np.float32))
+    # the log's fixes as GPS_RAW_INT, and the heartbeats at 1 Hz over the log
+    g = pd.read_parquet(d / "gnss.parquet")
+    g = g[g["fix_type"] > 0]
+    raw = by(1, "GPS_RAW_INT")
+    assert len(raw) == len(g)
+    assert np.abs(np.array([m.lat for m in raw]) * 1e-7 - np.degrees(g["lat_rad"].to_numpy())).max() <= 0.5e-7 + 1e-12
+    span = t_nav[-1] - t_nav[0]
+    assert len(by(2, "HEARTBEAT")) == int(span) + 1
+    assert {m.type for m in msgs if m.get_type() == "HEARTBEAT"} == {1}      # the log's fixed wing
+    # dated on the log's GPS time, deterministic
+    epoch = tlog_epoch_us({"gps_week": rp["gps_time_of_t0"]["week"], "gps_sow_s": rp["gps_time_of_t0"]["sow_s"]})
+    assert rec[0][0] == epoch + round(t_nav[0] * 1e6)
+    assert cli.main(["stream", str(d), "--speed", "0", "--tlog", str(p2), "--platform", "ekf"]) == 0
+    assert p.read_bytes() == p2.read_bytes()
+
+
+def test_stream_of_a_replay_directory_missing_its_reference(flown, tmp_path, capsys):
+    root, _, _ = flown
+    d = tmp_path / "rp"
+    shutil.copytree(root / "out-ulog", d)
+    (d / "reference.parquet").unlink()
+    rc = cli.main(["stream", str(d), "--speed", "0", "--tlog", str(tmp_path / "x.tlog")])
+    err = capsys.readouterr().err
+    assert rc == cli.EXIT_BAD_INPUT and f"{d}: missing reference.parquet" in err, err
+    assert not (tmp_path / "x.tlog").exists()
+
+
+def test_replay_twice_is_bit_identical(flown, replays):
+    """The same log replayed again: the same score.json and replay.json, and nav.parquet
+    and every stream table equal bit for bit."""
     root, _, logs = flown
-    a, _ = _replay_json(logs["ulog"], root / "twice-a")
-    b, _ = _replay_json(logs["ulog"], root / "twice-b")
-    assert a == b
-    pd.testing.assert_frame_equal(pd.read_parquet(root / "twice-a" / "nav.parquet"),
-                                  pd.read_parquet(root / "twice-b" / "nav.parquet"), check_exact=True)
+    a, ra = replays["kfgins"]
+    b, rb = _replay_json(logs["kfgins"], root / "twice")
+    assert a == b and ra == rb
+    for f in ("nav", "imu", "gnss", "baro", "reference"):
+        x, y = (pd.read_parquet(root / d / f"{f}.parquet") for d in ("out-kfgins", "twice"))
+        pd.testing.assert_frame_equal(x, y, check_exact=True)
+        assert all(np.array_equal(x[c].to_numpy(), y[c].to_numpy(), equal_nan=x[c].dtype.kind == "f")
+                   for c in x.columns), f
 
 
 # ---------------------------------------------------------------------------
@@ -538,3 +755,67 @@ def test_real_px4_log_replays_and_agrees_with_ekf2(tmp_path):
         o = s["overall"][p]
         assert max(o["roll_rms_deg"], o["pitch_rms_deg"]) < 1.0, (p, o)
         assert o["heading_rms_deg"] < 5.0 and o["pos_h_rms_m"] < 1.0, (p, o)
+
+
+# ---------------------------------------------------------------------------
+# further public logs, not committed (third-party data): tests/real_logs.py says where they
+# are looked for; a test is skipped when its log is not there
+# ---------------------------------------------------------------------------
+
+def _real(name: str) -> Path:
+    from tests.real_logs import find_real_log, search_dirs
+    p = find_real_log(name)
+    if p is None:
+        pytest.skip(f"{name} not found (with its SHA-256) in {', '.join(map(str, search_dirs()))}")
+    return p
+
+
+def test_real_hardware_log_without_gnss_replays_attitude_only(tmp_path):
+    """pyulog's sample.ulg (AUAV-X2.1 on a multirotor, real hardware, BSD-3): 69 s, IMU at
+    248 Hz, EKF2's attitude, no GPS.  The replay aligns in motion on the log's own attitude,
+    marks the position outputs unavailable, and its attitude agrees with EKF2's as an unaided
+    INS can (measured, all 67 s: ekf roll/pitch/heading 3.31 / 5.06 / 6.59 deg, master 2.33 /
+    3.09 / 6.59 deg; bounds 1.5x: a regression check, the issue's 1 deg goal is for a flight
+    with GPS)."""
+    s, rp = _replay_json(_real("px4_auav_x21_no_gps.ulg"), tmp_path / "out")
+    assert s["reference"]["kind"] == "autopilot-ekf" and "vehicle_attitude" in s["reference"]["source"]
+    assert rp["outputs_unavailable"] == ["position", "velocity (unaided)"]
+    al = rp["config"]["alignment"]
+    assert al["mode"] == "in-motion" and al["attitude"] == "the log's own (autopilot's) attitude at the epoch"
+    assert rp["config"]["vehicle"]["type"] == "multirotor" and rp["streams"]["imu"]["rate_hz"] == pytest.approx(248, abs=2)
+    bounds = {"ekf": (3.31, 5.06, 6.59), "master": (2.33, 3.09, 6.59)}
+    for p, b in bounds.items():
+        o = s["overall"][p]
+        got = (o["roll_rms_deg"], o["pitch_rms_deg"], o["heading_rms_deg"])
+        assert all(g < 1.5 * x for g, x in zip(got, b)), (p, got)
+        assert o["pos_h_rms_m"] is None or not np.isfinite(o["pos_h_rms_m"]), o   # no reference position
+
+
+@pytest.mark.slow
+def test_px4_sitl_quad_with_gps_replays(tmp_path):
+    """A PX4 v1.8 SITL quadrotor on the ground for 28.6 s with GPS (MIT, from px4-ulog-rs):
+    end to end against EKF2.  Measured (all 24 s after alignment): master roll/pitch/heading
+    0.105 / 2.30 / 0.131 deg, horizontal position 0.095 m; ekf 0.458 / 4.97 / 21.2 deg,
+    0.49 m: the ekf's heading and pitch do not hold on a stationary vehicle here (the issue's
+    goal is 1 / 5 deg); bounds 1.5x the measured, a regression check."""
+    s, rp = _replay_json(_real("px4_sitl_quad_gps.ulg"), tmp_path / "out")
+    assert s["reference"]["kind"] == "autopilot-ekf" and rp["streams"]["gnss"]["fixes"] > 200
+    for p, b in {"master": (0.105, 2.30, 0.131, 0.095), "ekf": (0.458, 4.97, 21.2, 0.49)}.items():
+        o = s["overall"][p]
+        got = (o["roll_rms_deg"], o["pitch_rms_deg"], o["heading_rms_deg"], o["pos_h_rms_m"])
+        assert all(g < 1.5 * x for g, x in zip(got, b)), (p, got)
+
+
+@pytest.mark.parametrize("name,says", [
+    ("px4_fmu_v3_imu_10hz.ulg", r"sensor_combined: the IMU is logged at 9\.62 Hz .*too slow"),
+    ("arducopter_sitl_imu_25hz.bin", r"IMU instance 0: the IMU is logged at 25 Hz .*too slow"),
+])
+def test_public_logs_with_a_slow_imu_are_refused(tmp_path, capsys, name, says):
+    """A real Pixhawk log of PX4's default logging profile (sensor_combined at 9.6 Hz) and an
+    ArduCopter SITL log written by ArduPilot itself (IMU logged at 25 Hz, ArduPilot's default):
+    exit 2 naming the file and the rate, nothing written."""
+    import re
+    log = _real(name)
+    rc, _, err = _replay([log, "--out", tmp_path / "out"], capsys)
+    assert rc == cli.EXIT_BAD_INPUT and str(log) in err and re.search(says, err), err
+    assert not (tmp_path / "out").exists()
