@@ -278,7 +278,7 @@ def _nav_rate_arg(text, mission: str, aircraft, imu: str):
 
 def _run(mission: str, aircraft, imu: str, gnss: str, outage, seed: int, out, as_json: bool,
          calibration=None, unit_seed=None, nav_rate=None, plot_format: str = "png",
-         all_platforms: bool = False, mag: bool = False) -> int:
+         all_platforms: bool = False, mag: bool = False, air_data: bool = True) -> int:
     from testbed.pipeline import run_mission, write_run
     from testbed.scoring import format_score
 
@@ -287,7 +287,7 @@ def _run(mission: str, aircraft, imu: str, gnss: str, outage, seed: int, out, as
     out = Path(out) if out else _default_run_dir(mission, imu, seed)
     r = run_mission(mission, aircraft=aircraft, imu=imu, gnss=gnss, outages=outages, seed=seed,
                     progress=_progress(True),
-                    calibration=calibration, unit_seed=unit_seed, mag=mag,
+                    calibration=calibration, unit_seed=unit_seed, mag=mag, air_data=air_data,
                     before_flight=lambda: out_dir(out, "--out"))
     paths = write_run(r, out, nav_rate_hz=nav_rate_hz, plot_format=plot_format, all_platforms=all_platforms)
     if as_json:
@@ -310,7 +310,7 @@ def cmd_run(a) -> int:
     """Fly (cached), sense, navigate, score; print the per-mode table or the JSON."""
     return _run(a.mission, a.aircraft, a.imu, a.gnss, a.outage, a.seed, a.out, a.json,
                 a.calibration, a.unit_seed, a.nav_rate, a.plot_format, a.all_platforms,
-                mag=getattr(a, "mag", False))
+                mag=getattr(a, "mag", False), air_data=not getattr(a, "no_air_data", False))
 
 
 def _heading_arg(text: str):
@@ -616,6 +616,9 @@ def build_parser() -> argparse.ArgumentParser:
     sp.add_argument("--mag", action="store_true",
                     help="the aircraft carries a magnetometer (mag.parquet): the ekf takes heading "
                          "from it, with its hard iron as states")
+    sp.add_argument("--no-air-data", action="store_true",
+                    help="the navigator leaves the airspeed stream unused (default: the ekf's "
+                         "true-airspeed updates, once the wind is known)")
     sp.set_defaults(func=cmd_run)
 
     sp = sub.add_parser("replay", help="run the multiplatform INS on a recorded flight log (ArduPilot .bin, "

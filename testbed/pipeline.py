@@ -264,7 +264,8 @@ def factory_calibration(calibration, grade, seed: int, unit_seed: int | None):
 def run_mission(mission_path, aircraft: str | None = None, imu: str = "book-mems",
                 gnss: str = "single", outages=(), seed: int = 1, cache_dir=None,
                 progress=None, flight_seed: int | None = None, calibration=None,
-                unit_seed: int | None = None, before_flight=None, mag: bool = False) -> RunResult:
+                unit_seed: int | None = None, before_flight=None, mag: bool = False,
+                air_data: bool = True) -> RunResult:
     """Fly (from the truth cache when there), sense, navigate and score one mission.
 
     mission_path : mission TOML or a shipped mission's name (``"maneuvering"``); aircraft : airframe override; imu : IMU grade name or
@@ -281,7 +282,8 @@ def run_mission(mission_path, aircraft: str | None = None, imu: str = "book-mems
     eq. 7.1 coefficients; None: a calibration file's part, else ``seed``).  before_flight : a
     callable run once every input is checked, before the flight (the CLI checks its output
     directory there).  mag : the aircraft carries a magnetometer (the sensor model's default
-    :class:`~testbed.sensors.mag.MagSpec`; the ``ekf`` takes heading from it).  The outages are checked against the flight once it is known (before
+    :class:`~testbed.sensors.mag.MagSpec`; the ``ekf`` takes heading from it); air_data
+    False: the navigator leaves the (still sensed) airspeed stream unused.  The outages are checked against the flight once it is known (before
     the sensors): each must start within it, and none may cover all of it.
 
     Every platform whose module exists runs, and the master when ``testbed.nav.master``
@@ -338,7 +340,8 @@ def run_mission(mission_path, aircraft: str | None = None, imu: str = "book-mems
     tight = _tight_platform(spec, streams)
     cfg = NavConfig(prior=prior, grade=grade, calibration=cal,
                     gnss_lever_arm_b_m=_gnss_lever_arm(spec, streams["gnss"]),
-                    platforms=names + tuple(tight), master=have_master, params=tight)
+                    platforms=names + tuple(tight), master=have_master, params=tight,
+                    air_data=bool(air_data))
     t_end = float(truth["t_s"].iloc[-1])
     release = _truth_bytes(truth) > _RELEASE_TRUTH_B
     if release:             # a long flight: its truth is not in memory beside the navigator's

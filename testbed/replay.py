@@ -344,15 +344,17 @@ def _in_motion(cfg, rec, ref, gnss_shifted, heading_deg, why, attitude_deg=None,
     return replace(cfg, **kw), rec_al
 
 
-def _navigate(imu, gnss, baro, cfg, progress):
+def _navigate(imu, gnss, baro, cfg, progress, airspeed=None):
     """navigate(); a log without a single fix runs the master after the platforms with a
     sentinel fix epoch long before the log (testbed.nav.master indexes the fix epochs and
-    has none to index otherwise), restored afterwards: GNSS is lost throughout."""
+    has none to index otherwise), restored afterwards: GNSS is lost throughout.  The
+    airspeed goes in as ``testbed run`` gives it; the magnetometer does not (the ekf would
+    need the flight area's field, which a log does not carry)."""
     from testbed.nav.navigator import navigate
     if _valid_fixes(gnss).any() or not cfg.master:
-        return navigate(imu, gnss, baro, cfg, progress=progress)
+        return navigate(imu, gnss, baro, cfg, progress=progress, airspeed=airspeed)
     from testbed.nav.master import run_master
-    run = navigate(imu, gnss, baro, replace(cfg, master=False), progress=progress)
+    run = navigate(imu, gnss, baro, replace(cfg, master=False), progress=progress, airspeed=airspeed)
     avail = run.gnss_avail_t_s
     run.gnss_avail_t_s = np.array([-1e18])
     try:
@@ -432,14 +434,14 @@ def replay_log(path, fmt: str = "auto", imu_grade=None, imu_prior=None, imu_inst
         cfg = replace(cfg, align_mode=align)
     t0 = time.perf_counter()
     try:
-        run = _navigate(rec.imu, gnss, rec.baro, cfg, progress)
+        run = _navigate(rec.imu, gnss, rec.baro, cfg, progress, airspeed=rec.airspeed)
     except AlignmentError as e:
         if align != "auto" or cfg.align_mode == "in-motion":
             raise InputError(format_problem(rec.path, "alignment", str(e))) from None
         cfg, align_rec = _in_motion(cfg, rec, ref, shifted, None,
                                     f"the navigator's own alignment failed: {e}")
         try:
-            run = _navigate(rec.imu, gnss, rec.baro, cfg, progress)
+            run = _navigate(rec.imu, gnss, rec.baro, cfg, progress, airspeed=rec.airspeed)
         except AlignmentError as e2:
             raise InputError(format_problem(rec.path, "alignment", f"{e}; in-motion: {e2}")) from None
     wall["navigate"] = time.perf_counter() - t0

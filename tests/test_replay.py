@@ -487,7 +487,8 @@ def test_truncated_data_is_repaired_and_recorded(tmp_path, into):
 @pytest.fixture(scope="module")
 def flown(flights, tmp_path_factory):
     """``testbed run`` of MISSION (truth cached; consumer-mems at 50 Hz, single GNSS, seed 3),
-    its run directory exported as ULog, DataFlash and KF-GINS text."""
+    its run directory exported as ULog, DataFlash and KF-GINS text; and the same run without
+    air data (``run-no-air``: KF-GINS text has no airspeed, so its replay is that run's)."""
     root = tmp_path_factory.mktemp("replay")
     mission = root / "replay-short.toml"
     mission.write_text(MISSION)
@@ -495,6 +496,8 @@ def flown(flights, tmp_path_factory):
     run = root / "run"
     with contextlib.redirect_stdout(io.StringIO()):
         assert cli.main(["run", str(mission), "--imu", "consumer-mems", "--seed", "3", "--out", str(run)]) == 0
+        assert cli.main(["run", str(mission), "--imu", "consumer-mems", "--seed", "3", "--no-air-data",
+                         "--out", str(root / "run-no-air")]) == 0
     logs = {}
     for fmt, name in LOG_NAMES.items():
         export_run(run, fmt, root / fmt)
@@ -600,12 +603,16 @@ ROUND_TRIP_FREE = {"kfgins": {p: ("f32", 4 * 1.3e-13, 4 * 1.4e-8, "f32") for p i
                    {"gnss_damped": ("f32", 4 * 1.8e-14, 4 * 4.2e-9, "f32")}}
 
 
+#: formats without an airspeed channel: their replays navigate as testbed run --no-air-data
+NO_AIRSPEED = ("kfgins",)
+
+
 @pytest.mark.parametrize("fmt", sorted(ROUND_TRIP))
 def test_round_trip_gives_testbed_runs_navigation(flown, replays, fmt):
     """issue 14 point 4: testbed export RUN --format F, testbed replay of it: the same
     navigation as testbed run on RUN, to the rounding of the log's fields."""
     root, run, _ = flown
-    a = pd.read_parquet(run / "nav.parquet")
+    a = pd.read_parquet((root / "run-no-air" if fmt in NO_AIRSPEED else run) / "nav.parquet")
     b = pd.read_parquet(root / f"out-{fmt}" / "nav.parquet")
     ka, kb = (np.round(x["t_s"].to_numpy() * 1e6).astype(np.int64) for x in (a, b))
     common, ia, ib = np.intersect1d(ka, kb, return_indices=True)
