@@ -573,7 +573,8 @@ def build_parser() -> argparse.ArgumentParser:
                     "tactical, perfect) or a grade .toml file")
     sp.add_argument("--hours", type=number_arg("hours", 0.01, 48), default=2.0,
                     help="static record length, 0.01..48 h (default 2)")
-    sp.add_argument("--seed", type=seed_arg, default=0, help="run seed (default 0)")
+    sp.add_argument("--seed", metavar="N", type=seed_arg, default=1,
+                    help="sensor seed (default 1, as testbed run and sense)")
     sp.add_argument("--out", metavar="DIR", default="runs/allan", help="output directory (default runs/allan)")
     sp.add_argument("--json", action="store_true", help="print one JSON object")
     sp.add_argument("--plot-format", choices=FIGURE_FORMATS, default="png",

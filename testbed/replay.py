@@ -246,6 +246,19 @@ class ReplayResult:
     replay: dict                    # replay.json
     wall_s: dict = field(default_factory=dict)
 
+    def __repr__(self) -> str:
+        """One line: the log, its reference, the rows navigated (the dataclass's own repr
+        prints every table)."""
+        ref = self.score.get("reference") or {}
+        return (f"ReplayResult(log={self.replay.get('log')!r}, format={self.replay.get('format')!r}, "
+                f"reference={ref.get('kind')!r}, rows={len(self.run.t_s)}, "
+                f"platforms={sorted(self.run.solutions)})")
+
+    def _repr_html_(self) -> str:
+        """Jupyter: the table ``testbed replay`` prints."""
+        import html
+        return f"<pre>{html.escape(format_replay(self))}</pre>"
+
 
 def _sha256(path: Path) -> str | None:
     if not path.is_file():

@@ -177,6 +177,9 @@ def test_noise_free_full_calibration_is_exact():
     assert all(c.observable for c in r.coefficients)
     assert max(abs(c.residual) / c.prior for c in r.coefficients) < 1e-9
     assert max(abs(c.residual) / c.sigma for c in r.coefficients) < 3
+    # a notebook shows one line, not the fits and the error record
+    assert repr(r).startswith("CalibrationResult(procedure='full', grade='book-mems'")
+    assert "42 of 42 coefficients estimated" in repr(r) and "\n" not in repr(r) and len(repr(r)) < 200
 
 
 def test_six_position_reports_what_it_cannot_separate():

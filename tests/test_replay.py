@@ -535,6 +535,18 @@ def replays(flown):
             for fmt, extra in (("ulog", []), ("ardupilot-bin", ["--reference", run]), ("kfgins", []))}
 
 
+def test_replay_result_shows_one_line(flown):
+    """A notebook cell showing a ReplayResult prints one line (the dataclass's repr held
+    every table) and renders the replay's table as HTML."""
+    from testbed.replay import format_replay, replay_log
+    _, _, logs = flown
+    r = replay_log(logs["kfgins"])
+    line = repr(r)
+    assert line.startswith("ReplayResult(log=") and "format='kfgins'" in line and "reference='truth'" in line
+    assert "\n" not in line and len(line) < 300
+    assert format_replay(r).splitlines()[0] in r._repr_html_()
+
+
 @pytest.mark.parametrize("fmt", ["ulog", "ardupilot-bin", "kfgins"])
 def test_replay_scores_against_the_truth(flown, replays, fmt):
     """Each format replays end to end, names its reference, and ekf and master are within

@@ -148,6 +148,13 @@ class CalibrationResult:
     def by_name(self) -> dict:
         return {c.name: c for c in self.coefficients}
 
+    def __repr__(self) -> str:
+        """One line (the dataclass's own repr prints every fit and the whole error record)."""
+        est = sum(c.estimate is not None for c in self.coefficients)
+        return (f"CalibrationResult(procedure={self.procedure!r}, grade={self.grade!r}, "
+                f"seed={self.seed}, unit_seed={self.unit_seed}, {self.duration_s:.0f} s at "
+                f"{self.rate_hz:g} Hz, {est} of {len(self.coefficients)} coefficients estimated)")
+
     def as_json(self) -> dict:
         """``testbed calibrate --json``: grade, procedure, coefficients (name, unit, true,
         estimate, sigma; plus residual, observable, reason and, for biases, this run's
