@@ -523,13 +523,29 @@ class EkfPlatform(Platform):
                     np.ascontiguousarray(dv), s.q_nb[sl], s.lat_rad[sl], s.alt_m[sl],
                     s.v_n_mps[sl], self.x, self.P, self.Qc, self.tau, self.k_man, self.u,
                     self.dt_sub_s, self.sd.gravity, self.i_sg, self.n_sg, self.i_sa,
-                    self._yaw_coupling)
+                    max(self._yaw_coupling, self._ins_coupling(blk)))
         self._m2_end = self._second_moment()
         self.end_block(blk)
 
     def aid(self, fixes: list, blk: Block) -> None:
         self._observability_gate(fixes)
         self._update(fixes, blk)
+
+    def _ins_coupling(self, blk: Block) -> float:
+        """The heading-coupling scale of this block from the INS's own horizontal
+        acceleration over it, less what 3 tilt sigmas could fake (3 g sigma_tilt): the GNSS
+        gate (:meth:`_observability_gate`) sees an acceleration one fix late, and a speed
+        change propagated with the coupling of the steady flight before it was explained
+        by the next block's heading alone (tb-aero, a 1 m/s^2 speed change: a -15 deg
+        heading error corrected by +34 deg, then held by a wrong crosswind at 3 deg sigma)."""
+        T = blk.dt_s
+        if T <= 0.0:
+            return 0.0
+        v = self.sol.v_n_mps
+        a = float(np.hypot(*(v[blk.b, :2] - v[blk.a, :2]))) / T
+        tilt = math.sqrt(max(self.P[K.I_E, K.I_E], self.P[K.I_E + 1, K.I_E + 1], 0.0))
+        a = max(a - 3.0 * 9.81 * tilt, 0.0)
+        return a * a / (a * a + self.yaw_a0 ** 2)
 
     def _observability_gate(self, fixes) -> None:
         """The heading's coupling into velocity for the next block, scaled by a^2 / (a^2 +
