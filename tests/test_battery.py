@@ -210,3 +210,27 @@ def test_magnetometer_holds_the_heading_on_the_long_straight(lost_heading_into_a
     assert math.sqrt(np.mean(h ** 2)) < 8.0 < math.sqrt(np.mean(h0 ** 2))
     assert r.run.info["filters"]["ekf"]["mag_used"] > 400
     assert not [e for e in r.run.info["events"].get("ekf", []) if "heading" in e[1]]
+
+
+def test_a_speed_change_on_a_straight_does_not_overshoot_the_ekf_heading():
+    """Found by the unseen battery (base seed 7; tb-aero, industrial-mems, seed 2, flight
+    seed 0): on a straight the ekf's heading is 15 deg off with an honest 12.7 deg sigma when
+    a 1 m/s^2 speed change at 78 s makes it observable.  The GNSS acceleration gate sees the
+    acceleration one fix late, so the block was propagated with the steady flight's
+    near-zero heading coupling and the next update moved the heading by +34 deg; a wrong
+    crosswind then held it 16 deg off at a 3 deg sigma for 120 s, and the master with it.
+    With the coupling also taken from the INS's own acceleration: from 90 s to the first
+    turn (200 s) the ekf's heading within 5 deg (measured 3.3) and no hidden attitude
+    failure of the ekf or the master over 30 s (measured 0 / 0 s; before: 126 / 120 s)."""
+    from testbed.pipeline import run_mission
+    from testbed.scoring import run_errors
+    r = run_mission("random-3008401835", aircraft="tb-aero", imu="industrial-mems", seed=2,
+                    flight_seed=0)
+    T, errs = run_errors(r.truth, r.run)
+    t = T["t_s"].to_numpy(float)
+    leg = (t > 90.0) & (t < 200.0)
+    assert np.degrees(np.abs(errs["ekf"].rpy_rad[leg, 2])).max() < 5.0
+    avail = B.gnss_available(t, r.run.gnss_valid_t_s)
+    for p in ("ekf", "master"):
+        bad = B.attitude_badness(errs[p].rpy_rad, np.asarray(r.run.sigmas[p])[r.run.row0:])
+        assert B.longest_excursion_s(t, bad, avail, threshold=1.0) <= B.LOCKOUT_S, p
