@@ -43,7 +43,7 @@ def tc_run(flights):
                         master=False, params=_tight_platform(spec, streams))
         return navigate(streams["imu"], g, streams["baro"], cfg)
     run = nav(("ekf", "ekf_tc"))
-    return truth, streams, run, run_errors(truth, run)[1], nav(("ekf",))
+    return truth, streams, run, run_errors(truth, run)[1], nav(("ekf",)), nav
 
 
 def _window(e, a, b):
@@ -51,7 +51,7 @@ def _window(e, a, b):
 
 
 def test_ekf_tc_open_sky_position_and_velocity(tc_run):
-    truth, streams, run, err, _ = tc_run
+    truth, streams, run, err, *_ = tc_run
     e = err["ekf_tc"]
     ok = e.t_s < OUTAGE[0]
     h_rms = float(np.sqrt(np.mean(e.pos_h_m[ok] ** 2)))
@@ -64,7 +64,7 @@ def test_ekf_tc_open_sky_position_and_velocity(tc_run):
 
 
 def test_ekf_tc_keeps_navigating_on_three_satellites(tc_run):
-    truth, streams, run, err, _ = tc_run
+    truth, streams, run, err, *_ = tc_run
     a, d, k = OUTAGE
     per = streams["gnss_obs"].groupby("t_s")["tracked"].sum()
     assert (per.loc[a:a + d - 1] == k).all()
@@ -81,7 +81,7 @@ def test_ekf_tc_keeps_navigating_on_three_satellites(tc_run):
 
 
 def test_ekf_tc_clock_follows_the_drawn_receiver_clock(tc_run):
-    truth, streams, run, err, _ = tc_run
+    truth, streams, run, err, *_ = tc_run
     info = run.info["filters"]["ekf_tc"]
     t = np.asarray(info["clock_t_s"])
     cb = np.asarray(info["clock_bias_m"])
@@ -105,7 +105,7 @@ def test_ekf_tc_clock_follows_the_drawn_receiver_clock(tc_run):
 def test_adding_ekf_tc_changes_no_other_platform(tc_run):
     """ekf_tc keeps its bias estimates to itself: the loosely coupled ekf (and through the shared
     compensation every other platform) is bit-identical with and without it."""
-    _, _, run, _, alone = tc_run
+    _, _, run, _, alone, _ = tc_run
     for f in ("lat_rad", "lon_rad", "alt_m", "v_n_mps", "q_nb"):
         np.testing.assert_array_equal(getattr(run.solutions["ekf"], f), getattr(alone.solutions["ekf"], f))
     assert not np.array_equal(run.solutions["ekf_tc"].lat_rad[run.row0 + 1:],
@@ -117,3 +117,33 @@ def test_ekf_tc_without_observations_is_refused():
     with pytest.raises(ValueError, match="ekf_tc: needs the satellite observations"):
         platform_class("ekf_tc")(None, np.zeros(3), None)
 
+
+
+def test_ekf_tc_recovers_from_a_position_it_rejects_everywhere(tc_run, monkeypatch):
+    """Fault injection: at 200 s the filter's strapdown is moved 300 m north and its velocity
+    3 m/s east while its covariance still says metres, so every pseudorange fails the gate
+    (before, with no fix to reset to, that lasted for the rest of the flight).  After the
+    EKF's reset_after_s (5 s) of total rejection it solves the epoch's own single-point fix
+    and resets onto it: one reset, within 10 s of the fault (measured 6 s, 13 satellites),
+    and the horizontal error under 5 m from 20 s after it to the outage (measured 1.0 m at
+    most; with the reset switched off: 315 m, 4374 pseudoranges rejected)."""
+    from testbed.nav.platforms import ekf_tc as T
+    truth, _, _, _, _, nav = tc_run
+    hit = {}
+    orig = T.EkfTcPlatform.aid
+
+    def aid(self, fixes, blk):
+        if not hit and float(blk.t_s[-1]) > 200.0:
+            hit["t"] = float(blk.t_s[-1])
+            self.sd.shift_position_ned(np.array([300.0, 0.0, 0.0]))
+            self.sd.shift_velocity(np.array([0.0, 3.0, 0.0]))
+        return orig(self, fixes, blk)
+
+    monkeypatch.setattr(T.EkfTcPlatform, "aid", aid)
+    run = nav(("ekf", "ekf_tc"))
+    ev = [(t, m) for t, m in run.info["events"].get("ekf_tc", []) if "pseudoranges" in m]
+    assert len(ev) == 1 and hit["t"] < ev[0][0] < hit["t"] + 10.0, (hit, ev)
+    assert run.info["filters"]["ekf_tc"]["pr_resets"] == 1
+    e = run_errors(truth, run)[1]["ekf_tc"]
+    w = _window(e, ev[0][0] + 20.0, OUTAGE[0])
+    assert float(np.max(e.pos_h_m[w])) < 5.0

@@ -63,9 +63,15 @@ residuals of the INS-predicted pseudoranges and rates (1-sigma ``clock_bias_sigm
 ``clock_sigma_m``: the estimate at every tick with observations (lists); ``sats_min``: the
 fewest satellites of an epoch; ``pr_no_slot``: pseudoranges left out for want of a slot.
 
-Not here (yet): a reset after every pseudorange has been rejected for long (the EKF's
-group reset assumes a position fix; ``fix_type`` 0 on the epochs keeps it off); the EKF's
-heading reset and covariance inflation do apply.
+**Reset after rejection, from the pseudoranges.**  The EKF's group reset assumes a position
+fix (``fix_type`` 0 on the epochs keeps it off); here, when every pseudorange of the ticks
+has been rejected for ``reset_after_s`` with at least 4 satellites tracked, the filter solves
+the epoch's own single-point fix (least squares from the INS antenna: position and clock
+from the pseudoranges, velocity and drift from the Dopplers) and resets onto it: the
+strapdown shifted, the position, velocity and clock covariances those of the solution
+(sigma^2 (G^T G)^-1), their cross covariances cleared, the heading and vertical gyro-bias
+variances raised (:meth:`EkfTcPlatform._pseudorange_reset`).  The EKF's heading reset and
+covariance inflation apply as well.
 """
 
 from __future__ import annotations
@@ -177,6 +183,8 @@ class EkfTcPlatform(EkfPlatform):
             self.info[k] = []
         self.info["sats_min"] = None
         self.info["pr_no_slot"] = 0
+        self.info["pr_resets"] = 0
+        self._pr_rej_since = None
 
     def _grow(self, k: int) -> None:
         """Append ``k`` states (zero mean, no process noise in the kernel, unit variance until
@@ -248,13 +256,80 @@ class EkfTcPlatform(EkfPlatform):
         j1 = int(np.searchsorted(self.t_avail, t_b, side="right"))
         self._next = j1
         eps = [_Epoch(k, float(self.obs.t_s[k])) for k in range(j0, j1)]
+        inf = self.info
+        used0, rej0 = inf["gnss_pos_used"], inf["gnss_pos_rejected"]
         super()._update(eps, blk)
+        if eps:
+            used, rej = inf["gnss_pos_used"] - used0, inf["gnss_pos_rejected"] - rej0
+            if used == 0 and rej >= 4:
+                if self._pr_rej_since is None:
+                    self._pr_rej_since = t_b
+                if t_b - self._pr_rej_since >= self.reset_after_s:
+                    self._pseudorange_reset(eps[-1], t_b)
+                    self._pr_rej_since = None
+            elif used > 0:
+                self._pr_rej_since = None
         if eps and self.clk is not None:
             inf = self.info
             inf["clock_t_s"].append(t_b)
             inf["clock_bias_m"].append(float(self.clk[0]))
             inf["clock_drift_mps"].append(float(self.clk[1]))
             inf["clock_sigma_m"].append(math.sqrt(max(self.P[self.i_c, self.i_c], 0.0)))
+
+    def _pseudorange_reset(self, ep, t_tick: float) -> None:
+        """Reset onto the single-point solution of epoch ``ep`` (see the module): Gauss-Newton
+        from the INS antenna for position and clock bias, then velocity and clock drift from
+        the Dopplers at that position; nothing when fewer than 4 satellites or the solution
+        does not converge."""
+        o, k = self.obs, ep.k
+        ok = (o.tracked[k] & np.isfinite(o.pr_corr[k]) & np.isfinite(o.prr_corr[k])
+              & np.isfinite(o.sigma_pr[k]) & (o.el[k] >= self.el_mask))
+        sel = np.flatnonzero(ok)
+        if len(sel) < 4:
+            return
+        r_ins, v_ins, Cen, _, _ = self._antenna_state(ep.t_s, self.ctx.lever_arm_b_m)
+        sp, sv = o.sat_pos[k, sel], o.sat_vel[k, sel]
+        pr, prr = o.pr_corr[k, sel], o.prr_corr[k, sel]
+        xr = np.r_[r_ins, 0.0 if self.clk is None else self.clk[0]]
+        for _ in range(8):
+            pr_hat, _, los = predict(sp, sv, xr[:3], v_ins)
+            G = np.c_[-los, np.ones(len(sel))]
+            dx = np.linalg.lstsq(G, pr - pr_hat - xr[3], rcond=None)[0]
+            xr += dx
+            if float(np.linalg.norm(dx)) < 1e-3:
+                break
+        else:
+            return
+        xv = np.r_[v_ins, 0.0 if self.clk is None else self.clk[1]]
+        for _ in range(3):               # linear in v at a fixed position; twice for rounding
+            _, prr_hat, los = predict(sp, sv, xr[:3], xv[:3])
+            G = np.c_[-los, np.ones(len(sel))]
+            xv += np.linalg.lstsq(G, prr - prr_hat - xv[3], rcond=None)[0]
+        GtG = np.linalg.inv(G.T @ G)
+        Qp = float(np.median(o.sigma_pr[k, sel])) ** 2 * GtG
+        Qv = float(np.median(o.sigma_prr[k, sel])) ** 2 * GtG
+        dr_n = Cen @ (r_ins - xr[:3])        # INS - solution, NED
+        dv_n = Cen @ (v_ins - xv[:3])
+        self.sd.shift_position_ned(-dr_n)
+        self.sd.shift_velocity(-dv_n)
+        i = self.i_c
+        nav = [*range(K.I_R, K.I_R + 3), *range(K.I_V, K.I_V + 3), i, i + 1]
+        P = self.P
+        P[nav, :] = 0.0
+        P[:, nav] = 0.0
+        P[K.I_R:K.I_R + 3, K.I_R:K.I_R + 3] = Cen @ Qp[:3, :3] @ Cen.T
+        P[K.I_V:K.I_V + 3, K.I_V:K.I_V + 3] = Cen @ Qv[:3, :3] @ Cen.T
+        P[i, i] = Qp[3, 3]
+        P[i + 1, i + 1] = Qv[3, 3]
+        self.x[nav] = 0.0
+        dt = t_tick - ep.t_s
+        self.clk = np.array([xr[3] + dt * xv[3], xv[3]])
+        self._raise_variance(K.I_E + 2, (30.0 * DEG) ** 2)
+        self._raise_heading_bias()
+        self.info["pr_resets"] += 1
+        self.events.append((t_tick, f"position reset by {float(np.hypot(dr_n[0], dr_n[1])):.0f} m "
+                                    f"(pseudoranges, {len(sel)} satellites)"))
+        self._last_reset_t = t_tick
 
     def _antenna_state(self, t_s: float, lever):
         """(r ECEF [m], v ECEF [m/s], C_en, C_nb, w x l in b) of the INS antenna at t_s."""
