@@ -1187,27 +1187,44 @@ def test_mavsdk_reads_the_vehicles(run, run_dir, tmp_path):
         return cb
 
     result = {}
+    tels = {}
+
+    def subscribe(m):
+        for s in m.get_systems():
+            sid = s.get_system_id()
+            if sid in (1, 2) and sid not in tels:
+                tels[sid] = t = Telemetry(s)
+                for name in ("flight_mode", "health_all_ok", "health", "battery", "in_air", "landed_state",
+                             "gps_info", "position"):
+                    getattr(t, "subscribe_" + name)(keep(sid, name))
+
     with mavsdk.Mavsdk(cfg) as m:
         assert m.add_any_connection(f"udpin://127.0.0.1:{port}") == mavsdk.ConnectionResult.SUCCESS
+        # discovery first, on short warm-up streams (as many as a loaded machine needs, at
+        # most 10: a hang guard counted in streams, not seconds), so the stream under test
+        # does not race the client's discovery
+        for _ in range(10):
+            th = threading.Thread(target=stream_run, args=(d, StreamConfig(duration_s=4.0)),
+                                  kwargs={"to": f"udpout:127.0.0.1:{port}", "speed": 2.0})
+            th.start()
+            while th.is_alive():
+                subscribe(m)
+                th.join(timeout=0.05)
+            subscribe(m)
+            if len(tels) == 2:
+                break
+        assert sorted(tels) == [1, 2]
+        time.sleep(0.5)                              # the warm-up's last callbacks
+        with lock:
+            got.clear()                              # only the stream under test is read back
         th = threading.Thread(target=lambda: result.update(out=stream_run(
             d, StreamConfig(duration_s=18.0), to=f"udpout:127.0.0.1:{port}", speed=2.0, tlog=tmp_path / "s.tlog")))
         th.start()
-        tels = {}
-        deadline = time.monotonic() + 120.0          # a hang guard, not a timing figure
-        while len(tels) < 2 and th.is_alive() and time.monotonic() < deadline:
-            for s in m.get_systems():
-                sid = s.get_system_id()
-                if sid in (1, 2) and sid not in tels:
-                    tels[sid] = t = Telemetry(s)
-                    for name in ("flight_mode", "health_all_ok", "health", "battery", "in_air", "landed_state",
-                                 "gps_info", "position"):
-                        getattr(t, "subscribe_" + name)(keep(sid, name))
-            time.sleep(0.05)
-        th.join(timeout=300.0)
+        th.join()
         time.sleep(0.5)                              # the last callbacks
         for t in tels.values():
             t.destroy()
-    assert not th.is_alive() and sorted(tels) == [1, 2]
+    assert "out" in result
     plan, rep = result["out"]
     assert rep.sent == rep.planned and rep.send_errors == 0
     sent = [m for _, m, _ in read_tlog(tmp_path / "s.tlog")]
