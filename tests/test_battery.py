@@ -157,9 +157,9 @@ def test_battery_slice_goals(slice_rows):
 # ------------------------------------------------- a failure the battery found
 @pytest.fixture(scope="module")
 def lost_heading_into_a_spiral():
-    """Generated mission 8 of base seed 2026 on tb-uav (30 min plan, 9 min flown): two
-    straights (200 s, the book-mems z-gyro bias turning the ekf's unobserved heading 130 deg
-    off, honestly: sigma 140 deg), then a 29 deg-bank climbing spiral of 250 s."""
+    """A generated mission of the unseen battery (base seed 7) on tb-uav (30 min plan, 9 min
+    flown): two straights (200 s, the book-mems z-gyro bias turning the ekf's unobserved
+    heading 130 deg off, honestly: sigma 140 deg), then a 29 deg-bank climbing spiral of 250 s."""
     from testbed.pipeline import run_mission
     from testbed.scoring import run_errors
     r = run_mission("random-3008401835-8-30min", aircraft="tb-uav", imu="book-mems", seed=2,

@@ -200,49 +200,42 @@ def _tick_rows(t, row0, fix_rows, interval_s):
     return np.array(out, dtype=int)
 
 
+def _on_rows(t, stream, cols, keep=None):
+    """A sensor stream's columns ``cols`` on the IMU rows ``t`` (each sample on the row at or
+    after it; later samples of a row win), NaN elsewhere: (n, len(cols)); None without the
+    stream or its columns.  ``keep`` (values (m, c) -> bool (m,)) drops samples that are
+    not measurements; non-finite ones always go."""
+    if stream is None or len(stream) == 0 or not set(cols) <= set(stream.columns):
+        return None
+    out = np.full((len(t), len(cols)), np.nan)
+    ts = stream["t_s"].to_numpy(float)
+    v = stream[list(cols)].to_numpy(float)
+    ok = np.isfinite(ts) & np.isfinite(v).all(axis=1)
+    if keep is not None:
+        ok &= keep(v)
+    r = np.searchsorted(t, ts[ok])
+    inside = r < len(t)
+    out[r[inside]] = v[ok][inside]
+    return out
+
+
 def _baro_rows(t, baro, offset_m):
-    h = np.full(len(t), np.nan)
-    if baro is None or len(baro) == 0:
-        return h
-    tb = baro["t_s"].to_numpy(float)
-    hb = baro["baro_alt_m"].to_numpy(float)
-    ok = np.isfinite(tb) & np.isfinite(hb)
-    r = np.searchsorted(t, tb[ok])
-    keep = r < len(t)
-    h[r[keep]] = hb[ok][keep] + (offset_m or 0.0)
-    return h
+    """Baro height [m] (offset applied) on the IMU rows, NaN where no sample."""
+    h = _on_rows(t, baro, ["baro_alt_m"])
+    return np.full(len(t), np.nan) if h is None else h[:, 0] + (offset_m or 0.0)
 
 
 def _tas_rows(t, airspeed):
-    """Measured true airspeed [m/s] on the IMU rows (the row at or after each sample), NaN
-    where none; None without a stream.  Readings of 0 (the sensor's below-threshold
-    output) are not measurements."""
-    if airspeed is None or len(airspeed) == 0 or "tas_mps" not in airspeed:
-        return None
-    v = np.full(len(t), np.nan)
-    ta = airspeed["t_s"].to_numpy(float)
-    va = airspeed["tas_mps"].to_numpy(float)
-    ok = np.isfinite(ta) & np.isfinite(va) & (va > 0.0)
-    r = np.searchsorted(t, ta[ok])
-    keep = r < len(t)
-    v[r[keep]] = va[ok][keep]
-    return v
+    """Measured true airspeed [m/s] on the IMU rows, NaN where none; None without a
+    stream.  Readings of 0 (the sensor's below-threshold output) are not measurements."""
+    v = _on_rows(t, airspeed, ["tas_mps"], keep=lambda x: x[:, 0] > 0.0)
+    return None if v is None else v[:, 0]
 
 
 def _mag_rows(t, mag):
-    """Magnetometer readings [uT] (n, 3) on the IMU rows (the row at or after each
-    sample), NaN where none; None without a stream."""
-    cols = ["mx_uT", "my_uT", "mz_uT"]
-    if mag is None or len(mag) == 0 or not set(cols) <= set(mag.columns):
-        return None
-    m = np.full((len(t), 3), np.nan)
-    tm = mag["t_s"].to_numpy(float)
-    v = mag[cols].to_numpy(float)
-    ok = np.isfinite(tm) & np.isfinite(v).all(axis=1)
-    r = np.searchsorted(t, tm[ok])
-    keep = r < len(t)
-    m[r[keep]] = v[ok][keep]
-    return m
+    """Magnetometer readings [uT] (n, 3) on the IMU rows, NaN where none; None without a
+    stream."""
+    return _on_rows(t, mag, ["mx_uT", "my_uT", "mz_uT"])
 
 
 def earth_field_n_uT(declination_deg: float, inclination_deg: float, intensity_uT: float) -> np.ndarray:

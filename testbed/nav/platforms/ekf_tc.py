@@ -220,8 +220,8 @@ class EkfTcPlatform(EkfPlatform):
         d_a = self._shared_used[1] - self.ctx.comp.b_a
         if d_g.any() or d_a.any():
             dt = np.diff(blk.t_s, prepend=blk.t_s[0])[:, None]
-            blk = Block(blk.a, blk.b, blk.t_s, blk.dtheta_rad + d_g * dt, blk.dv_mps + d_a * dt,
-                        blk.baro_alt_m)
+            blk = dataclasses.replace(blk, dtheta_rad=blk.dtheta_rad + d_g * dt,
+                                      dv_mps=blk.dv_mps + d_a * dt)
         return super()._own_increments(blk)
 
     def advance(self, blk: Block) -> None:
