@@ -166,3 +166,27 @@ def test_master_leaves_a_platform_that_reports_a_reset(maneuvering):
     span = ((t >= 300.0) & (t < 400.0)).sum() / (len(t) - run.row0)
     print(f"scalar position weight: {w_flag:.3f} flagged, {w_free:.3f} free; flagged share {span:.2f}")
     assert w_flag < w_free * (1.0 - 0.8 * span)
+
+
+def test_fault_exclusion_needs_accusers_that_know_better():
+    """The platform fault detector convicts a platform only on better knowledge than its
+    own: the figures of tuning seed 100 (tb-aero, book-mems; heading, deg), where the
+    GNSS-velocity heading reference (18 deg sigma, 80 deg off) and ``scalar`` reset onto it
+    (27 deg sigma, 100 deg off) outvoted an ``ekf`` 3 deg off with a 3.6 deg sigma.  The
+    same vague witnesses still convict a precise platform that is off beyond any honest pair
+    of sigmas (8 combined), and two precise witnesses convict a precise one 30 deg off."""
+    from testbed.nav.master import _fault_exclusion
+    d = np.radians
+
+    def convicts(vals, sigs, **kw):
+        x = d(np.array(vals, float))[:, None, None]
+        s = d(np.array(sigs, float))[:, None]
+        return _fault_exclusion(x, s, np.ones_like(s, bool), 4.0, d(5.0), **kw)[:, 0]
+
+    liars = ([0.0, 27.9, 27.1, -15.7, -95.3, -73.3], [3.6, 37.5, 78.1, 19.8, 26.1, 18.3])
+    assert convicts(*liars)[0]                                       # the old rule convicted it
+    assert not convicts(*liars, precision_ratio=2.0, sure_gate=8.0).any()
+    far = ([0.0, 500.0, 500.0, 470.0, 400.0, 420.0], liars[1])
+    assert convicts(*far, precision_ratio=2.0, sure_gate=8.0)[0]
+    precise = ([30.0, 0.0, 0.5, -1.0], [0.3, 2.0, 3.0, 4.0])
+    assert convicts(*precise, precision_ratio=2.0, sure_gate=8.0).tolist() == [True, False, False, False]

@@ -126,6 +126,9 @@ class MasterConfig:
     vel_step_mps: float = 0.02
     pos_step_m: float = 0.2
     consensus_gate: float = 4.0          # sigmas of disagreement that make a platform an outlier
+    consensus_precision: float = 2.0     # accusers' combined sigma at most this x the accused's,
+    consensus_sure: float = 8.0          # or a disagreement beyond this many combined sigmas
+    equal_share_ratio: float = 2.0       # EQUAL_WEIGHTS share among sigmas within this x the best
     weight_tau_s: float = 2.0            # the weights' smoothing time constant
     weight_power: float = 4.0            # weights ~ sigma^-weight_power (see the module)
     #: per group overrides of weight_power (tuning seeds 100-103: the heading's sigmas rank
@@ -324,7 +327,7 @@ CONSENSUS_FLOOR = {"level": math.radians(1.0), "heading": math.radians(5.0), "ve
                    "position": 20.0}
 
 
-def _fault_exclusion(x, s, valid, gate, floor):
+def _fault_exclusion(x, s, valid, gate, floor, precision_ratio=math.inf, sure_gate=math.inf):
     """The one platform whose removal makes the rest consistent, where they are not:
     receiver-autonomous integrity monitoring's fault detection and exclusion, on platforms.
 
@@ -336,7 +339,15 @@ def _fault_exclusion(x, s, valid, gate, floor):
     from their mean (a fault detector for gross errors: the platforms share the bias
     compensation, so fine accuracy is the sigmas' business, not this test's).  Two precise
     platforms that disagree are told apart by the others, however imprecise: removing the
-    wrong one leaves the third disagreeing with the survivor.  Returns (P, m) bool."""
+    wrong one leaves the third disagreeing with the survivor.  A platform is convicted only
+    by accusers that know better: the rest's combined sigma (inverse-variance) at most
+    ``precision_ratio`` times its own, or a disagreement beyond ``sure_gate`` combined sigmas,
+    which no honest pair of sigmas explains.  A precise platform against a cloud of vague
+    ones is otherwise the vague ones' word against its own, and vague sources that lie share
+    a cause more often than not (``scalar`` resets its heading onto the GNSS-velocity
+    reference, so the two were 80 and 100 deg off together with sigmas of 18-27 deg, and
+    convicted an ``ekf`` 3 deg off with a sigma of 3.6 deg: tuning seed 100, tb-aero).
+    Returns (P, m) bool."""
     from scipy.stats import chi2, norm
     P, m, c = x.shape
     out = np.zeros((P, m), dtype=bool)
@@ -368,8 +379,14 @@ def _fault_exclusion(x, s, valid, gate, floor):
     pick = np.argmin(Tl, axis=0)
     cols = np.arange(m)
     rest_ok = Tl[pick, cols] <= thr(nv - 1)
-    far = np.linalg.norm(x[pick, cols] - means[pick, cols], axis=1) > floor
-    hit = bad & rest_ok & far
+    dist = np.linalg.norm(x[pick, cols] - means[pick, cols], axis=1)
+    far = dist > floor
+    w_rest = w.sum(axis=0) - w[pick, cols]
+    s_rest = 1.0 / np.sqrt(np.where(w_rest > 0, w_rest, np.nan))
+    s_p = s[pick, cols]
+    known = ~(s_rest > precision_ratio * s_p) \
+        | (dist > sure_gate * np.sqrt(c) * np.hypot(s_p, s_rest))   # NaN sigma: no claim to test
+    hit = bad & rest_ok & far & known
     out[pick[hit], cols[hit]] = True
     return out
 
@@ -464,7 +481,8 @@ def _blend(sols, sigs, health, code, gnss_ok, since_calm_break, t, ref_name, cfg
             xw = np.concatenate([x, yw[None, :, None]], axis=0)
             sw = np.concatenate([sg, witness[1][None]], axis=0)
             vw = np.concatenate([valid, (np.isfinite(yw) & np.isfinite(witness[1]))[None]], axis=0)
-        out = _fault_exclusion(xw, sw, vw, cfg.consensus_gate, CONSENSUS_FLOOR[g])[:P]
+        out = _fault_exclusion(xw, sw, vw, cfg.consensus_gate, CONSENSUS_FLOOR[g],
+                               cfg.consensus_precision, cfg.consensus_sure)[:P]
         ok = elig[g] & valid & ~out
         # nobody left: the healthiest eligible platform with the smallest sigma carries on
         none = ~ok.any(axis=0)
@@ -483,8 +501,13 @@ def _blend(sols, sigs, health, code, gnss_ok, since_calm_break, t, ref_name, cfg
         pw = cfg.group_weight_power.get(g, cfg.weight_power)
         w = np.where(ok, 1.0 / np.where(np.isfinite(sg) & (sg > 0), sg, np.inf) ** pw, 0.0)
         for (cls, gok) in EQUAL_WEIGHTS.get(g, ()):
+            # an equal share among the platforms whose sigmas are alike; one that claims
+            # far more than the best is not an equal (scalar 20 deg off in pitch with a
+            # 20 deg sigma took half the level from an ekf at 0.5 deg: tuning seed 100)
             rows = (code == cls) & (gnss_ok == gok)
-            w[:, rows] = np.where(ok[:, rows], 1.0, 0.0)
+            s_ok = np.where(ok[:, rows], sg[:, rows], np.inf)
+            alike = s_ok <= cfg.equal_share_ratio * s_ok.min(axis=0)[None]
+            w[:, rows] = np.where(ok[:, rows] & alike, 1.0, 0.0)
         # smooth the (normalized) weights so the blend glides between sources; an exclusion
         # acts at once
         tw = w.sum(axis=0)
