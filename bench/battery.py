@@ -70,7 +70,11 @@ def format_summary(s: dict, rows: list[dict]) -> str:
              f"EKF ANEES inside the 95 % band (goal >= 95 %): "
              + (f"{100 * s['anees_in_band_share']:.1f} % of {s['anees_runs']} runs"
                 if s["anees_in_band_share"] is not None else "no EKF figures"),
-             f"runs with a master/best ratio > {RATIO_MAX} (goal 0): {s['ratio_failure_runs']}"]
+             f"runs with a master/best ratio > {RATIO_MAX} (goal 0): {s['ratio_failure_runs']}"
+             + (f" (median worst ratio {s['median_max_ratio']:.2f})"
+                if s.get("median_max_ratio") is not None else ""),
+             f"runs with a master/ekf ratio > {RATIO_MAX} (the blend losing to its own "
+             f"reference): {s.get('ekf_ratio_failure_runs', 'n/a')}"]
     if s["ratio_failures_by_mode_metric"]:
         lines.append("  by mode/metric: " + ", ".join(f"{k} {v}" for k, v in
                                                       s["ratio_failures_by_mode_metric"].items()))
@@ -89,6 +93,14 @@ def format_summary(s: dict, rows: list[dict]) -> str:
                      f"{sum(bool(r.get('attitude_failure')) for r in ok):>8} "
                      f"{(sum(a['inside'] for a in an) / len(an) if an else math.nan):>8.0%} "
                      f"{sum(bool(r['ratio_failures']) for r in ok):>9} {med:>9.3g}")
+    if s.get("sigma_honesty"):
+        lines.append("")
+        lines.append("predicted sigma honesty, pooled: share within 3 sigma (RMS error/sigma) per "
+                     "platform, component and detected class/GNSS")
+        for p, per in sorted(s["sigma_honesty"].items()):
+            for cell, comps in sorted(per.items()):
+                lines.append(f"  {p:<12} {cell:<16} " + " ".join(
+                    f"{c} {v['inside_3sigma']:.0%} ({v['rms_z']:.2g})" for c, v in comps.items()))
     for f in s["failed_runs"][:20]:
         lines.append(f"failed: {f['mission']} {f['aircraft']} {f['imu']} s{f['seed']}: "
                      f"{f['error'][:200]}")

@@ -93,8 +93,10 @@ def longest_excursion_s(t_s, err, available, threshold: float = LOCKOUT_ERR_M) -
 def master_ratios(score: dict, min_mode_s: float = RATIO_MIN_MODE_S) -> list[dict]:
     """Per truth mode of ``score`` (a :func:`~testbed.scoring.score_run` object) lasting at
     least ``min_mode_s`` and per :data:`RATIO_METRICS`: {"mode", "metric", "master", "best",
-    "best_platform", "ratio", "ok"} with ratio = master RMS / the smallest single-platform RMS
-    (inf when that is 0 and the master's is not; NaN when the master has none)."""
+    "best_platform", "ratio", "ok", "ekf_ratio"} with ratio = master RMS / the smallest
+    single-platform RMS (inf when that is 0 and the master's is not; NaN when the master has
+    none) and ekf_ratio = master RMS / the ``ekf``'s (NaN without an ``ekf``): above 1 the
+    blend lost to its own reference, which no choice of sources excuses."""
     out = []
     for mode, per in (score.get("modes") or {}).items():
         if "master" not in per or per["master"].get("duration_s", 0.0) < min_mode_s:
@@ -109,9 +111,13 @@ def master_ratios(score: dict, min_mode_s: float = RATIO_MIN_MODE_S) -> list[dic
                 best_p = min(singles, key=singles.get)
                 best = singles[best_p]
                 ratio = abs(m) / best if best > 0 else (1.0 if m == 0 else math.inf)
+            e = singles.get("ekf")
+            ekf_ratio = (abs(m) / e if e else math.nan) if m is not None and e is not None \
+                and math.isfinite(m) else math.nan
             out.append({"mode": mode, "metric": name, "master": m, "best": best,
                         "best_platform": best_p, "ratio": ratio,
-                        "ok": bool(ratio <= RATIO_MAX) if math.isfinite(ratio) else False})
+                        "ok": bool(ratio <= RATIO_MAX) if math.isfinite(ratio) else False,
+                        "ekf_ratio": ekf_ratio})
     return out
 
 
@@ -143,6 +149,54 @@ def ekf_anees(score: dict) -> dict | None:
     return {k: r.get(k) for k in ("anees", "lo", "hi", "inside", "n", "n_eff")}
 
 
+#: the components whose predicted sigma :func:`sigma_honesty` checks: (name, error getter,
+#: sigma column of :data:`testbed.nav.platforms.base.SIGMA_COLS`)
+HONESTY_COMPONENTS = (("roll", lambda e: e.rpy_rad[:, 0], 0), ("pitch", lambda e: e.rpy_rad[:, 1], 1),
+                      ("heading", lambda e: e.rpy_rad[:, 2], 2),
+                      ("vel_n", lambda e: e.vel_ned_mps[:, 0], 3), ("vel_e", lambda e: e.vel_ned_mps[:, 1], 4),
+                      ("pos_n", lambda e: e.pos_ned_m[:, 0], 6), ("pos_e", lambda e: e.pos_ned_m[:, 1], 7))
+#: rows per honesty sample (200 Hz IMU rows: 10 Hz)
+HONESTY_STEP = 20
+
+
+def sigma_honesty(run, errs, avail) -> dict:
+    """Whether each platform's predicted sigma is honest, per component and the master's
+    detected class and GNSS state: {platform: {"<class>/<gnss|nognss>": {component:
+    [samples, sum of (error / sigma)^2, samples within 3 sigma]}}}.  Sums, so runs pool by
+    adding; an honest sigma has mean z^2 near 1 and ~99.7 % within 3 sigma (Gaussian)."""
+    from testbed.nav.master import CLASSES
+    r0 = int(run.row0)
+    mode = getattr(run, "mode", None)
+    if mode is None:
+        return {}
+    codes = np.asarray(mode.codes)[r0:][::HONESTY_STEP]
+    gok = np.asarray(avail, bool)[::HONESTY_STEP]
+    out = {}
+    for p, e in errs.items():
+        sg = run.sigmas.get(p)
+        if sg is None:
+            continue
+        S = np.asarray(sg, float)[r0:][::HONESTY_STEP]
+        per = {}
+        for ci, cname in enumerate(CLASSES):
+            for ok in (True, False):
+                rows = (codes == ci) & (gok == ok)
+                if not rows.any():
+                    continue
+                cell = {}
+                for name, get, col in HONESTY_COMPONENTS:
+                    x = np.asarray(get(e), float)[::HONESTY_STEP][rows]
+                    sv = S[rows, col]
+                    good = np.isfinite(x) & np.isfinite(sv) & (sv > 0)
+                    if good.any():
+                        z = x[good] / sv[good]
+                        cell[name] = [int(good.sum()), float(np.sum(z * z)),
+                                      int(np.sum(np.abs(z) <= 3.0))]
+                per[f"{cname}/{'gnss' if ok else 'nognss'}"] = cell
+        out[p] = per
+    return out
+
+
 def run_metrics(truth, run, score: dict, outages=()) -> dict:
     """The battery's figures of one navigated run (see the module): ``lockout_s`` {platform:
     longest excursion s}, ``lockout`` (bool), ``anees`` (:func:`ekf_anees`), ``ratios``
@@ -161,6 +215,7 @@ def run_metrics(truth, run, score: dict, outages=()) -> dict:
             "attitude_s": att, "attitude_failure": any(v > LOCKOUT_S for v in att.values()),
             "gnss_available_share": float(avail.mean()) if avail.size else 0.0,
             "anees": ekf_anees(score), "ratios": ratios,
+            "sigma_honesty": sigma_honesty(run, errs, avail),
             "ratio_failures": [r for r in ratios if not r["ok"]],
             "max_ratio": max(finite) if finite else None}
 
@@ -232,6 +287,18 @@ def summarize(rows: list[dict]) -> dict:
             cells[k] = cells.get(k, 0) + 1
     att_platform = {p: sum(1 for r in ok if r.get("attitude_s", {}).get(p, 0.0) > LOCKOUT_S) for p in AIDED}
     inside = sum(1 for r in with_anees if r["anees"]["inside"])
+    honesty: dict = {}
+    for r in ok:
+        for p, per in (r.get("sigma_honesty") or {}).items():
+            for cell, comps in per.items():
+                for c, (n, z2, n3) in comps.items():
+                    acc = honesty.setdefault(p, {}).setdefault(cell, {}).setdefault(c, [0, 0.0, 0])
+                    acc[0] += n
+                    acc[1] += z2
+                    acc[2] += n3
+    pooled = {p: {cell: {c: {"samples": n, "rms_z": math.sqrt(z2 / n), "inside_3sigma": n3 / n}
+                         for c, (n, z2, n3) in comps.items() if n}
+                  for cell, comps in per.items()} for p, per in honesty.items()}
     return {"runs": len(rows), "ok": len(ok), "failed": len(rows) - len(ok),
             "lockout_runs": sum(1 for r in ok if r["lockout"]),
             "lockout_runs_per_platform": per_platform,
@@ -241,10 +308,18 @@ def summarize(rows: list[dict]) -> dict:
             "anees_in_band_share": inside / len(with_anees) if with_anees else None,
             "ratio_failure_runs": sum(1 for r in ok if r["ratio_failures"]),
             "ratio_failures_by_mode_metric": dict(sorted(cells.items())),
+            # the blend's own losses: a (mode, metric) where the master is over RATIO_MAX x
+            # the ekf it is referenced to
+            "ekf_ratio_failure_runs": sum(1 for r in ok if any(
+                x.get("ekf_ratio", math.nan) > RATIO_MAX for x in r["ratios"])),
+            "median_max_ratio": (float(np.median([r["max_ratio"] for r in ok
+                                                  if r.get("max_ratio") is not None]))
+                                 if any(r.get("max_ratio") is not None for r in ok) else None),
+            "sigma_honesty": pooled,
             "failed_runs": [{k: r[k] for k in ("mission", "aircraft", "imu", "seed", "error")}
                             for r in rows if r["status"] != "ok"]}
 
 
 __all__ = ["AIDED", "attitude_badness", "battery_groups", "HEADING_ERR_DEG", "LEVEL_ERR_DEG", "LOCKOUT_ERR_M", "LOCKOUT_S", "RATIO_MAX", "RATIO_METRICS", "RATIO_MIN_MODE_S",
-           "ekf_anees", "gnss_available", "longest_excursion_s", "master_ratios", "run_group",
+           "ekf_anees", "gnss_available", "HONESTY_COMPONENTS", "sigma_honesty", "longest_excursion_s", "master_ratios", "run_group",
            "run_metrics", "summarize"]
