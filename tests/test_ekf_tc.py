@@ -37,10 +37,10 @@ def tc_run(flights):
     streams, _ = sense(truth, suite, seed=1)
     g = streams["gnss"]
 
-    def nav(platforms):
+    def nav(platforms, master=False):
         cfg = NavConfig(prior=ImuPrior.from_grade(grade), grade=grade,
                         gnss_lever_arm_b_m=tuple(g.attrs["lever_arm_b_m"]), platforms=platforms,
-                        master=False, params=_tight_platform(spec, streams))
+                        master=master, params=_tight_platform(spec, streams))
         return navigate(streams["imu"], g, streams["baro"], cfg)
     run = nav(("ekf", "ekf_tc"))
     return truth, streams, run, run_errors(truth, run)[1], nav(("ekf",)), nav
@@ -78,6 +78,26 @@ def test_ekf_tc_keeps_navigating_on_three_satellites(tc_run):
     # measured: ekf_tc 1.5 m at most, the loosely coupled ekf 33 m (coasting once the 2D
     # fix's height hold ran out)
     assert tc < 5.0 and tc < lc / 5.0
+
+
+def test_master_follows_ekf_tc_through_the_partial_outage(tc_run):
+    """ekf_tc is in the master's policy (issue 15 point 5): when the receiver has no fix and
+    the loosely coupled platforms coast, the master leans on the one platform still aided,
+    and the coasting platforms, agreeing in their shared drift, cannot outvote it."""
+    from testbed.nav.platforms import PLATFORM_NAMES
+    truth, *_, nav = tc_run
+    run = nav(PLATFORM_NAMES + ("ekf_tc",), master=True)
+    err = run_errors(truth, run)[1]
+    a, d, _ = OUTAGE
+    w = _window(err["master"], a, a + d)
+    m = {p: float(np.max(err[p].pos_h_m[w])) for p in ("master", "ekf_tc", "ekf")}
+    v = {p: float(np.max(err[p].vel_mps[w])) for p in ("master", "ekf_tc", "ekf")}
+    print("partial outage, max horizontal [m]:", m, "max velocity [m/s]:", v)
+    # measured: master 1.65 m and 0.33 m/s, ekf_tc 1.50 m and 0.28 m/s, the coasting ekf
+    # 32.7 m and 1.7 m/s (before ekf_tc joined the policy the master was the ekf's)
+    assert m["master"] < 1.5 * m["ekf_tc"] + 0.5 and m["master"] < m["ekf"] / 5.0
+    assert v["master"] < 1.5 * v["ekf_tc"] + 0.1
+    assert run.info["master"]["weights_position"]["ekf_tc"] > 0.1
 
 
 def test_ekf_tc_clock_follows_the_drawn_receiver_clock(tc_run):

@@ -79,21 +79,28 @@ SMOOTH, MANEUVER, GROUND = 0, 1, 2
 #: error, the ekf when the gyro is good enough to coast; in a maneuver too (P1's sigma then
 #: carries what the acceleration disturbs: a book-mems outage's gentle turn left the coasting
 #: ekf 6 deg off in pitch against P1's 1.5 deg).
+#: The tightly coupled ``ekf_tc`` (a satellite-level GNSS run only) stands wherever the ``ekf``
+#: does: the same filter on the pseudoranges, which it keeps on 1-3 satellites when the
+#: receiver has no fix and GNSS reads as lost here (tuning seeds 100-101, smooth-cruise, 2
+#: satellites kept for 60 s: its drift 1.2-5.5 m against the ekf's 35-537 m).
 LEVEL_POLICY = {
-    (SMOOTH, True): ("ekf", "scalar"),
-    (MANEUVER, True): ("ekf",),
-    (GROUND, True): ("ekf",),
-    (SMOOTH, False): ("self_damped", "ekf"),
-    (MANEUVER, False): ("ekf", "self_damped"),
-    (GROUND, False): ("ekf",),
+    (SMOOTH, True): ("ekf", "ekf_tc", "scalar"),
+    (MANEUVER, True): ("ekf", "ekf_tc"),
+    (GROUND, True): ("ekf", "ekf_tc"),
+    (SMOOTH, False): ("self_damped", "ekf", "ekf_tc"),
+    (MANEUVER, False): ("ekf", "ekf_tc", "self_damped"),
+    (GROUND, False): ("ekf", "ekf_tc"),
 }
 #: platforms eligible for heading, velocity and position per GNSS availability; a group
 #: may override it in :data:`GROUP_POLICY` (tuning seeds 100-103 on maneuvering,
 #: smooth-cruise, full-flight, maneuvering on tb-uav and an unseen racetrack on tb-aero:
 #: the ``ekf``'s velocity was the best single one in 145 of 168 mode segments and
 #: ``scalar``'s, 1.3-1.9x it in the median, pulled a blend off)
-NAV_POLICY = {True: ("ekf", "scalar"), False: ("ekf",)}
-GROUP_POLICY = {"velocity": {True: ("ekf",), False: ("ekf",)}}
+NAV_POLICY = {True: ("ekf", "ekf_tc", "scalar"), False: ("ekf", "ekf_tc")}
+GROUP_POLICY = {"velocity": {True: ("ekf", "ekf_tc"), False: ("ekf", "ekf_tc")}}
+#: platforms that keep their own aiding when the receiver's fix is lost, so their sigma may
+#: fall in a GNSS outage (:func:`_outage_sigma_hold` leaves them alone)
+OWN_AIDING = ("ekf_tc",)
 #: (group: (class, GNSS) ...) where the eligible platforms share equally: their predicted
 #: sigmas do not rank their errors there (tuning seeds 100-104, maneuvering, level in smooth
 #: flight with GNSS: RMS error / RMS sigma 0.80 for the ekf, 0.56 for scalar, the two errors
@@ -433,7 +440,8 @@ def _blend(sols, sigs, health, code, gnss_ok, since_calm_break, t, ref_name, cfg
         sg = np.where(np.asarray(sigs[p]) > 0, sigs[p], np.nan)
         h = np.asarray(health[p])
         S[i] = np.where((h == 1)[:, None], 3.0 * sg, sg)
-    S = _outage_sigma_hold(S, gnss_ok)
+    own = np.isin(plats, OWN_AIDING)
+    S = np.where(own[:, None, None], S, _outage_sigma_hold(S, gnss_ok))
     healthy = np.stack([np.asarray(health[p]) < 2 for p in plats])
     # eligibility by the policy
     elig = {g: np.zeros((P, n), bool) for g in GROUPS}
@@ -483,6 +491,11 @@ def _blend(sols, sigs, health, code, gnss_ok, since_calm_break, t, ref_name, cfg
             vw = np.concatenate([valid, (np.isfinite(yw) & np.isfinite(witness[1]))[None]], axis=0)
         out = _fault_exclusion(xw, sw, vw, cfg.consensus_gate, CONSENSUS_FLOOR[g],
                                cfg.consensus_precision, cfg.consensus_sure)[:P]
+        # in an outage the coasting platforms share the IMU's drift and agree with each
+        # other: no witnesses against one that still has its own aiding (the coasting ekf,
+        # scalar and schuler, 10-24 m/s off together, outvoted ekf_tc at 0.2 m/s on 2
+        # satellites: tuning seed 101, book-mems, smooth-cruise)
+        out &= ~(own[:, None] & ~np.asarray(gnss_ok, bool)[None, :])
         ok = elig[g] & valid & ~out
         # nobody left: the healthiest eligible platform with the smallest sigma carries on
         none = ~ok.any(axis=0)
