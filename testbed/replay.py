@@ -31,6 +31,16 @@ Configuration (recorded in ``replay.json``, with where each value came from):
   track.  ``in-motion`` goes there directly; ``initial_heading_deg`` ("log" for the log's
   own) gives the heading and levels from the accelerometers.  The record says which ran
   and why.
+* Magnetometer ``mag``: ``auto`` (default) and ``on`` give the log's magnetometer stream to
+  the navigator (the ``ekf``'s heading updates, with its in-flight hard-iron estimate), with
+  the Earth's field of the World Magnetic Model
+  (:func:`testbed.sensors.mag.world_magnetic_field`) at the first fix (or the initial
+  position) and the log's GPS date (unknown: :data:`MAG_YEAR_WITHOUT_DATE`, recorded);
+  ``mag_declination_deg``
+  replaces the model's declination (the autopilot's own parameter, say).  ``on`` without a
+  magnetometer stream or a place is an error; ``auto`` then runs without it and says why;
+  ``off`` never uses it.  A hovering copter's GNSS track says nothing about its heading:
+  the magnetometer is what gives it one.
 """
 
 from __future__ import annotations
@@ -57,6 +67,11 @@ ALIGN_WINDOW_S = 2.0
 REPLAY_FILE = "replay.json"
 REFERENCE_FILE = "reference.parquet"
 ALIGN_CHOICES = ("auto", "ground", "air", "in-motion")
+MAG_CHOICES = ("auto", "on", "off")
+#: the field's epoch for a log without GPS time: the newest model edition's
+MAG_YEAR_WITHOUT_DATE = 2025.0
+#: the GPS time scale's origin (UTC and GPS coincided then)
+GPS_EPOCH_UTC = "1980-01-06T00:00:00"
 #: ``--align-threshold NAME=VALUE``: the navigator's alignment limits a user may change, with
 #: their units and allowed range (:func:`testbed.nav.alignment.align`'s arguments; ``static.*``
 #: the ground alignment's static-interval tests, ``steady.*`` the air alignment's steady
@@ -357,17 +372,75 @@ def _in_motion(cfg, rec, ref, gnss_shifted, heading_deg, why, attitude_deg=None,
     return replace(cfg, **kw), rec_al
 
 
-def _navigate(imu, gnss, baro, cfg, progress, airspeed=None):
+def _decimal_year(gps_week, gps_sow_s) -> float | None:
+    """The decimal year of a GPS week and second of week (None if either is unknown; leap
+    seconds, < 20 s, are below what a year's fraction needs here)."""
+    if gps_week is None or gps_sow_s is None:
+        return None
+    t = np.datetime64(GPS_EPOCH_UTC) + np.timedelta64(int(round((int(gps_week) * 604800.0 + float(gps_sow_s)) * 1e3)), "ms")
+    y = int(str(t.astype("datetime64[Y]")))
+    y0, y1 = np.datetime64(f"{y}-01-01"), np.datetime64(f"{y + 1}-01-01")
+    return y + float((t - y0) / (y1 - y0))
+
+
+def _mag_config(cfg, rec, mag: str, declination_deg, initial_position):
+    """(cfg with the Earth's field for the magnetometer updates, the mag stream to give the
+    navigator or None, the record of what was decided and why)."""
+    from testbed.sensors.mag import world_magnetic_field
+    if mag not in MAG_CHOICES:
+        raise InputError(format_problem(None, "--mag", f"unknown choice {mag!r}", MAG_CHOICES))
+    if declination_deg is not None and not (math.isfinite(declination_deg) and -180.0 <= declination_deg <= 180.0):
+        raise InputError(format_problem(None, "--mag-declination-deg", f"{declination_deg!r} is not a declination",
+                                        ["-180 to 180 deg, east positive"]))
+    have = rec.mag is not None and len(rec.mag) > 0
+
+    def off(why):
+        if mag == "on":
+            raise InputError(format_problem(rec.path, "--mag on", why))
+        return cfg, None, {"used": False, "why": why}
+    if mag == "off":
+        return cfg, None, {"used": False, "why": "--mag off"}
+    if not have:
+        return off("the log has no magnetometer stream")
+    fixes = rec.gnss[_valid_fixes(rec.gnss)] if len(rec.gnss) else rec.gnss
+    if len(fixes):
+        f = fixes.iloc[0]
+        place = (math.degrees(float(f["lat_rad"])), math.degrees(float(f["lon_rad"])), float(f["alt_m"]))
+        place_src = "the first GNSS fix"
+    elif initial_position is not None:
+        place, place_src = tuple(float(v) for v in initial_position), "--initial-position"
+    else:
+        return off("no GNSS fix and no --initial-position: the Earth's field needs a place")
+    year = _decimal_year(rec.gps_week, rec.gps_sow_s)
+    year_src = "the log's GPS time"
+    if year is None:
+        # not today's date: a replay must not change with the day it runs (the field
+        # moves ~0.1 deg a year)
+        year = MAG_YEAR_WITHOUT_DATE
+        year_src = f"{MAG_YEAR_WITHOUT_DATE} (the log has no GPS time)"
+    fld = world_magnetic_field(*place, year)
+    decl, decl_src = fld["declination_deg"], fld["model"]
+    if declination_deg is not None:
+        decl, decl_src = float(declination_deg), "--mag-declination-deg"
+    rec_mag = {"used": True, "declination_deg": decl, "declination_source": decl_src,
+               "inclination_deg": fld["inclination_deg"], "intensity_uT": fld["intensity_uT"],
+               "model": fld["model"], "model_year": fld["year"], "year_source": year_src,
+               "place": {"lat_deg": place[0], "lon_deg": place[1], "alt_m": place[2], "source": place_src}}
+    cfg = replace(cfg, mag_declination_deg=decl, mag_inclination_deg=fld["inclination_deg"],
+                  mag_intensity_uT=fld["intensity_uT"])
+    return cfg, rec.mag, rec_mag
+
+
+def _navigate(imu, gnss, baro, cfg, progress, airspeed=None, mag=None):
     """navigate(); a log without a single fix runs the master after the platforms with a
     sentinel fix epoch long before the log (testbed.nav.master indexes the fix epochs and
     has none to index otherwise), restored afterwards: GNSS is lost throughout.  The
-    airspeed goes in as ``testbed run`` gives it; the magnetometer does not (the ekf would
-    need the flight area's field, which a log does not carry)."""
+    airspeed and magnetometer (None: not used) go in as ``testbed run`` gives them."""
     from testbed.nav.navigator import navigate
     if _valid_fixes(gnss).any() or not cfg.master:
-        return navigate(imu, gnss, baro, cfg, progress=progress, airspeed=airspeed)
+        return navigate(imu, gnss, baro, cfg, progress=progress, airspeed=airspeed, mag=mag)
     from testbed.nav.master import run_master
-    run = navigate(imu, gnss, baro, replace(cfg, master=False), progress=progress, airspeed=airspeed)
+    run = navigate(imu, gnss, baro, replace(cfg, master=False), progress=progress, airspeed=airspeed, mag=mag)
     avail = run.gnss_avail_t_s
     run.gnss_avail_t_s = np.array([-1e18])
     try:
@@ -380,13 +453,16 @@ def _navigate(imu, gnss, baro, cfg, progress, airspeed=None):
 def replay_log(path, fmt: str = "auto", imu_grade=None, imu_prior=None, imu_instance=None,
                reference=None, start_s=None, end_s=None, vehicle=None, align: str = "auto",
                initial_heading_deg=None, gnss_latency_s=None, progress=None, align_thresholds=None,
-               initial_attitude_deg=None, initial_position=None) -> ReplayResult:
+               initial_attitude_deg=None, initial_position=None, mag: str = "auto",
+               mag_declination_deg=None) -> ReplayResult:
     """Read, navigate and score one log (module docstring); InputError on a bad log.
 
     ``align_thresholds``: {NAME: value} of :data:`ALIGN_THRESHOLDS` (the navigator's
     alignment limits); ``initial_attitude_deg`` (roll, pitch, yaw) [deg] and
     ``initial_position`` (lat_deg, lon_deg, alt_m): an initial state for the in-motion
-    alignment (the attitude replaces the log's own and any heading)."""
+    alignment (the attitude replaces the log's own and any heading); ``mag`` (``auto``,
+    ``on``, ``off``) and ``mag_declination_deg`` [deg, east +]: the magnetometer (module
+    docstring)."""
     from testbed.io.importers.recorded import DEFAULT_GNSS_VEL_SIGMA_MPS
     from testbed.nav.alignment import AlignmentError
     from testbed.nav.navigator import NavConfig
@@ -431,6 +507,7 @@ def replay_log(path, fmt: str = "auto", imu_grade=None, imu_prior=None, imu_inst
     lever = tuple(rec.gnss_lever_arm_b_m) if rec.gnss_lever_arm_b_m is not None else (0.0, 0.0, 0.0)
     cfg = NavConfig(prior=prior, grade=grade, vehicle=veh, gnss_vel_sigma_mps=vs, gnss_latency_s=lat,
                     gnss_lever_arm_b_m=lever, platforms=names, master=have_master, align_kw=akw)
+    cfg, mag_stream, mag_rec = _mag_config(cfg, rec, mag, mag_declination_deg, initial_position)
     given = initial_attitude_deg is not None or initial_position is not None
     shifted = gnss.assign(t_s=gnss["t_s"] - lat) if len(gnss) else gnss
     align_rec = {}
@@ -447,14 +524,14 @@ def replay_log(path, fmt: str = "auto", imu_grade=None, imu_prior=None, imu_inst
         cfg = replace(cfg, align_mode=align)
     t0 = time.perf_counter()
     try:
-        run = _navigate(rec.imu, gnss, rec.baro, cfg, progress, airspeed=rec.airspeed)
+        run = _navigate(rec.imu, gnss, rec.baro, cfg, progress, airspeed=rec.airspeed, mag=mag_stream)
     except AlignmentError as e:
         if align != "auto" or cfg.align_mode == "in-motion":
             raise InputError(format_problem(rec.path, "alignment", str(e))) from None
         cfg, align_rec = _in_motion(cfg, rec, ref, shifted, None,
                                     f"the navigator's own alignment failed: {e}")
         try:
-            run = _navigate(rec.imu, gnss, rec.baro, cfg, progress, airspeed=rec.airspeed)
+            run = _navigate(rec.imu, gnss, rec.baro, cfg, progress, airspeed=rec.airspeed, mag=mag_stream)
         except AlignmentError as e2:
             raise InputError(format_problem(rec.path, "alignment", f"{e}; in-motion: {e2}")) from None
     wall["navigate"] = time.perf_counter() - t0
@@ -475,7 +552,7 @@ def replay_log(path, fmt: str = "auto", imu_grade=None, imu_prior=None, imu_inst
                    "gnss_latency": {"s": lat, "source": lat_src},
                    "gnss_lever_arm_b_m": {"m": list(lever), "source": "the log's parameters"
                                           if rec.gnss_lever_arm_b_m is not None else "default 0 (not logged)"},
-                   "alignment": align_rec,
+                   "alignment": align_rec, "magnetometer": mag_rec,
                    "align_thresholds": {"given": dict(align_thresholds or {}),
                                         "source": "--align-threshold" if align_thresholds else
                                         "the navigator's defaults (testbed.nav.alignment)"},

@@ -838,3 +838,70 @@ def test_public_logs_with_a_slow_imu_are_refused(tmp_path, capsys, name, says):
     rc, _, err = _replay([log, "--out", tmp_path / "out"], capsys)
     assert rc == cli.EXIT_BAD_INPUT and str(log) in err and re.search(says, err), err
     assert not (tmp_path / "out").exists()
+
+
+def test_world_magnetic_field_matches_the_sensor_models_defaults():
+    """The replay's Earth field (WMM through pygeomag) at the place and epoch the sensor
+    model's documented defaults were taken from: D +3.41, I +63.11 deg, F 48.19 uT (WMM2025,
+    47 N 8 E, 1.5 km, 2026.0); the edition follows the year (2018: WMM2015v2) and a year
+    beyond the last edition is clamped, saying so."""
+    from testbed.sensors.mag import MagSpec, world_magnetic_field
+    f = world_magnetic_field(47.0, 8.0, 1500.0, 2026.0)
+    m = MagSpec()
+    assert f["model"] == "WMM_2025"
+    assert abs(f["declination_deg"] - m.declination_deg) < 0.01
+    assert abs(f["inclination_deg"] - m.inclination_deg) < 0.01
+    assert abs(f["intensity_uT"] - m.intensity_uT) < 0.01
+    assert world_magnetic_field(47.0, 8.0, 0.0, 2018.0)["model"] == "WMM_2015v2"
+    late = world_magnetic_field(47.0, 8.0, 0.0, 2040.0)
+    assert late["model"] == "WMM_2025" and late["year"] < 2030.0
+    # the southern hemisphere's field points up: inclination negative
+    assert world_magnetic_field(-34.0, 151.0, 0.0, 2026.0)["inclination_deg"] < -60.0
+
+
+def test_decimal_year_of_gps_time():
+    from testbed.replay import _decimal_year
+    assert _decimal_year(None, 0.0) is None
+    assert _decimal_year(0, 0.0) == pytest.approx(1980.0 + 5.0 / 366.0)        # 1980-01-06
+    # GPS week 2400 starts on 2026-01-04 (sow 0)
+    assert _decimal_year(2400, 0.0) == pytest.approx(2026.0 + 3.0 / 365.0)
+
+
+@pytest.fixture(scope="module")
+def flown_mag(flown):
+    """The flown mission's ``testbed run --mag`` (a magnetometer in the sensed streams and
+    the ekf's heading updates), exported as DataFlash."""
+    root, _, _ = flown
+    run = root / "run-mag"
+    with contextlib.redirect_stdout(io.StringIO()):
+        assert cli.main(["run", str(root / "replay-short.toml"), "--imu", "consumer-mems", "--seed", "3",
+                         "--mag", "--out", str(run)]) == 0
+    export_run(run, "ardupilot-bin", root / "bin-mag")
+    return run, root / "bin-mag" / LOG_NAMES["ardupilot-bin"]
+
+
+def test_replay_takes_heading_from_the_magnetometer(flown_mag):
+    """issue 14 point 6: the log's magnetometer goes to the ekf (auto when the log has one),
+    with the WMM field at the first fix and the log's date, recorded in replay.json; the
+    ekf's heading then matches testbed run --mag's on the same data; --mag off replays as
+    before; --mag on without a magnetometer, or a declination out of range, is refused."""
+    from testbed.replay import replay_log
+    run_dir, log = flown_mag
+    ref = json.loads((run_dir / "score.json").read_text())["overall"]["ekf"]["heading_rms_deg"]
+    on = replay_log(log, reference=run_dir)
+    off = replay_log(log, reference=run_dir, mag="off")
+    m = on.replay["config"]["magnetometer"]
+    assert m["used"] and m["model"] == "WMM_2025" and m["place"]["source"] == "the first GNSS fix"
+    assert m["year_source"] == "the log's GPS time" and abs(m["declination_deg"] - 3.41) < 0.3
+    assert off.replay["config"]["magnetometer"] == {"used": False, "why": "--mag off"}
+    h_on = on.score["overall"]["ekf"]["heading_rms_deg"]
+    h_off = off.score["overall"]["ekf"]["heading_rms_deg"]
+    print(f"ekf heading RMS: testbed run --mag {ref:.3f}, replay with mag {h_on:.3f}, without {h_off:.3f} deg")
+    assert abs(h_on - ref) < 0.1 + 0.1 * ref
+    assert h_on < h_off
+    given = replay_log(log, reference=run_dir, mag_declination_deg=10.0)
+    assert given.replay["config"]["magnetometer"]["declination_source"] == "--mag-declination-deg"
+    with pytest.raises(InputError, match="--mag-declination-deg"):
+        replay_log(log, mag_declination_deg=400.0)
+    with pytest.raises(InputError, match="no magnetometer"):
+        replay_log(flown_mag[0].parent / "ardupilot-bin" / LOG_NAMES["ardupilot-bin"], mag="on")

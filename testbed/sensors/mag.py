@@ -45,6 +45,30 @@ WMM2025_G10_NT, WMM2025_G11_NT, WMM2025_H11_NT = -29339.8, -1401.1, 4523.9
 WMM_A_M = 6371200.0
 
 
+#: the World Magnetic Model editions pygeomag carries, by the first year each is valid for
+#: (each for five years; the last one's valid span ends at WMM_VALID_UNTIL)
+WMM_EDITIONS = ((2010.0, "WMM_2010.COF"), (2015.0, "WMM_2015v2.COF"), (2020.0, "WMM_2020.COF"),
+                (2025.0, "WMM_2025.COF"))
+WMM_VALID_UNTIL = 2030.0
+
+
+def world_magnetic_field(lat_deg: float, lon_deg: float, alt_m: float, year: float) -> dict:
+    """The main field of the World Magnetic Model (NOAA/BGS, through ``pygeomag``) at a place
+    (geodetic latitude, longitude [deg], height above the WGS-84 ellipsoid [m]) and a decimal
+    year: {"declination_deg" (east +), "inclination_deg" (down +), "intensity_uT", "model",
+    "year"}.  The edition valid for ``year`` is used; outside 2010-2030 the nearest edition
+    at its nearest valid year, and ``year`` in the result says which was taken."""
+    from pygeomag import GeoMag
+    if not all(math.isfinite(v) for v in (lat_deg, lon_deg, alt_m, year)):
+        raise ValueError("world_magnetic_field: latitude, longitude, height and year must be finite")
+    y = min(max(float(year), WMM_EDITIONS[0][0]), WMM_VALID_UNTIL - 1e-6)
+    name = [f for y0, f in WMM_EDITIONS if y >= y0][-1]
+    r = GeoMag(coefficients_file=f"wmm/{name}").calculate(glat=float(lat_deg), glon=float(lon_deg),
+                                                       alt=float(alt_m) / 1000.0, time=y)
+    return {"declination_deg": float(r.d), "inclination_deg": float(r.i),
+            "intensity_uT": float(r.f) / 1000.0, "model": name.removesuffix(".COF"), "year": y}
+
+
 def field_constant_n_uT(declination_deg: float, inclination_deg: float, intensity_uT: float):
     """(3,) NED field [uT] from declination (east +), inclination (down +) [deg], intensity [uT]."""
     D, I = math.radians(declination_deg), math.radians(inclination_deg)
