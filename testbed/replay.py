@@ -682,7 +682,7 @@ def _write_files(result: ReplayResult, d: Path) -> list[str]:
 
 
 #: shading of the detected classes in errors.png (the colours of the truth modes they stand for)
-DETECTED_BANDS = {"smooth": "cruise", "maneuver": "maneuver", "ground": "ground"}
+DETECTED_BANDS = {"smooth": "cruise", "maneuver": "maneuver", "ground": "ground", "hover": "climb"}
 
 
 def format_replay(result: ReplayResult) -> str:

@@ -190,3 +190,31 @@ def test_fault_exclusion_needs_accusers_that_know_better():
     assert convicts(*far, precision_ratio=2.0, sure_gate=8.0)[0]
     precise = ([30.0, 0.0, 0.5, -1.0], [0.3, 2.0, 3.0, 4.0])
     assert convicts(*precise, precision_ratio=2.0, sure_gate=8.0).tolist() == [True, False, False, False]
+
+
+@pytest.mark.parametrize("vehicle", ["multirotor", "fixed-wing"])
+def test_a_hovering_multirotor_is_hover_not_ground(vehicle):
+    """issue 14 point 6: the master called a hovering copter ``ground`` for 90 % of a flight.
+    A multirotor slower than ground_speed_mps is ``hover`` once it is hover_height_m above
+    the lowest height it has been at (20 s on the ground, a climb to 6 m, 55 s of hover, a
+    descent back); a fixed wing never hovers (a landing on a higher field is ground)."""
+    import types
+
+    from testbed.nav.master import CLASSES, MasterConfig, detect_modes
+    from testbed.nav.strapdown import NavSolution
+    rate, dur = 200.0, 100.0
+    t = np.arange(0.0, dur, 1.0 / rate)
+    n = len(t)
+    dv = np.zeros((n, 3))
+    dv[:, 2] = -9.81 / rate                            # at rest or hovering: f = -g along z
+    run = types.SimpleNamespace(t_s=t, row0=10, dtheta_rad=np.zeros((n, 3)), dv_mps=dv,
+                                gnss_avail_t_s=np.arange(0.0, dur, 1.0), info={"vehicle": vehicle})
+    alt = np.interp(t, [0.0, 20.0, 25.0, 80.0, 85.0, dur], [400.0, 400.0, 406.0, 406.0, 400.0, 400.0])
+    ref = NavSolution(t, np.full(n, np.radians(47.0)), np.full(n, np.radians(8.0)), alt, np.zeros((n, 3)),
+                      np.tile([1.0, 0.0, 0.0, 0.0], (n, 1)))
+    code, feat = detect_modes(run, ref, MasterConfig())
+    name = np.array(CLASSES + ("none",))[np.where(code >= 0, code, len(CLASSES))]
+    want_air = "hover" if vehicle == "multirotor" else "ground"
+    assert (name[(t > 1.0) & (t < 20.0)] == "ground").all()
+    assert (name[(t > 25.0) & (t < 80.0)] == want_air).all()
+    assert (name[t > 86.0] == "ground").all()

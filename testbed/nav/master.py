@@ -9,8 +9,10 @@ Per IMU row, from the compensated increments and the reference platform's attitu
 yaw rate (the body rate resolved in n), body rate norm, | |f| - g | (pull-ups, push-overs)
 and the window's standard deviation of |f| (buffeting, rolls); the GNSS availability
 (a fix valid within ``gnss_timeout_s``); the level disagreement between ``self_damped``
-and ``gnss_damped``.  Raw class: ``ground`` below ``ground_speed_mps`` (GNSS-aided speed),
-else ``maneuver`` if any threshold of :class:`MasterConfig` is exceeded, else ``smooth``.
+and ``gnss_damped``.  Raw class: below ``ground_speed_mps`` (GNSS-aided speed) ``ground``,
+or for a multirotor (``run.info["vehicle"]``) ``hover`` when the reference's height is more
+than ``hover_height_m`` above the lowest it has been so far (in the air at walking speed);
+at speed ``maneuver`` if any threshold of :class:`MasterConfig` is exceeded, else ``smooth``.
 Hysteresis: a maneuver is entered after ``enter_s``, left after ``exit_s`` of calm.  The
 truth labels map onto these classes through :data:`testbed.scoring.MASTER_MODE_MAPPING`.
 
@@ -64,8 +66,8 @@ from testbed.nav.platforms.base import SIGMA_DTYPE
 from testbed.nav.strapdown import GRAVITY_MODELS, NavSolution
 from testbed.rotations import euler_from_quat, quat_from_euler
 
-CLASSES = ("smooth", "maneuver", "ground")
-SMOOTH, MANEUVER, GROUND = 0, 1, 2
+CLASSES = ("smooth", "maneuver", "ground", "hover")
+SMOOTH, MANEUVER, GROUND, HOVER = 0, 1, 2, 3
 
 #: platforms eligible for the level (roll, pitch) per (class, GNSS available).  The book's
 #: policy, narrowed by evidence (tuning seeds 100-102, maneuvering and smooth-cruise):
@@ -90,6 +92,10 @@ LEVEL_POLICY = {
     (SMOOTH, False): ("self_damped", "ekf", "ekf_tc"),
     (MANEUVER, False): ("ekf", "ekf_tc", "self_damped"),
     (GROUND, False): ("ekf", "ekf_tc"),
+    # a hover is unaccelerated flight: the filters with GNSS, P1 beside the coasting ekf
+    # without (as in smooth flight; no tuning evidence: the airframes here fly at speed)
+    (HOVER, True): ("ekf", "ekf_tc"),
+    (HOVER, False): ("self_damped", "ekf", "ekf_tc"),
 }
 #: platforms eligible for heading, velocity and position per GNSS availability; a group
 #: may override it in :data:`GROUP_POLICY` (tuning seeds 100-103 on maneuvering,
@@ -119,6 +125,7 @@ class MasterConfig:
     load_mps2: float = 2.0             # | |f| - g |
     f_std_mps2: float = 1.5
     ground_speed_mps: float = 10.0     # below any airframe's flying speed here (tb-uav, tb-aero fly at 20-30 m/s)
+    hover_height_m: float = 3.0        # slow and this far above the lowest height so far: hover
     enter_s: float = 0.2
     exit_s: float = 1.0
     gnss_timeout_s: float = 2.5
@@ -196,7 +203,19 @@ def detect_modes(run, ref: NavSolution, cfg: MasterConfig):
            | (feat["body_rate_radps"] > cfg.body_rate_radps) | (feat["load_mps2"] > cfg.load_mps2)
            | (feat["f_std_mps2"] > cfg.f_std_mps2))
     raw = np.where(man, MANEUVER, SMOOTH).astype(np.int8)
-    raw[feat["speed_mps"] < cfg.ground_speed_mps] = GROUND
+    # slow: on the ground, or (a multirotor) hovering above it; the lowest height so far
+    # stands for the ground (baro/GNSS-aided: its metre-level noise is below hover_height_m;
+    # a fixed wing landing on a higher field than it left would read as hovering, so only a
+    # multirotor hovers)
+    slow = feat["speed_mps"] < cfg.ground_speed_mps
+    raw[slow] = GROUND
+    if (getattr(run, "info", None) or {}).get("vehicle") == "multirotor":
+        h = np.where(np.isfinite(ref.alt_m), ref.alt_m, np.inf)
+        h[:r0] = np.inf
+        with np.errstate(invalid="ignore"):
+            above = h - np.minimum.accumulate(h)
+        feat["height_above_lowest_m"] = above
+        raw[slow & (above > cfg.hover_height_m)] = HOVER
     code = K.hysteresis(raw, t, cfg.enter_s, cfg.exit_s, r0)
     # GNSS availability: a fix valid within the timeout, known at this row
     ta = np.sort(run.gnss_avail_t_s)

@@ -364,7 +364,8 @@ def navigate(imu, gnss, baro=None, config: NavConfig | None = None, progress=Non
                  np.array([f.t_s for f in fixes]), np.array([f.t_avail_s for f in fixes]),
                  {k: p.covariance_record() for k, p in plats.items()
                   if hasattr(p, "covariance_record")},
-                 info={"align_mode": mode, "ticks": int(len(ticks)), "gnss_interval_s": interval,
+                 info={"align_mode": mode, "vehicle": cfg.vehicle,
+                       "ticks": int(len(ticks)), "gnss_interval_s": interval,
                        "gnss_sigma_source": gnss_sigma_ned(gnss)[1],
                        # when a platform took another's state (self_damped from the ekf as
                        # aiding is lost): scoring measures its outage drift from there

@@ -18,6 +18,8 @@ vehicle state                          MAVProxy shows        MAVSDK ``FlightMode
 =====================================  ====================  ==========================
 not aligned (no solution yet)          ``MANUAL``            ``MANUAL``
 master: ground                         ``LOITER``            ``HOLD``
+master: hover, GNSS fix                ``POSCTL``            ``POSCTL``
+master: hover, no GNSS fix             ``ALTCTL``            ``ALTCTL``
 master: smooth flight, GNSS fix        ``POSCTL``            ``POSCTL``
 master: smooth flight, no GNSS fix     ``ALTCTL``            ``ALTCTL``
 master: maneuver, GNSS fix             ``ACRO``              ``ACRO``
@@ -104,7 +106,8 @@ def px4_custom_mode(name: str) -> int:
 #: Mode name (as MAVProxy shows it) per vehicle state; see the module's table.
 MODE_NAMES = {"none": "MANUAL", "ground": "LOITER", ("smooth", True): "POSCTL",
               ("smooth", False): "ALTCTL", ("maneuver", True): "ACRO",
-              ("maneuver", False): "STABILIZED", "aided": "POSCTL", "unaided": "ALTCTL",
+              ("maneuver", False): "STABILIZED", ("hover", True): "POSCTL", ("hover", False): "ALTCTL",
+              "aided": "POSCTL", "unaided": "ALTCTL",
               "truth": "MISSION"}
 #: Platforms whose solution is aided by GNSS (the others use the baro only).
 GNSS_AIDED = ("gnss_damped", "ekf", "scalar")
@@ -118,7 +121,7 @@ def master_mode_names(master_mode, gnss_ok) -> np.ndarray:
     ok = np.asarray(gnss_ok, bool)
     out = np.full(len(m), MODE_NAMES["none"], dtype=object)
     out[m == "ground"] = MODE_NAMES["ground"]
-    for cls in ("smooth", "maneuver"):
+    for cls in ("smooth", "maneuver", "hover"):
         out[(m == cls) & ok] = MODE_NAMES[(cls, True)]
         out[(m == cls) & ~ok] = MODE_NAMES[(cls, False)]
     return out
