@@ -40,6 +40,55 @@ def flights() -> Flights:
     return Flights()
 
 
+def navigate_flight(flights: Flights, mission: str, grade_name: str, seed: int = 1, outages=()):
+    """(truth, NavRun, score_run object) of the default navigator (every platform and the
+    master) on a session flight: sensed with ``grade_name`` and standalone GNSS ("single")
+    at sensor seed ``seed``, GNSS outages ``outages`` ((start_s, duration_s) pairs)."""
+    from testbed.nav.alignment import ImuPrior
+    from testbed.nav.navigator import NavConfig, navigate
+    from testbed.scoring import score_run
+    from testbed.sensors.gnss import GNSS_SPECS
+    from testbed.sensors.grades import load_grade
+    from testbed.sensors.sense import SensorSuite, sense
+
+    truth, _ = flights.get(mission)
+    grade = load_grade(grade_name)
+    streams, _ = sense(truth, SensorSuite(imu=grade, gnss=GNSS_SPECS["single"]), seed=seed,
+                       outages=list(outages))
+    run = navigate(streams["imu"], streams["gnss"], streams["baro"],
+                   NavConfig(prior=ImuPrior.from_grade(grade), grade=grade))
+    applied = [(float(s), float(d)) for s, d in streams["gnss"].attrs.get("outages", [])]
+    score = score_run(truth, run, applied, mission=mission, aircraft="c172x", imu=grade_name,
+                      seed=seed)
+    return truth, run, score
+
+
+class Navigated:
+    """Lazy, memoized navigator runs: navigated.get("maneuvering", "industrial-mems") ->
+    :func:`navigate_flight`'s (truth, run, score), computed once per session for every test
+    module that scores the same run (the master's tests, the score's reference test)."""
+
+    def __init__(self, flights: Flights):
+        self._flights = flights
+        self._memo = {}
+
+    def get(self, mission: str, grade_name: str, seed: int = 1, outages=()):
+        key = (mission, grade_name, seed, tuple((float(s), float(d)) for s, d in outages))
+        if key not in self._memo:
+            self._memo[key] = navigate_flight(self._flights, mission, grade_name, seed, outages)
+        return self._memo[key]
+
+
+@pytest.fixture(scope="session")
+def navigated(flights) -> Navigated:
+    return Navigated(flights)
+
+
+#: the session's navigator runs shared by several test modules (``navigated.get(*RUN)``)
+MANEUVERING_RUN = ("maneuvering", "industrial-mems")
+CRUISE_OUTAGE_RUN = ("smooth-cruise", "book-mems", 1, ((1000.0, 120.0),))
+
+
 #: set by .ci/run: a test that needs a client tool (MAVSDK, a headless browser) fails there
 #: instead of skipping, so CI cannot pass without running it
 IN_CI = os.environ.get("TESTBED_CI", "") not in ("", "0")

@@ -1,8 +1,9 @@
 """The master filter on real flights: continuity of its output, its mode decisions against
 the truth labels, and its combination against the single platforms.
 
-One navigator run per (mission, grade) here (sensor seed 1, 1 Hz standalone GNSS); the
-flights come from the session's truth cache.  Bounds and why:
+One navigator run per (mission, grade) here (sensor seed 1, 1 Hz standalone GNSS), shared
+with the score's reference test through conftest's ``navigated`` (the runs are not to be
+changed in place: copy them); the flights come from the session's truth cache.  Bounds and why:
 
 * continuity: the issue's 0.05 deg between consecutive samples, measured on the master's
   *error* (q_master q_truth^-1), so the aircraft's own motion does not count;
@@ -18,38 +19,21 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from testbed.nav.alignment import ImuPrior
-from testbed.nav.navigator import NavConfig, navigate
+from conftest import CRUISE_OUTAGE_RUN, MANEUVERING_RUN, navigate_flight
 from testbed.rotations import quat_conj, quat_mult, quat_to_rotvec
-from testbed.scoring import nav_errors, score_run
-from testbed.sensors.gnss import GNSS_SPECS
-from testbed.sensors.grades import load_grade
-from testbed.sensors.sense import SensorSuite, sense
+from testbed.scoring import nav_errors
 
 SINGLE = ("schuler", "self_damped", "gnss_damped", "ekf", "scalar")
 
 
-def _run(flights, mission, grade_name, seed=1, outages=()):
-    truth, _ = flights.get(mission)
-    grade = load_grade(grade_name)
-    streams, _ = sense(truth, SensorSuite(imu=grade, gnss=GNSS_SPECS["single"]), seed=seed,
-                       outages=list(outages))
-    run = navigate(streams["imu"], streams["gnss"], streams["baro"],
-                   NavConfig(prior=ImuPrior.from_grade(grade), grade=grade))
-    applied = [(float(s), float(d)) for s, d in streams["gnss"].attrs.get("outages", [])]
-    score = score_run(truth, run, applied, mission=mission, aircraft="c172x", imu=grade_name,
-                      seed=seed)
-    return truth, run, score
+@pytest.fixture(scope="module")
+def maneuvering(navigated):
+    return navigated.get(*MANEUVERING_RUN)
 
 
 @pytest.fixture(scope="module")
-def maneuvering(flights):
-    return _run(flights, "maneuvering", "industrial-mems")
-
-
-@pytest.fixture(scope="module")
-def cruise_outage(flights):
-    return _run(flights, "smooth-cruise", "book-mems", outages=[(1000.0, 120.0)])
+def cruise_outage(navigated):
+    return navigated.get(*CRUISE_OUTAGE_RUN)
 
 
 @pytest.mark.parametrize("case", ["maneuvering", "cruise_outage"])
@@ -77,7 +61,7 @@ def test_master_level_within_1p2_of_best_per_mode(flights, maneuvering):
     recovering, sideslip-aided ekf the best platform in a climb or descent is now ekf,
     scalar or gnss_damped by a few percent, whom the predicted sigmas do not rank: measured
     1.02-1.11x.  The per-component master is issue 13's.)"""
-    scores = [maneuvering[2]] + [_run(flights, "maneuvering", "industrial-mems", seed=s)[2]
+    scores = [maneuvering[2]] + [navigate_flight(flights, "maneuvering", "industrial-mems", seed=s)[2]
                                  for s in (2, 3, 4, 5)]
     ratios = {}
     for mode in scores[0]["modes"]:

@@ -181,7 +181,10 @@ def score_run(truth: pd.DataFrame, run, outages, mission: str, aircraft: str, im
     :func:`outage_drift` and :func:`sigma_consistency`) to the bit, computed without their
     tables: the mode groups once, each platform's error series and 3-sigma counts in one
     compiled pass (:func:`testbed.kernels.scoring.score_series`);
-    tests/test_scoring_reference.py holds the two equal on the suite's flown runs.
+    tests/test_scoring_reference.py holds the two equal on the suite's flown runs.  The one
+    exception, the confusion seconds: numpy's sums of the sample intervals over each mask,
+    where :func:`mode_confusion`'s crosstab sums with compensation (equal within the
+    rounding of numpy's pairwise sum, 1 ulp measured).
     """
     rows = slice(int(run.row0), None)
     tc, codes, names = _scored_columns(truth, np.asarray(run.t_s, dtype=float)[rows])
