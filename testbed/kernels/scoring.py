@@ -7,7 +7,11 @@ reordered floating-point operations), so their figures are the numpy formulation
 bit: ``(a + pi) % (2 pi) - pi`` for a wrap (Python's and numpy's float remainder), ``x *
 (180 / pi)`` for np.degrees, libm ``hypot`` for np.hypot, ``sqrt((x*x + y*y) + z*z)`` for
 the norm of a 3-vector.  Sums over many rows (the RMS, a mode's duration) stay numpy's own
-(pairwise summation), taken over the same arrays in the same order."""
+(pairwise summation), taken over the same arrays in the same order.  The one exception is
+libm's ``atan2`` and ``hypot`` in the Euler angles: numpy's own loops for them are SIMD
+(AVX-512 here) and differ from libm by up to 1 ulp (tests/test_kernels.py), so the angles
+are :func:`testbed.rotations.euler_from_quat`'s within 1 ulp; the score's reference
+(:func:`testbed.scoring.nav_errors`) takes them from this kernel too."""
 
 from __future__ import annotations
 
