@@ -20,11 +20,24 @@ def run_cli(*args) -> subprocess.CompletedProcess:
                           capture_output=True, text=True, cwd=REPO)
 
 
+#: every subcommand of ``testbed`` (spelled out: the test is the list's second copy)
+SUBCOMMANDS = ("fly", "closure", "export", "sense", "allan", "run", "replay", "campaign", "summarize",
+               "regress", "stream", "demo", "generate", "calibrate")
+
+
 def test_help_lists_every_subcommand():
+    """``testbed --help`` lists exactly these commands, each on a line of its own under
+    COMMAND (a substring would not do: "run" is in "runs"), and each answers --help."""
     r = run_cli("--help")
     assert r.returncode == 0
-    for cmd in ("fly", "closure", "export", "demo"):
-        assert cmd in r.stdout
+    block = r.stdout.split("COMMAND\n", 1)[1].split("\noptions:", 1)[0]
+    listed = [line.split()[0] for line in block.splitlines() if line.startswith("    ") and
+              not line.startswith("     ")]
+    assert listed == list(SUBCOMMANDS)
+    for cmd in SUBCOMMANDS:
+        with pytest.raises(SystemExit) as e:
+            main([cmd, "--help"])
+        assert e.value.code == 0, cmd
 
 
 def test_fly_json_and_files(flights, tmp_path, capsys):

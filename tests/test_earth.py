@@ -4,9 +4,8 @@ import numpy as np
 import pytest
 from numpy.polynomial import legendre
 
+from conftest import import_or_need
 from testbed import earth as E
-
-pm = pytest.importorskip("pymap3d")
 
 RTOL = 1e-10
 DEG = np.pi / 180.0
@@ -81,6 +80,7 @@ def test_geodetic_to_ecef_analytic():
 
 
 def test_against_pymap3d():
+    pm = import_or_need("pymap3d")          # only this test needs it: the others run without
     rng = np.random.default_rng(20240611)
     lat, lon, h = _random_geodetic(rng, 1000)
     ell = pm.Ellipsoid.from_name("wgs84")

@@ -140,9 +140,7 @@ def test_shipped_missions_shape(fake_aircraft):
     assert any(isinstance(s, Waypoints) for s in full.segments)
 
 
-def test_real_metadata_if_present():
-    if not (REPO / "aircraft" / "c172x" / "testbed.toml").is_file():
-        pytest.skip("aircraft/c172x/testbed.toml not written yet")
+def test_real_metadata():
     af = load_airframe("c172x")
     assert af.source == "bundled" and af.jsbsim_xml_dir is None
     assert 0 < af.stall_mps < af.cruise_mps <= af.max_mps

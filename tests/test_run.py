@@ -4,7 +4,6 @@ errors, and one end-to-end run (fly cached -> sense -> navigate -> score -> file
 from __future__ import annotations
 
 import contextlib
-import importlib.util
 import io
 import json
 import math
@@ -285,8 +284,6 @@ def test_end_to_end_json_and_files(end_to_end):
             assert f"{p}.{c}" in nav.columns
     for f in ("errors.png", "modes.png", "summary.png"):
         assert (out / f).read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
-    if importlib.util.find_spec("testbed.nav.master") is None:
-        pytest.skip("testbed/nav/master.py is absent: no master platform or mode detection yet")
     assert s["platforms"] == PLATFORMS
     assert "master.mode" in nav.columns
     md = s["mode_detection"]
