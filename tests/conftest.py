@@ -84,6 +84,43 @@ def navigated(flights) -> Navigated:
     return Navigated(flights)
 
 
+#: truth closure (testbed.closure.closure_summary: the perfect IMU through the strapdown,
+#: started on truth) measured on the session's flights, per (mission, aircraft): attitude
+#: [deg], velocity [m/s], horizontal and vertical position [m] at the worst point (horizontal:
+#: smooth-cruise 0.2-0.8 mm, full-flight 0.5-2.6 mm, maneuvering and aerobatic 2.7-23 mm); the
+#: closure tests bound each at CLOSURE_MARGIN times these (``python -m testbed closure MISSION
+#: --aircraft AIRCRAFT --json`` prints them)
+CLOSURE_MEASURED = {
+    ("maneuvering", "c172x"): dict(att_err_deg=2.48e-7, vel_err_mps=1.10e-5, pos_err_h_m=2.91e-3,
+                                   pos_err_v_m=1.78e-4),
+    ("maneuvering", "tb-uav"): dict(att_err_deg=9.56e-7, vel_err_mps=1.33e-5, pos_err_h_m=2.69e-3,
+                                    pos_err_v_m=3.36e-4),
+    ("aerobatic", "tb-aero"): dict(att_err_deg=2.31e-5, vel_err_mps=1.19e-4, pos_err_h_m=1.46e-2,
+                                   pos_err_v_m=1.06e-3),
+    ("full-flight", "c172x"): dict(att_err_deg=3.02e-8, vel_err_mps=2.28e-6, pos_err_h_m=7.50e-4,
+                                   pos_err_v_m=4.35e-4),
+    # the slow test's (test_flight.py::test_every_mission_every_airframe)
+    ("smooth-cruise", "c172x"): dict(att_err_deg=2.74e-8, vel_err_mps=7.50e-7, pos_err_h_m=7.95e-4,
+                                     pos_err_v_m=1.10e-4),
+    ("smooth-cruise", "tb-uav"): dict(att_err_deg=2.39e-8, vel_err_mps=6.03e-7, pos_err_h_m=2.14e-4,
+                                      pos_err_v_m=1.26e-4),
+    ("full-flight", "tb-uav"): dict(att_err_deg=8.78e-8, vel_err_mps=2.29e-6, pos_err_h_m=5.21e-4,
+                                    pos_err_v_m=7.34e-5),
+    ("maneuvering", "tb-aero"): dict(att_err_deg=4.73e-6, vel_err_mps=1.08e-4, pos_err_h_m=2.26e-2,
+                                     pos_err_v_m=3.13e-4),
+    ("full-flight", "tb-aero"): dict(att_err_deg=2.95e-7, vel_err_mps=8.31e-6, pos_err_h_m=2.61e-3,
+                                     pos_err_v_m=2.79e-4),
+}
+#: the closure is deterministic (same flight, same strapdown): the margin is for a change of
+#: JSBSim, numba or the strapdown's rounding, not for noise
+CLOSURE_MARGIN = 1.5
+
+
+def closure_bound(mission: str, aircraft: str) -> dict:
+    """CLOSURE_MARGIN times the measured closure of (mission, aircraft)."""
+    return {k: CLOSURE_MARGIN * v for k, v in CLOSURE_MEASURED[(mission, aircraft)].items()}
+
+
 #: the session's navigator runs shared by several test modules (``navigated.get(*RUN)``)
 MANEUVERING_RUN = ("maneuvering", "industrial-mems")
 CRUISE_OUTAGE_RUN = ("smooth-cruise", "book-mems", 1, ((1000.0, 120.0),))

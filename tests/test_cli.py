@@ -9,6 +9,7 @@ from pathlib import Path
 
 import pytest
 
+from conftest import closure_bound
 from testbed.cli import main
 
 REPO = Path(__file__).resolve().parents[1]
@@ -65,8 +66,10 @@ def test_closure_json(flights, capsys):
     assert set(r) >= {"mission", "aircraft", "duration_s", "pos_err_h_m", "pos_err_v_m",
                       "vel_err_mps", "att_err_deg"}
     assert (r["mission"], r["aircraft"]) == ("maneuvering", "c172x")
-    assert r["att_err_deg"] <= 0.005 and r["vel_err_mps"] <= 0.05
-    assert r["pos_err_h_m"] <= 5 and r["pos_err_v_m"] <= 5
+    # the CLI prints closure_summary's figures: bounded near the measured ones (2.9 mm
+    # horizontal, conftest's CLOSURE_MEASURED), not at the 5 m floor
+    for k, b in closure_bound("maneuvering", "c172x").items():
+        assert r[k] <= b, (k, r[k], b)
 
 
 def test_export_kfgins_and_csv(flights, tmp_path, capsys):

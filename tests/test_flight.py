@@ -7,12 +7,13 @@ import math
 import numpy as np
 import pytest
 
+from conftest import closure_bound
 from testbed.closure import closure_summary
 from testbed.io.schema import DTHETA_COLS, DV_COLS, FORCE_COLS, MODES, RATE_COLS, TRUTH_COLS
 
-# The floor, and the aim (100x better) that the testbed reaches.
+# The floor; each mission is bounded near its own measured closure (conftest's
+# CLOSURE_MEASURED: 0.2-23 mm horizontal, 200-23000x below the floor).
 FLOOR = dict(att_err_deg=0.005, vel_err_mps=0.05, pos_err_h_m=5.0, pos_err_v_m=5.0)
-AIM = {k: v / 100.0 for k, v in FLOOR.items()}
 
 
 def _check_closure(truth, meta, bound):
@@ -26,13 +27,13 @@ def test_closure_maneuvering_c172x(flights):
     truth, meta = flights.get("maneuvering", "c172x")
     assert 590.0 < meta["duration_s"] < 780.0          # "about 10 min"
     r = _check_closure(truth, meta, FLOOR)
-    _check_closure(truth, meta, AIM)
+    _check_closure(truth, meta, closure_bound("maneuvering", "c172x"))
     assert r["duration_s"] == pytest.approx(meta["duration_s"])
 
 
 def test_closure_maneuvering_uav(flights):
     truth, meta = flights.get("maneuvering", "tb-uav")
-    _check_closure(truth, meta, AIM)
+    _check_closure(truth, meta, closure_bound("maneuvering", "tb-uav"))
 
 
 def test_closure_aerobatic(flights):
@@ -40,12 +41,12 @@ def test_closure_aerobatic(flights):
     truth, meta = flights.get("aerobatic", "tb-aero")
     rate = np.degrees(np.linalg.norm(truth[RATE_COLS].to_numpy(), axis=1))
     assert rate.max() > 180.0
-    _check_closure(truth, meta, AIM)
+    _check_closure(truth, meta, closure_bound("aerobatic", "tb-aero"))
 
 
 def test_closure_full_flight_with_ground_roll(flights):
     truth, meta = flights.get("full-flight", "c172x")
-    _check_closure(truth, meta, AIM)
+    _check_closure(truth, meta, closure_bound("full-flight", "c172x"))
 
 
 def test_gravity_model_mismatch_is_a_visible_error_source(flights):
@@ -288,6 +289,6 @@ airspeed_mps = 34.5
                                                ("full-flight", "tb-aero")])
 def test_every_mission_every_airframe(flights, mission, aircraft):
     truth, meta = flights.get(mission, aircraft)
-    _check_closure(truth, meta, AIM)
+    _check_closure(truth, meta, closure_bound(mission, aircraft))
     if mission == "smooth-cruise":
         assert meta["duration_s"] >= 1800.0

@@ -288,8 +288,10 @@ def test_end_to_end_json_and_files(end_to_end):
     assert "master.mode" in nav.columns
     md = s["mode_detection"]
     assert md is not None and 0.0 <= md["accuracy"] <= 1.0
-    # the master is scored like every platform, and its errors are finite
-    assert s["overall"]["master"]["pos_h_rms_m"] < 1e3
+    # the master is scored like every platform; its horizontal error over the flight, most of
+    # it from coasting book-mems through the 60 s outage: measured 63.1 m RMS (445 m at the
+    # outage's end; ekf 51.0 m, scalar 38.6 m), bound 1.25x
+    assert s["overall"]["master"]["pos_h_rms_m"] < 79.0
 
 
 def test_nav_table_decimation(truth):
