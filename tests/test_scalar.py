@@ -314,15 +314,23 @@ def test_flight_attitude_is_continuous(flight):
 def test_flight_predicted_sigma(flight):
     """The reported 1-sigma holds the errors: roll, pitch inside 3 sigma >= 99 % of the time
     (measured 100 %), heading >= 97 % (100 %; 91 % before its sigma kept the heading error
-    the drift left and the floor of the turns), horizontal position >= 99 % (100 %)."""
+    the drift left and the floor of the turns), horizontal position >= 99 % (100 %).
+
+    And it is not inflated: the RMS of error / sigma (1 for a consistent filter, 0.01 for a
+    sigma 100x too large) measured roll 0.68, pitch 0.64, heading 0.90, north 0.36, east
+    0.35 (the position sigma is the conservative one), bounded at 1/1.5 of that: a sigma
+    1.5x larger than today's fails."""
     _, _, _, _, run, r0, e = flight
     sig = run.sigmas["scalar"][r0:]
     assert np.all(np.isfinite(sig))
-    inside = np.abs(np.c_[e.rpy_rad, e.pos_ned_m[:, :2]]) < 3.0 * sig[:, [0, 1, 2, 6, 7]]
+    err, s = np.c_[e.rpy_rad, e.pos_ned_m[:, :2]], sig[:, [0, 1, 2, 6, 7]]
+    inside = np.abs(err) < 3.0 * s
     share = inside.mean(axis=0)
     assert share[0] >= 0.99 and share[1] >= 0.99
     assert share[2] >= 0.97
     assert share[3] >= 0.99 and share[4] >= 0.99
+    z_rms = np.sqrt(np.mean((err / s) ** 2, axis=0))
+    assert np.all(z_rms >= np.array([0.68, 0.64, 0.90, 0.357, 0.349]) / 1.5), z_rms
 
 
 def test_flight_low_sensitivity_to_the_model(flight):
