@@ -147,12 +147,14 @@ def test_bias_sigma_shared(base, mission):
     accelerometer's horizontal axes stay tied to the tilt in straight flight), and honest:
     the per-axis sigmas cover the final estimates' errors within 3 sigma on every axis.  (The stabilizing noise, the bias allowed to drift by its
     prior over an hour, keeps the sigma from collapsing on the spurious information an
-    EKF linearized about its own noisy attitude gains: tens of deg/h, not single digits.)"""
+    EKF linearized about its own noisy attitude gains: tens of deg/h, not single digits.)
+    Measured gyro 30.4 deg/h, accelerometer 1.64 mg; bounded within 1.5x of those (the
+    accelerometer's top at 0.7 x its 3 mg turn-on figure, 1.3x)."""
     _, streams, _, _ = mission
     sg, sa = base.plat.ctx.bias_sigma
     print(f"ctx.bias_sigma: gyro {sg / DPH:.1f} deg/h, accel {sa / 9.80665e-3:.3f} mg")
-    assert 0.5 * DPH < sg < 72.0 * DPH
-    assert 1e-5 < sa < 0.7 * 3e-3 * 9.80665
+    assert 20.0 * DPH < sg < 45.0 * DPH
+    assert 1.1e-3 * 9.80665 < sa < 0.7 * 3e-3 * 9.80665
     bias = streams["imu_bias"]
     t_last, bg_est, ba_est = base.run.compensation.history[-1]
     k = int(np.searchsorted(base.t_abs, t_last))
@@ -167,7 +169,9 @@ def test_bias_sigma_shared(base, mission):
 def test_predicted_sigma_consistent(base):
     """Share of samples inside the predicted +-3 sigma >= 97 % for roll, pitch, yaw and the
     three velocities (a consistent Gaussian filter: 99.7 %), and the sigmas not inflated past
-    use: RMS error / RMS sigma in 0.3..3 per component."""
+    use: RMS error / RMS sigma per component (1 if consistent, below if conservative) measured
+    roll 0.49, pitch 0.54, yaw 0.40, velocity N/E/D 0.66/0.69/0.52, bounded from below at
+    1/1.25 of those and from above at 1 (beyond, the sigma is optimistic)."""
     c = base.comp6()[:, :6]
     s = base.sigma[:, :6]
     ok = base.conv & np.isfinite(s).all(axis=1)
@@ -175,13 +179,16 @@ def test_predicted_sigma_consistent(base):
     ratio = np.sqrt(np.mean(c[ok] ** 2, axis=0)) / np.sqrt(np.mean(s[ok] ** 2, axis=0))
     print(f"inside 3 sigma {np.round(share, 4)}; RMS err / RMS sigma {np.round(ratio, 2)}")
     assert np.all(share >= 0.97)
-    assert np.all((ratio > 0.3) & (ratio < 3.0))
+    assert np.all(ratio > np.array([0.49, 0.54, 0.40, 0.66, 0.69, 0.52]) / 1.25), ratio
+    assert np.all(ratio < 1.0), ratio
 
 
 def test_covariance_record_nees(base):
     """covariance_record(): one symmetric positive definite 9 x 9 per tick; the NEES of the
-    velocity + attitude block (6 dof) averages between 1 and 12 after convergence (6 if
-    consistent; the unmodeled scale-factor/misalignment noise is conservative on average)."""
+    velocity + attitude block (6 dof) averages below 6, its consistent value, after
+    convergence (the unmodeled scale-factor/misalignment noise is conservative on average):
+    measured 2.08, bounded 1.39..6 (1.5x below); the position block's (3 dof) measured 3.93
+    (the GNSS correlated error: one slow realization per run), bounded 2.6..5.9 (1.5x)."""
     assert ekf_mod.EkfPlatform.has_covariance
     rec = base.run.covariances["ekf"]
     P = rec["P"]
@@ -195,8 +202,8 @@ def test_covariance_record_nees(base):
     a6 = float(nees(ev[:, 3:], P[keep][:, 3:, 3:]).mean())
     a3 = float(nees(ev[:, :3], P[keep][:, :3, :3]).mean())
     print(f"ANEES: velocity+attitude {a6:.2f} (6 dof), position {a3:.2f} (3 dof)")
-    assert 1.0 < a6 < 12.0
-    assert a3 < 15.0            # the GNSS correlated error: one slow realization per run
+    assert 2.08 / 1.5 < a6 < 6.0
+    assert 3.93 / 1.5 < a3 < 3.93 * 1.5
 
 
 def test_solution_continuous(base):
