@@ -2,6 +2,10 @@
 
 The cache is ``$TESTBED_CACHE_DIR`` when set, else ``<repo>/.testbed-cache`` (git-ignored), so
 a developer's second run reuses truth and a clean CI clone flies each mission once.
+
+Beside the fixtures: the session's navigator runs (``navigated``), the measured truth closure
+the closure tests bound (``CLOSURE_MEASURED``); plain helpers shared by several modules live in
+tests/helpers.py (no test module imports another).
 """
 
 from __future__ import annotations

@@ -10,6 +10,7 @@ import pandas as pd
 import pyarrow.parquet as pq
 import pytest
 
+from helpers import stored_rows
 from testbed.campaign import store
 from testbed.campaign.engines import execute as _EXECUTE  # the real one, before any patching
 from testbed.campaign.engines import run_campaign
@@ -98,14 +99,6 @@ def test_cli_campaign_json_and_bad_input(campaign, two_workers, capsys, tmp_path
     bad.write_text(CAMPAIGN.replace("industrial-mems", "no-such-grade"))
     assert cli.main(["campaign", str(bad), "--out", str(tmp_path / "o")]) == 2
     assert "no-such-grade" in capsys.readouterr().err
-
-
-def stored_rows(out) -> pd.DataFrame:
-    """A store's rows without the wall times and error texts, in a fixed order: what two
-    campaigns that ran the same runs must agree on bit for bit."""
-    key = ["run_id", "mode", "platform"]
-    df = store.read_results(out).drop(columns=["wall_s", "error"])
-    return df.sort_values(key, na_position="first").reset_index(drop=True)
 
 
 def test_dask_local_cluster_gives_the_local_results(campaign, two_workers, tmp_path):

@@ -24,7 +24,7 @@ import pytest
 from testbed.campaign.engines import GATE_ENV, run_campaign
 from testbed.campaign.spec import load_campaign
 from testbed.procs import session_pids
-from tests.test_campaign_local import stored_rows
+from helpers import stored_rows
 
 pytestmark = pytest.mark.skipif(os.name != "posix", reason="POSIX signals and sessions")
 LINUX = Path("/proc/self/stat").exists()

@@ -59,7 +59,7 @@ class World:
 
 
 def _synthetic_run(d: Path) -> pd.DataFrame:
-    from tests.test_io import synthetic_truth
+    from helpers import synthetic_truth
     from testbed.io.rundir import write_truth
     df, meta = synthetic_truth(8.0, 50.0)
     write_truth(d, df, meta)
@@ -650,7 +650,7 @@ for id_, argv, names in OPTION_CASES:
 
 def _made(w: World, fmt: str, **kw) -> Path:
     """The directory of a synthetic run and its log (``run/``, ``log/``), made once per world."""
-    from tests.test_replay import synthetic_log
+    from helpers import synthetic_log
     d = w.root / "logs" / "-".join([fmt, *(f"{k}={v}" for k, v in sorted(kw.items()))])
     if not d.is_dir():
         synthetic_log(d, fmt, **kw)
@@ -660,7 +660,7 @@ def _made(w: World, fmt: str, **kw) -> Path:
 def _log(w: World, t: Path, fmt: str, **kw) -> Path:
     """A synthetic log in ``t``: a copy of the one made once per world (cases cut it), or,
     with tables changed by callables, made for the case."""
-    from tests.test_replay import LOG_NAMES, synthetic_log
+    from helpers import LOG_NAMES, synthetic_log
     if any(callable(v) for v in kw.values()):
         return synthetic_log(t / "mk", fmt, **kw)
     (t / "mk").mkdir(exist_ok=True)
@@ -692,7 +692,7 @@ def _ulog_without(w: World, t: Path, keep: tuple) -> Path:
 
 def _bin_without(w: World, t: Path, drop: tuple) -> Path:
     """The synthetic DataFlash log with every message of the types ``drop`` removed."""
-    from tests.test_replay import bin_without
+    from helpers import bin_without
     return bin_without(_log(w, t, "ardupilot-bin"), drop, t / "without.bin")
 
 
@@ -1110,7 +1110,7 @@ def test_importers_refuse_malformed_files(tmp_path, name):
 def test_run_checks_outages_against_the_flight(tmp_path, monkeypatch, capfd, outage, mission_outage, names):
     """testbed run: outages are checked once the flight is known, before sensing and navigating
     (the flight is stubbed with the 8 s synthetic truth; navigate must not be reached)."""
-    from tests.test_io import synthetic_truth
+    from helpers import synthetic_truth
     from testbed import pipeline
     from testbed.nav import navigator
 

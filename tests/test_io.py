@@ -9,70 +9,13 @@ import pandas as pd
 import pyarrow.parquet as pq
 import pytest
 
+from helpers import synthetic_truth
 from testbed.errors import InputError
 from testbed.io import kfgins
 from testbed.io.export import export_run
 from testbed.io.rundir import read_truth, write_truth
-from testbed.io.schema import (DTHETA_COLS, DV_COLS, FORCE_COLS, MODES, QUAT_COLS, RATE_COLS,
-                               RPY_COLS, TRUTH_COLS, TRUTH_FLOAT_COLS, TRUTH_UNITS, VEL_COLS)
-
-G = 9.80665
-RATE_HZ = 50.0
-
-
-def synthetic_truth(duration_s: float = 8.0, rate_hz: float = RATE_HZ) -> tuple[pd.DataFrame, dict]:
-    """Level flight, a 30 deg coordinated turn, level flight: consistent SI truth columns."""
-    dt = 1.0 / rate_hz
-    n = int(round(duration_s * rate_hz)) + 1
-    t = np.arange(n) * dt
-    v = 60.0                                          # m/s ground speed = TAS (no wind)
-    bank_max = np.radians(30.0)
-    t1, t2 = duration_s / 4, 3 * duration_s / 4       # turn in [t1, t2)
-    in_turn = (t >= t1) & (t < t2)
-    roll = np.where(in_turn, bank_max, 0.0)
-    yaw_rate = np.where(in_turn, G * np.tan(roll) / v, 0.0)
-    yaw = 0.3 + np.concatenate([[0.0], np.cumsum(yaw_rate[:-1]) * dt])
-    yaw = np.angle(np.exp(1j * yaw))
-    pitch = np.zeros(n)
-    vn, ve, vd = v * np.cos(yaw), v * np.sin(yaw), np.zeros(n)
-    lat0, lon0, h0 = np.radians(47.4), np.radians(8.55), 1200.0
-    r = 6378137.0 + h0
-    lat = lat0 + np.concatenate([[0.0], np.cumsum(vn[:-1]) * dt]) / r
-    lon = lon0 + np.concatenate([[0.0], np.cumsum(ve[:-1]) * dt]) / (r * np.cos(lat0))
-    alt = np.full(n, h0)
-    cr, sr, cp, sp, cy, sy = (np.cos(roll / 2), np.sin(roll / 2), np.cos(pitch / 2),
-                              np.sin(pitch / 2), np.cos(yaw / 2), np.sin(yaw / 2))
-    q = np.column_stack([cr * cp * cy + sr * sp * sy, sr * cp * cy - cr * sp * sy,
-                         cr * sp * cy + sr * cp * sy, cr * cp * sy - sr * sp * cy])
-    # body rates of a level turn: yaw rate resolved in b (+ Earth rate ignored: test data)
-    w = np.column_stack([np.zeros(n), np.sin(roll) * yaw_rate, np.cos(roll) * yaw_rate])
-    f = np.column_stack([np.zeros(n), np.zeros(n), -G / np.cos(roll)])
-    dth = np.vstack([np.zeros(3), w[1:] * dt])
-    dv = np.vstack([np.zeros(3), f[1:] * dt])
-    seg = np.where(t < t1, 0, np.where(in_turn, 1, 2)).astype(np.int64)
-    mode = np.where(in_turn, "turn", "cruise")
-    cols = {"t_s": t, "lat_rad": lat, "lon_rad": lon, "alt_m": alt,
-            "vn_mps": vn, "ve_mps": ve, "vd_mps": vd}
-    cols.update(dict(zip(QUAT_COLS, q.T)))
-    cols.update(dict(zip(RPY_COLS, (roll, pitch, yaw))))
-    cols.update(dict(zip(RATE_COLS, w.T)))
-    cols.update(dict(zip(FORCE_COLS, f.T)))
-    cols.update(dict(zip(DTHETA_COLS, dth.T)))
-    cols.update(dict(zip(DV_COLS, dv.T)))
-    p = 101325.0 * (1 - 2.25577e-5 * alt) ** 5.25588
-    cols.update({"pressure_alt_m": alt - 30.0, "static_pressure_pa": p, "tas_mps": np.full(n, v),
-                 "wind_n_mps": np.zeros(n), "wind_e_mps": np.zeros(n), "wind_d_mps": np.zeros(n),
-                 "agl_m": alt - 400.0, "segment": seg, "mode": mode})
-    df = pd.DataFrame(cols)[TRUTH_COLS]
-    meta = {"mission": "synthetic_turn", "aircraft": "c172", "imu_rate_hz": rate_hz, "seed": 7,
-            "gps_week": 2300, "gps_sow_s": 345600.0,
-            "segments": [{"index": 0, "name": "level", "type": "cruise", "t_start_s": 0.0, "t_end_s": t1},
-                         {"index": 1, "name": "turn30", "type": "turn", "t_start_s": t1, "t_end_s": t2},
-                         {"index": 2, "name": "level2", "type": "cruise", "t_start_s": t2,
-                          "t_end_s": float(t[-1])}],
-            "tracking": [{"segment": "turn30", "max_alt_err_m": 3.0, "max_heading_err_deg": 1.0,
-                          "max_bank_err_deg": 0.5, "max_airspeed_err_mps": 0.4}]}
-    return df, meta
+from testbed.io.schema import (DTHETA_COLS, DV_COLS, MODES, RPY_COLS, TRUTH_COLS, TRUTH_FLOAT_COLS,
+                               TRUTH_UNITS, VEL_COLS)
 
 
 @pytest.fixture

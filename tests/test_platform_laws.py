@@ -24,7 +24,7 @@ from testbed.nav.navigator import Compensation, Context, NavConfig
 from testbed.nav.platforms import make_platform
 from testbed.nav.platforms.base import Block, Fix, InitState
 from testbed.rotations import quat_conj, quat_mult, quat_to_rotvec
-from tests.test_strapdown import stationary_increments
+from helpers import stationary_increments
 
 LAT = math.radians(45.0)
 LON = math.radians(8.0)

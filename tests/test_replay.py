@@ -5,7 +5,7 @@ is known; the record of replay.json under injected faults; bad logs refused with
 Two kinds of log:
 
 * :func:`synthetic_sensed_run`: a run directory from the analytic truth of
-  :func:`tests.test_io.synthetic_truth` with a perfect IMU and 1 Hz GNSS (no flight, no
+  :func:`helpers.synthetic_truth` with a perfect IMU and 1 Hz GNSS (no flight, no
   navigation): cheap, for the readers' record and the bad-log cases;
 * the module fixture ``flown``: a 70 s flight (cached truth), sensed with consumer-mems
   at 50 Hz and a magnetometer, exported in the three formats and replayed (this is what
@@ -24,6 +24,7 @@ import numpy as np
 import pandas as pd
 import pytest
 
+from helpers import LOG_NAMES, bin_without, synthetic_log, synthetic_sensed_run
 from testbed import cli
 from testbed.errors import InputError
 from testbed.io.export import export_run
@@ -54,53 +55,9 @@ bank_deg = 30.0
 type = "straight"
 duration_s = 15.0
 """
-LOG_NAMES = {"ulog": "run.ulg", "ardupilot-bin": "run.bin", "kfgins": ""}
-
-
 # ---------------------------------------------------------------------------
 # synthetic (analytic) runs: the readers' record and the bad logs
 # ---------------------------------------------------------------------------
-
-def synthetic_sensed_run(d: Path, duration_s: float = 20.0, rate_hz: float = 100.0, imu=None, gnss=None) -> Path:
-    """A run directory with the analytic truth of ``synthetic_truth`` and its sensed streams:
-    imu.parquet (the truth increments, a perfect IMU) and gnss.parquet (1 Hz fixes from the
-    truth, sigma 1.5/1.5/3 m).  ``imu``/``gnss``: callables changing the tables before they
-    are written (the faults a log may have)."""
-    from tests.test_io import synthetic_truth
-    from testbed.io.rundir import write_truth
-    from testbed.io.schema import DTHETA_COLS, DV_COLS
-    truth, meta = synthetic_truth(duration_s, rate_hz)
-    d.mkdir(parents=True, exist_ok=True)
-    write_truth(d, truth, meta)
-    im = truth[["t_s", *DTHETA_COLS, *DV_COLS]].copy()
-    im["sat_flags"] = np.zeros(len(im), np.uint8)
-    step = int(round(rate_hz))
-    g = truth.iloc[::step][["t_s", "lat_rad", "lon_rad", "alt_m", "vn_mps", "ve_mps", "vd_mps"]].reset_index(drop=True)
-    g.insert(1, "t_avail_s", g["t_s"] + 0.05)
-    g["fix_type"] = 3
-    g["num_sats"] = 12
-    g["hdop"], g["vdop"] = 0.9, 1.4
-    g["sigma_n_m"], g["sigma_e_m"], g["sigma_d_m"] = 1.5, 1.5, 3.0
-    # a 48 uT field, 20 uT north and 44 uT down, in the body frame at 50 Hz
-    from testbed.rotations import dcm_from_quat
-    m = truth.iloc[::max(1, int(round(rate_hz / 50.0)))]
-    c_nb = dcm_from_quat(m[["qw", "qx", "qy", "qz"]].to_numpy())          # body -> NED
-    b = np.einsum("kji,j->ki", c_nb, np.array([20.0, 0.0, 44.0]))
-    mag = pd.DataFrame({"t_s": m["t_s"].to_numpy(), "mx_uT": b[:, 0], "my_uT": b[:, 1], "mz_uT": b[:, 2]})
-    im = imu(im) if imu else im
-    g = gnss(g) if gnss else g
-    im.to_parquet(d / "imu.parquet", index=False)
-    g.to_parquet(d / "gnss.parquet", index=False)
-    mag.to_parquet(d / "mag.parquet", index=False)
-    return d
-
-
-def synthetic_log(d: Path, fmt: str, **kw) -> Path:
-    """:func:`synthetic_sensed_run` exported as ``fmt`` (ulog, ardupilot-bin): the log's path."""
-    run = synthetic_sensed_run(d / "run", **kw)
-    export_run(run, fmt, d / "log")
-    return d / "log" / LOG_NAMES[fmt]
-
 
 @pytest.mark.parametrize("fmt", ["ulog", "ardupilot-bin"])
 def test_reader_reads_the_streams_written(tmp_path, fmt):
@@ -176,7 +133,7 @@ def test_kfgins_export_reads_back(flown):
 def turning():
     """Streams of the analytic 20 s flight (30 deg bank turn over 5..15 s): perfect IMU at
     100 Hz, 1 Hz fixes, and the truth."""
-    from tests.test_io import synthetic_truth
+    from helpers import synthetic_truth
     from testbed.io.schema import DTHETA_COLS, DV_COLS
     truth, _ = synthetic_truth(20.0, 100.0)
     imu = truth[["t_s", *DTHETA_COLS, *DV_COLS]].assign(sat_flags=np.uint8(0))
@@ -414,23 +371,6 @@ def _truncated(log: Path, n_bytes: int | None = None) -> Path:
     return log
 
 
-def bin_without(src: Path, drop: tuple, dest: Path) -> Path:
-    """The DataFlash log ``src`` with every message of the types ``drop`` removed, as ``dest``."""
-    from pymavlink import DFReader
-    data = src.read_bytes()
-    r = DFReader.DFReader_binary(str(src))
-    drop_ids = {i for i, f in r.formats.items() if f.name in drop}
-    out, k = bytearray(), 0
-    while k + 3 <= len(data):
-        mid = data[k + 2]
-        size = 89 if mid == 0x80 else r.formats[mid].len
-        if mid not in drop_ids:
-            out += data[k:k + size]
-        k += size
-    dest.write_bytes(bytes(out))
-    return dest
-
-
 BAD_LOGS = {
     # name: (fmt, kwargs of synthetic_log, post-processing of the log, what the message says[,
     # further arguments])
@@ -656,7 +596,7 @@ def test_stream_of_a_replay_directory(flown, replays, tmp_path, capsys):
     autopilot's solution) as vehicle 2, ekf as 14 and the log's GNSS fixes, each equal to the
     replay's own tables; it is dated on the log's GPS time, and the same command writes the
     same bytes."""
-    from tests.test_stream import read_tlog
+    from helpers import read_tlog
     from testbed.scoring import truth_at
     from testbed.stream.sender import tlog_epoch_us
     root, _, _ = flown

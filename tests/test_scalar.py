@@ -15,7 +15,7 @@ from testbed.nav.platforms.base import Block, Fix, InitState
 from testbed.nav.platforms.scalar import ScalarPlatform
 from testbed.rotations import euler_from_quat, quat_conj, quat_from_euler, quat_mult, quat_to_rotvec
 
-from tests.test_strapdown import stationary_increments
+from helpers import stationary_increments
 
 DPH = math.radians(1.0) / 3600.0            # 1 deg/h in rad/s
 

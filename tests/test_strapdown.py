@@ -8,23 +8,13 @@ import math
 import numpy as np
 import pytest
 
+from helpers import stationary_increments
 from testbed import earth
 from testbed.nav.strapdown import Strapdown, integrate
 from testbed.rotations import (dcm_from_quat, quat_conj, quat_from_dcm, quat_from_euler,
                                quat_mult, quat_to_rotvec, rotvec_to_dcm, rotvec_to_quat)
 
 RATE = 100.0
-
-
-def stationary_increments(lat, h, q_nb, n, dt):
-    """Perfect IMU at rest on the rotating Earth: rate = C_bn w_ie, specific force = -C_bn g."""
-    C_bn = dcm_from_quat(q_nb).T
-    w_b = C_bn @ earth.earth_rate_n(lat)
-    f_b = -C_bn @ earth.gravity_j2_n(lat, h)
-    dth = np.tile(w_b * dt, (n, 1))
-    dv = np.tile(f_b * dt, (n, 1))
-    dth[0] = dv[0] = 0.0
-    return dth, dv
 
 
 def test_at_rest_stays_at_rest():

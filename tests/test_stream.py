@@ -18,7 +18,6 @@ import math
 import shutil
 import signal
 import socket
-import struct
 import subprocess
 import sys
 import threading
@@ -31,6 +30,7 @@ import pandas as pd
 import pymap3d
 import pytest
 
+from helpers import read_tlog
 from testbed import cli
 from testbed.procs import popen_die_with_parent
 from testbed.stream.handshake import Handshake
@@ -79,25 +79,6 @@ def test_run_result_shows_briefly(run_result):
 @pytest.fixture(scope="module")
 def run(run_dir):
     return load_run(run_dir)
-
-
-def read_tlog(path) -> list:
-    """[(timestamp_us, message, frame)] of a .tlog (a path or its bytes), parsed strictly:
-    8-byte big-endian timestamp, then exactly one MAVLink 2 frame."""
-    raw = path if isinstance(path, bytes) else Path(path).read_bytes()
-    out, i = [], 0
-    p = new_parser()
-    while i < len(raw):
-        ts = struct.unpack(">Q", raw[i:i + 8])[0]
-        i += 8
-        assert raw[i] == 0xFD, f"not a MAVLink 2 frame at byte {i}"
-        n = 12 + raw[i + 1] + (13 if raw[i + 2] & 1 else 0)
-        frame = raw[i:i + n]
-        i += n
-        msgs = p.parse_buffer(frame)
-        assert msgs is not None and len(msgs) == 1 and msgs[0].get_type() != "BAD_DATA"
-        out.append((ts, msgs[0], frame))
-    return out
 
 
 def _truth_at(run, t):
