@@ -13,7 +13,7 @@ import pytest
 from helpers import stored_rows
 from testbed.campaign import store
 from testbed.campaign.engines import execute as _EXECUTE  # the real one, before any patching
-from testbed.campaign.engines import run_campaign
+from testbed.campaign.engines import GATE_ENV, run_campaign
 from testbed.campaign.spec import load_campaign
 from testbed.scoring import SCORE_KEYS
 
@@ -140,26 +140,96 @@ def test_duckdb_reads_the_store_as_it_is(two_workers):
     assert q[1][2] == pytest.approx(want.loc["ok", "mean"], rel=1e-12) and q[0][2] is None
 
 
-def _dies_on_draw_1(spec):
-    """A run whose worker process dies (as an OOM kill would): not a failure of the run."""
+def _gated_with_pid(spec):
+    """The real run, its worker's pid announced at the gate before the run is held there."""
     import os
-    if spec["draw"] == 1:
-        os._exit(9)
+    from pathlib import Path
+    Path(os.environ[GATE_ENV], f"{spec['run_id']}.pid").write_text(str(os.getpid()))
     return _EXECUTE(spec)
 
 
+class _Gate:
+    """The test's side of $TESTBED_CAMPAIGN_GATE (testbed.campaign.engines): which runs are
+    computed and held, which are stored, the pid of a held run's worker; letting runs go."""
+
+    TIMEOUT_S = 120.0           # a generous limit on reaching a state, not a speed figure
+
+    def __init__(self, gate, out, run_ids):
+        self.gate, self.out, self.run_ids = gate, out, run_ids
+
+    def held(self) -> set[str]:
+        return {p.name.removesuffix(".held") for p in self.gate.glob("*.held")}
+
+    def stored(self) -> set[str]:
+        return {p.stem for p in (self.out / "results").glob("*.parquet")}
+
+    def wait_until(self, cond, what):
+        import time
+        deadline = time.monotonic() + self.TIMEOUT_S
+        while not cond():
+            if time.monotonic() > deadline:
+                raise AssertionError(f"no {what} after {self.TIMEOUT_S} s")
+            time.sleep(0.02)
+
+    def release(self, run_id):
+        (self.gate / f"{run_id}.go").touch()
+
+    def release_all(self):
+        for r in self.run_ids:
+            self.release(r)
+
+    def pid(self, run_id) -> int:
+        return int((self.gate / f"{run_id}.pid").read_text())
+
 
 def test_a_dead_worker_loses_runs_that_a_resume_redoes(campaign, two_workers, tmp_path, monkeypatch):
+    """A worker process killed (SIGKILL, as an OOM kill would) at a run boundary the test
+    chooses: two workers hold runs A and B at the gate; A is let go and stored, its worker
+    takes run C and holds it; then B's worker is killed.  The pool is broken: B and C (in
+    flight) and D (queued) are lost, not failed, A alone is stored; a resume redoes exactly
+    the three, and the rows equal an uninterrupted campaign's."""
+    import os
+    import signal
+    import threading
+
     from testbed.campaign import engines
     out2, _ = two_workers
-    with monkeypatch.context() as mp:
-        mp.setattr(engines, "execute", _dies_on_draw_1)       # forked workers inherit it
-        r = run_campaign(campaign, tmp_path, workers=2)
-    stored = store.finished_ids(tmp_path)
-    assert r["lost"] >= 1 and r["ok"] + r["failed"] + r["lost"] == 4 and len(stored) == 4 - r["lost"]
-    again = run_campaign(campaign, tmp_path, workers=2)
-    assert again["skipped"] == len(stored) and again["lost"] == 0
-    pd.testing.assert_frame_equal(stored_rows(tmp_path), stored_rows(out2))
+    gate = tmp_path / "gate"
+    gate.mkdir()
+    g = _Gate(gate, tmp_path / "out", [r.run_id for r in campaign.runs])
+    failure = []
+
+    def drive():
+        try:
+            g.wait_until(lambda: len(g.held()) == 2, "two runs held")
+            a, b = sorted(g.held())
+            g.release(a)
+            g.wait_until(lambda: g.stored() == {a}, "the released run stored")
+            g.wait_until(lambda: len(g.held()) == 3, "a third run held by the freed worker")
+            failure.append(("stored, killed", a, b))
+            os.kill(g.pid(b), signal.SIGKILL)
+        except BaseException as e:               # reported by the test below, not lost in the thread
+            failure.append(e)
+            g.release_all()                      # never leave the campaign waiting at the gate
+
+    monkeypatch.setenv(GATE_ENV, str(gate))             # forked workers inherit it
+    monkeypatch.setattr(engines, "execute", _gated_with_pid)
+    driver = threading.Thread(target=drive, daemon=True)
+    driver.start()
+    try:
+        r = run_campaign(campaign, g.out, workers=2)
+    finally:
+        g.release_all()                          # whatever happened, no worker waits on
+        driver.join(g.TIMEOUT_S)
+    assert len(failure) == 1 and isinstance(failure[0], tuple), failure
+    _, a, b = failure[0]
+    assert (r["ok"] + r["failed"], r["lost"]) == (1, 3), r
+    assert store.finished_ids(g.out) == {a}
+    monkeypatch.delenv(GATE_ENV)
+    monkeypatch.setattr(engines, "execute", _EXECUTE)
+    again = run_campaign(campaign, g.out, workers=2)
+    assert (again["skipped"], again["ok"] + again["failed"], again["lost"]) == (1, 3, 0), again
+    pd.testing.assert_frame_equal(stored_rows(g.out), stored_rows(out2))
 
 
 # ---------------------------------------------------------------------------
