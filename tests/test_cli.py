@@ -9,6 +9,7 @@ from pathlib import Path
 
 import pytest
 
+from conftest import closure_bound
 from testbed.cli import main
 
 REPO = Path(__file__).resolve().parents[1]
@@ -20,11 +21,24 @@ def run_cli(*args) -> subprocess.CompletedProcess:
                           capture_output=True, text=True, cwd=REPO)
 
 
+#: every subcommand of ``testbed`` (spelled out: the test is the list's second copy)
+SUBCOMMANDS = ("fly", "closure", "export", "sense", "allan", "run", "replay", "campaign", "summarize",
+               "regress", "stream", "demo", "generate", "calibrate")
+
+
 def test_help_lists_every_subcommand():
+    """``testbed --help`` lists exactly these commands, each on a line of its own under
+    COMMAND (a substring would not do: "run" is in "runs"), and each answers --help."""
     r = run_cli("--help")
     assert r.returncode == 0
-    for cmd in ("fly", "closure", "export", "demo"):
-        assert cmd in r.stdout
+    block = r.stdout.split("COMMAND\n", 1)[1].split("\noptions:", 1)[0]
+    listed = [line.split()[0] for line in block.splitlines() if line.startswith("    ") and
+              not line.startswith("     ")]
+    assert listed == list(SUBCOMMANDS)
+    for cmd in SUBCOMMANDS:
+        with pytest.raises(SystemExit) as e:
+            main([cmd, "--help"])
+        assert e.value.code == 0, cmd
 
 
 def test_fly_json_and_files(flights, tmp_path, capsys):
@@ -52,8 +66,10 @@ def test_closure_json(flights, capsys):
     assert set(r) >= {"mission", "aircraft", "duration_s", "pos_err_h_m", "pos_err_v_m",
                       "vel_err_mps", "att_err_deg"}
     assert (r["mission"], r["aircraft"]) == ("maneuvering", "c172x")
-    assert r["att_err_deg"] <= 0.005 and r["vel_err_mps"] <= 0.05
-    assert r["pos_err_h_m"] <= 5 and r["pos_err_v_m"] <= 5
+    # the CLI prints closure_summary's figures: bounded near the measured ones (2.9 mm
+    # horizontal, conftest's CLOSURE_MEASURED), not at the issue's 5 m floor
+    for k, b in closure_bound("maneuvering", "c172x").items():
+        assert r[k] <= b, (k, r[k], b)
 
 
 def test_export_kfgins_and_csv(flights, tmp_path, capsys):

@@ -4,7 +4,6 @@ errors, and one end-to-end run (fly cached -> sense -> navigate -> score -> file
 from __future__ import annotations
 
 import contextlib
-import importlib.util
 import io
 import json
 import math
@@ -285,14 +284,14 @@ def test_end_to_end_json_and_files(end_to_end):
             assert f"{p}.{c}" in nav.columns
     for f in ("errors.png", "modes.png", "summary.png"):
         assert (out / f).read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
-    if importlib.util.find_spec("testbed.nav.master") is None:
-        pytest.skip("testbed/nav/master.py is absent: no master platform or mode detection yet")
     assert s["platforms"] == PLATFORMS
     assert "master.mode" in nav.columns
     md = s["mode_detection"]
     assert md is not None and 0.0 <= md["accuracy"] <= 1.0
-    # the master is scored like every platform, and its errors are finite
-    assert s["overall"]["master"]["pos_h_rms_m"] < 1e3
+    # the master is scored like every platform; its horizontal error over the flight, most of
+    # it from coasting book-mems through the 60 s outage: measured 63.1 m RMS (445 m at the
+    # outage's end; ekf 51.0 m, scalar 38.6 m), bound 1.25x
+    assert s["overall"]["master"]["pos_h_rms_m"] < 79.0
 
 
 def test_nav_table_decimation(truth):
