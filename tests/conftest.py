@@ -58,3 +58,30 @@ def import_or_need(module: str, minversion: str | None = None):
         return pytest.importorskip(module, minversion=minversion)
     except pytest.skip.Exception as e:
         need(module, str(e))
+
+
+class RegressionRun:
+    """``testbed regress`` of the committed regression campaign, run once per session."""
+
+    def __init__(self, rc: int, stdout: str, out: Path):
+        self.rc, self.stdout, self.out = rc, stdout, out
+
+
+@pytest.fixture(scope="session")
+def regression_run(tmp_path_factory, flights) -> RegressionRun:
+    """``testbed regress --out DIR`` through the CLI (campaigns/regression.toml, 32 runs: 2
+    missions x 2 grades, a 60 s outage, 8 draws per cell; about 2 minutes on 2 cores): its exit
+    code and stdout for the regression guard, and its store DIR, a real campaign that the
+    summary and report tests read (copy it before writing into it).  One run serves both, so
+    the report's tests on a real campaign cost the suite nothing more."""
+    import contextlib
+    import io
+
+    from testbed import cli
+    flights.get("maneuvering")
+    flights.get("smooth-cruise")
+    out = tmp_path_factory.mktemp("regression") / "out"
+    buf = io.StringIO()
+    with contextlib.redirect_stdout(buf):
+        rc = cli.main(["regress", "--out", str(out)])
+    return RegressionRun(rc, buf.getvalue(), out)

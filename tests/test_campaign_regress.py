@@ -147,13 +147,11 @@ def test_cli_regress_update_pass_and_fail(tmp_path, flights, capsys):
     assert "another campaign" in capsys.readouterr().err
 
 
-def test_committed_regression_campaign_is_within_its_baseline(flights, capsys):
-    """The CI guard: campaigns/regression.toml run fresh against campaigns/regression-baseline.json."""
-    flights.get("maneuvering")
-    flights.get("smooth-cruise")
-    rc = cli.main(["regress"])
-    out = capsys.readouterr().out
-    assert rc == 0, out
+def test_committed_regression_campaign_is_within_its_baseline(regression_run):
+    """The CI guard: campaigns/regression.toml run fresh against campaigns/regression-baseline.json
+    (conftest's regression_run: ``testbed regress --out DIR``, whose store the report tests read)."""
+    out = regression_run.stdout
+    assert regression_run.rc == 0, out
     assert "0 worse" in out and "missing" not in out
 
 

@@ -238,23 +238,45 @@ def test_no_campaign_is_an_input_error(tmp_path):
 #: headless Chromium builds Playwright can drive by path (its own browser download cannot run
 #: here; Debian's packages: chromium-headless-shell, chromium)
 BROWSERS = ("/usr/bin/chromium-headless-shell", "/usr/lib/chromium/chromium-headless-shell", "/usr/bin/chromium")
+#: a generated mission's name (the random-mission battery's): the real campaign's smooth-cruise
+#: runs are relabelled with it, so its cell titles are as long as a random-mission campaign's
+LONG_MISSION = "random-3008401835-8-30min"
 
 
-def test_report_in_a_headless_browser(camp, tmp_path):
-    """report.html in a real Chromium (Playwright, 800 x 900 px): no console error, no request
-    but the file itself and its data: URIs, every image decodes, no sideways scrolling, and
-    the summary comes first, inside the first screen."""
+@pytest.fixture(scope="module")
+def real(regression_run, tmp_path_factory):
+    """A real campaign's summary and report: the store of the committed regression campaign
+    (conftest's regression_run, which the regression guard runs anyway: 32 runs of real scores,
+    the six platforms, every truth mode the missions fly, outage drift, ANEES, mode detection,
+    2 missions x 2 grades, 8 draws per cell), smooth-cruise relabelled as :data:`LONG_MISSION`.
+    Its tables are as wide as a real campaign's: the report before its 800 px fix (44f8c59) was
+    1130 px wide on it.  Returns (directory, summary, report.html text, files written)."""
+    src = regression_run.out
+    d = tmp_path_factory.mktemp("real") / "c"
+    manifest = store.read_manifest(src)
+    old = next(m for m in manifest["missions"] if m.endswith("smooth-cruise.toml"))
+    new = old.replace("smooth-cruise.toml", f"{LONG_MISSION}.toml")
+    store.open_store(d, {**manifest, "missions": [new if m == old else m for m in manifest["missions"]]})
+    df = store.read_results(src)
+    assert (df["status"] == "ok").all() and df["run_id"].nunique() == 32
+    df["mission"] = df["mission"].replace(old, new)
+    for rid, rows in df.groupby("run_id", sort=False):
+        store.write_result(d, rid, rows.reset_index(drop=True))
+    w = write_summary(d, n_boot=200, seed=0)
+    return d, json.loads(w["summary.json"].read_text()), w["report.html"].read_text(), w
+
+
+def test_report_in_a_headless_browser(real):
+    """The real campaign's report.html in a real Chromium (Playwright, 800 x 900 px): no
+    sideways scrolling, no console error, no request but the file itself and its data: URIs,
+    every image decodes, and the summary comes first, inside the first screen."""
     import os
-    import shutil
     from conftest import import_or_need, need
     sync_api = import_or_need("playwright.sync_api")
     exe = os.environ.get("TESTBED_CHROMIUM") or next((b for b in BROWSERS if os.path.exists(b)), None)
     if exe is None:
         need("a headless Chromium", f"none of {', '.join(BROWSERS)} (apt-get install chromium-headless-shell)")
-    out, _ = camp
-    d = tmp_path / "c"
-    shutil.copytree(out, d)
-    write_summary(d, n_boot=200, seed=0)
+    d, _, _, written = real
     url = (d / "report.html").as_uri()
     errors, requests = [], []
     with sync_api.sync_playwright() as pw:
@@ -265,15 +287,22 @@ def test_report_in_a_headless_browser(camp, tmp_path):
             page.on("pageerror", lambda exc: errors.append(str(exc)))
             page.on("request", lambda r: requests.append(r.url))
             page.goto(url, wait_until="load")
-            images = page.evaluate("Array.from(document.images).map(i => [i.complete, i.naturalWidth, i.naturalHeight])")
             widths = page.evaluate("[document.documentElement.scrollWidth, document.documentElement.clientWidth,"
                                    " document.body.scrollWidth]")
-            first_h2 = page.evaluate("document.querySelector('h2').textContent")
-            top = page.evaluate("document.getElementById('summary').getBoundingClientRect().top")
+            widest = page.evaluate("Math.max(...Array.from(document.querySelectorAll('table'),"
+                                   " t => t.getBoundingClientRect().width))")
+            images = page.evaluate("Array.from(document.images).map(i => [i.complete, i.naturalWidth, i.naturalHeight])")
+            first_h2 = page.evaluate("document.querySelector('h2')?.textContent")
+            top = page.evaluate("document.getElementById('summary')?.getBoundingClientRect().top")
         finally:
             browser.close()
+    # no horizontal scroll at 800 px, though the page's widest table is wider than that (it
+    # scrolls in its own box): the content is as wide as the real campaign's that overflowed
+    assert widths[0] <= widths[1] and widths[2] <= widths[1], widths
+    assert widest > 800.0
     assert errors == []
     assert [u for u in requests if not (u == url or u.startswith("data:"))] == []
-    assert len(images) == 4 and all(ok and w > 100 and h > 100 for ok, w, h in images)
-    assert widths[0] <= widths[1] and widths[2] <= widths[1], widths          # no horizontal scroll
-    assert first_h2 == "Summary" and top < 900
+    n_png = sum(k.startswith("plots/") for k in written)
+    assert n_png == 1 + 2 * 2 * 2 + 2 * 2                  # overview, box (missions x grades x 2), drift
+    assert len(images) == n_png and all(ok and w > 100 and h > 100 for ok, w, h in images)
+    assert first_h2 == "Summary" and top is not None and top < 900
