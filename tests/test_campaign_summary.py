@@ -7,14 +7,16 @@ from __future__ import annotations
 import base64
 import json
 import re
+from html.parser import HTMLParser
 
 import numpy as np
 import pytest
 from scipy.stats import chi2
 
 from testbed.campaign import store
-from testbed.campaign.summary import (RMS_KEYS, SUMMARY_KEYS, describe, format_summary, summarize,
-                                      summary_json, write_summary)
+from testbed.campaign.summary import (FEW, FEW_NOTE, FEW_RUNS, RMS_KEYS, SUMMARY_KEYS, describe,
+                                      format_summary, glance, num, summarize, summary_json,
+                                      write_summary)
 from testbed.errors import InputError
 from testbed.scoring import SCORE_KEYS
 
@@ -223,9 +225,14 @@ def test_written_files_and_self_contained_report(camp, tmp_path):
     assert page.count("<table>") == n_tables + n_cells and '<td class="bad">NO</td>' in page
     # the page opens on the summary: the ekf is the best platform (half the master's RMS)
     assert page.index('id="summary"') < page.index("<h2>Runs</h2>")
-    assert '<td class="t">all</td><td>20</td><td>ekf</td><td>10.5</td><td>21</td><td>2.00</td>' in page
+    assert '<td class="t">all</td><td>20</td><td class="t">ekf</td><td>10.5</td><td>21</td><td>2.00</td>' in page
     # cell C has 3 runs: marked, with the note; A (20) and B (12) are not
     assert '<td class="few">3†</td>' in page and '<td class="few">20' not in page and "fewer than 10 runs" in page
+    assert _marking_problems(page, (d / "summary.md").read_text(), s) == []
+    # the box plots and the overview draw cell C too; the drift plot only B (12 runs)
+    assert {_caption_file(c): c.endswith(f"{FEW} ({_caption_file(c)})") for c in _Report(page).captions} == {
+        "overview.png": True, "box_m1_g1_heading_rms_deg.png": True, "box_m1_g1_pos_h_rms_m.png": True,
+        "drift_m1_g1_single_mid-60.png": False}
     write_summary(d, n_boot=2000, seed=0)
     assert (d / "summary.json").read_bytes() == first
 
@@ -306,3 +313,149 @@ def test_report_in_a_headless_browser(real):
     assert n_png == 1 + 2 * 2 * 2 + 2 * 2                  # overview, box (missions x grades x 2), drift
     assert len(images) == n_png and all(ok and w > 100 and h > 100 for ok, w, h in images)
     assert first_h2 == "Summary" and top is not None and top < 900
+
+
+class _Report(HTMLParser):
+    """report.html as the marking tests read it: its tables (``{"summary": in the opening
+    summary, "head": [th texts], "rows": [[(td class, text)]]}``), the opening summary's
+    paragraphs per campaign cell (the h3 before them), every paragraph, the figure captions."""
+
+    CAPTURE = ("th", "td", "h3", "p", "figcaption")
+
+    def __init__(self, text: str):
+        super().__init__()
+        self.tables, self.glance, self.paragraphs, self.captions = [], {}, [], []
+        self._in_summary, self._h3, self._cell, self._buf = False, None, None, None
+        self.feed(text)
+
+    def handle_starttag(self, tag, attrs):
+        a = dict(attrs)
+        if tag == "section" and a.get("id") == "summary":
+            self._in_summary = True
+        elif tag == "table":
+            self.tables.append({"summary": self._in_summary, "head": [], "rows": []})
+        elif tag == "tr":
+            self._row = []
+        if tag in self.CAPTURE:
+            self._cell, self._buf = (tag, a.get("class") or ""), []
+
+    def handle_data(self, data):
+        if self._buf is not None:
+            self._buf.append(data)
+
+    def handle_endtag(self, tag):
+        if tag == "section":
+            self._in_summary = False
+        elif tag == "tr" and self._row:
+            self.tables[-1]["rows"].append(self._row)
+        if self._cell is None or tag != self._cell[0]:
+            return
+        text, cls = "".join(self._buf).strip(), self._cell[1]
+        self._cell, self._buf = None, None
+        if tag == "th":
+            self.tables[-1]["head"].append(text)
+        elif tag == "td":
+            self._row.append((cls, text))
+        elif tag == "h3":
+            self._h3 = text
+        elif tag == "p":
+            self.paragraphs.append(text)
+            if self._in_summary:
+                self.glance.setdefault(self._h3, []).append(text)
+        else:
+            self.captions.append(text)
+
+
+def _caption_file(caption: str) -> str:
+    return re.search(r"\(([^()]+\.png)\)$", caption).group(1)
+
+
+def _md_tables(md: str) -> list[tuple[list[str], list[list[str]]]]:
+    """summary.md's tables: (head, rows of cells)."""
+    lines, out = md.splitlines(), []
+    for i, line in enumerate(lines[1:], 1):
+        if line.startswith("|---"):
+            def cells(x):
+                return [c.strip() for c in x.strip().strip("|").split("|")]
+            rows = []
+            for r in lines[i + 1:]:
+                if not r.startswith("|"):
+                    break
+                rows.append(cells(r))
+            out.append((cells(lines[i - 1]), rows))
+    return out
+
+
+def _marking_problems(page: str, md: str, summary: dict) -> list[str]:
+    """Where report.html and summary.md do not mark a statistic from fewer than FEW_RUNS runs
+    with FEW, or mark one from FEW_RUNS or more: every table (each has a runs column: its
+    statistics are over that many runs; in the page the cell's class is "few" too), the opening
+    summary's ANEES and drift figures, and the note in both files exactly when something is
+    marked.  [] when all is right."""
+    bad = []
+
+    def check(where, head, rows):
+        if "runs" not in head:
+            bad.append(f"{where} table {head}: no runs column")
+            return
+        k = head.index("runs")
+        for row in rows:
+            cls, text = row[k] if isinstance(row[k], tuple) else (None, row[k])
+            few = 0 < int(text.rstrip(FEW)) < FEW_RUNS
+            if text.endswith(FEW) != few or (cls is not None and (cls == "few") != few):
+                bad.append(f"{where} table {head}: row {row} {'not ' if few else ''}marked")
+    r = _Report(page)
+    for t in r.tables:
+        check("report.html", t["head"], t["rows"])
+    for head, rows in _md_tables(md):
+        check("summary.md", head, rows)
+    for c in glance(summary):
+        text = " ".join(r.glance.get(c["cell"], []))
+        bits = [(f"ANEES {p}", f"{p} {num(a)}", n) for p, (a, _, n) in c["anees"].items()]
+        bits += [(f"drift {p}", f"{p} {num(p50)} m / {num(p95)} m", n) for p, (_, p50, p95, n) in c["drift"].items()]
+        for what, fig, n in bits:
+            few = 0 < n < FEW_RUNS
+            if fig not in text or (fig + FEW in text) != few:
+                bad.append(f"summary {c['cell']}: {what} ({n} runs) {'not ' if few else ''}marked: {text!r}")
+    marked = any(FEW in t for tab in r.tables for row in tab["rows"] for _, t in row)
+    if (FEW_NOTE in r.paragraphs) != marked or (FEW_NOTE in md.splitlines()) != marked:
+        bad.append(f"the note: {marked=}, in the page {FEW_NOTE in r.paragraphs}, in summary.md {FEW_NOTE in md}")
+    if marked and FEW_NOTE not in r.glance.get(None, []) + [p for ps in r.glance.values() for p in ps]:
+        bad.append("the note is not in the opening summary")
+    if summary["settings"]["few_runs"] != FEW_RUNS:
+        bad.append(f"summary.json: settings.few_runs {summary['settings']['few_runs']}")
+    return bad
+
+
+def test_few_runs_marked_in_a_real_campaign(real):
+    """Every statistic of the real campaign (8 runs per cell) is marked as from fewer than 10
+    runs: every row of every table of report.html and summary.md, the opening summary's ANEES
+    and drift figures, every figure's caption; and the note says what the mark means."""
+    d, s, page, _ = real
+    assert {g["n_runs"] for g in s["groups"]} == {8} and {e["n"] for e in s["nees"]} == {8}
+    md = (d / "summary.md").read_text()
+    assert _marking_problems(page, md, s) == []
+    r = _Report(page)
+    rows = [row for t in r.tables for row in t["rows"]]
+    assert len(r.tables) == 4 + 2 * 4 + 3 and len(rows) > 100        # glance, RMS + whole run per cell, ANEES, drift, detection
+    assert all(any(c == ("few", "8†") for c in row) for row in rows)
+    assert len(_md_tables(md)) == 2 * 4 + 3
+    assert r.captions and all(c.endswith(f"{FEW} ({_caption_file(c)})") for c in r.captions)
+
+
+def test_few_runs_marking_at_its_boundary(tmp_path):
+    """9 runs are marked, 10 are not: a cell of each (with an outage: drift; the ekf's ANEES); per
+    cell the glance (3 modes), RMS (3 modes x 2 platforms), whole-run (2 platforms x median, p95),
+    ANEES, drift (2 platforms) and detection rows."""
+    ids = [_run(tmp_path, f"{g}{i:02d}", gnss=g, schedule="mid-60", draw=i, pos_h=1.0 + i,
+                drift={"10": 1.0 + i, "30": 2.0 + i, "60": 3.0 + i, "120": None})
+           for g, n in (("nine", 9), ("ten", 10)) for i in range(n)]
+    store.open_store(tmp_path, {"name": "boundary", "n_runs": len(ids), "run_ids": ids,
+                                "missions": ["/x/missions/m1.toml"], "imu": ["g1"], "gnss": ["nine", "ten"],
+                                "outage_schedules": {"mid-60": [[300.0, 60.0]]}})
+    w = write_summary(tmp_path, n_boot=200, seed=0, plots=False)
+    s = json.loads(w["summary.json"].read_text())
+    page, md = w["report.html"].read_text(), w["summary.md"].read_text()
+    assert _marking_problems(page, md, s) == []
+    runs = [row[t["head"].index("runs")] for t in _Report(page).tables for row in t["rows"]]
+    assert set(runs) == {("few", "9†"), ("", "10")} and len(runs) == 2 * (3 + 3 * 2 + 2 * 2 + 1 + 2 + 1)

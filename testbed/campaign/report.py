@@ -7,7 +7,8 @@ then the tables of :func:`testbed.campaign.summary.sections` (the same as
 PNG data URIs; the style sheet is inline.  Nothing is loaded from elsewhere, so the file can
 be mailed or archived on its own.  It fits an 800 px wide window without sideways scrolling
 (wide tables scroll inside their own box), and every statistic from fewer than
-:data:`~testbed.campaign.summary.FEW_RUNS` runs carries a dagger and a note.
+:data:`~testbed.campaign.summary.FEW_RUNS` runs is marked with a dagger (its runs count in every
+table, its figure's caption, the summary's ANEES and drift figures) and explained by a note.
 """
 
 from __future__ import annotations
@@ -15,7 +16,8 @@ from __future__ import annotations
 import base64
 import html
 
-from testbed.campaign.summary import FEW_RUNS, Section, Table, glance, num, sections
+from testbed.campaign.summary import (FEW, FEW_NOTE, Section, Table, any_few, few, glance, num, runs_cell,
+                                      sections)
 
 _STYLE = """
 body { font-family: sans-serif; margin: 1em; color: #222; max-width: 1200px; overflow-wrap: anywhere; }
@@ -37,20 +39,7 @@ figure img { max-width: 100%; border: 1px solid #ddd; }
 """
 
 #: Leading columns shown left-aligned (names rather than numbers).
-_TEXT_HEADS = {"mode", "platform", "statistic", "cell"}
-
-
-#: the mark of a statistic from fewer than FEW_RUNS runs, and its note
-FEW = "†"
-FEW_NOTE = (f"{FEW} fewer than {FEW_RUNS} runs: the intervals, percentiles and ANEES band of such a "
-            "group are indicative only.")
-
-
-def _few(n) -> bool:
-    try:
-        return 0 < int(n) < FEW_RUNS
-    except (TypeError, ValueError):
-        return False
+_TEXT_HEADS = {"mode", "platform", "statistic", "cell", "best platform"}
 
 
 def _table(t: Table) -> str:
@@ -63,9 +52,9 @@ def _table(t: Table) -> str:
         cells = []
         for k, (c, is_text) in enumerate(zip(r, left)):
             cls = "t" if is_text else ("bad" if c == "NO" else "")
+            if k == runs and str(c).endswith(FEW):         # summary.runs_cell marked it
+                cls = "few"
             text = e(str(c))
-            if k == runs and _few(c):
-                cls, text = "few", f"{text}{FEW}"
             cells.append(f'<td class="{cls}">{text}</td>' if cls else f"<td>{text}</td>")
         rows.append("<tr>" + "".join(cells) + "</tr>")
     return (f'<div class="scroll"><table><caption>{e(t.title)}</caption><thead><tr>{head}</tr></thead>'
@@ -79,43 +68,42 @@ def _glance(summary: dict, chart) -> str:
     parts = ['<section class="glance" id="summary"><h2>Summary</h2>',
              "<p>Per truth mode: the platform with the smallest mean horizontal position RMS over "
              "the runs, and the master's ratio to it (below 1: the master is better).</p>"]
-    few = False
     for c in glance(summary):
         rows = []
         for r in c["modes"]:
-            n = f"{r['runs']}{FEW}" if _few(r["runs"]) else str(r["runs"])
-            few |= _few(r["runs"])
-            rows.append([r["mode"], n, r["best"] or "-", num(r["best_m"]), num(r["master_m"]),
+            rows.append([r["mode"], runs_cell(r["runs"]), r["best"] or "-", num(r["best_m"]), num(r["master_m"]),
                          "-" if r["ratio"] is None else f"{r['ratio']:.2f}"])
         parts.append(f"<h3>{e(c['cell'])}</h3>")
         parts.append(_table(Table("", ["mode", "runs", "best platform", "best [m]", "master [m]",
                                        "master ÷ best"], rows)).replace("<caption></caption>", ""))
         bits = []
         for p, (a, inside, n) in c["anees"].items():
-            few |= _few(n)
-            bits.append(f"{p} {num(a)}{FEW if _few(n) else ''} ({'inside' if inside else 'outside'} its band)")
+            bits.append(f"{p} {num(a)}{FEW if few(n) else ''} ({'inside' if inside else 'outside'} its band)")
         if bits:
             parts.append(f"<p>ANEES (9 if consistent): {e(', '.join(bits))}</p>")
         bits = []
         for p, (after, p50, p95, n) in c["drift"].items():
-            few |= _few(n)
-            bits.append(f"{p} {num(p50)} m / {num(p95)} m{FEW if _few(n) else ''}")
+            bits.append(f"{p} {num(p50)} m / {num(p95)} m{FEW if few(n) else ''}")
         if bits:
             after = next(iter(c["drift"].values()))[0]
             parts.append(f"<p>Outage drift after {after} s, median / p95: {e(', '.join(bits))}</p>")
-    if few:
-        parts.append(f'<p><span class="few">{e(FEW_NOTE)}</span></p>')
+    if any_few(summary):
+        parts.append(_note())
     if chart is not None:
         parts.append(_figure(chart))
     parts.append("</section>")
     return "\n".join(parts)
 
 
+def _note() -> str:
+    return f'<p><span class="few">{html.escape(FEW_NOTE)}</span></p>'
+
+
 def _section(s: Section) -> str:
     e = html.escape
     parts = [f"<h2>{e(s.title)}</h2>"]
     bullets = [x[2:] for x in s.lines if x.startswith("- ")]
-    parts += [f"<p>{e(x)}</p>" for x in s.lines if not x.startswith("- ")]
+    parts += [_note() if x == FEW_NOTE else f"<p>{e(x)}</p>" for x in s.lines if not x.startswith("- ")]
     if bullets:
         parts.append("<ul>" + "".join(f"<li>{e(b)}</li>" for b in bullets) + "</ul>")
     parts += [_table(t) for t in s.tables]
@@ -123,9 +111,11 @@ def _section(s: Section) -> str:
 
 
 def _figure(f) -> str:
+    """A figure, its caption marked when it draws statistics from few runs (``f.runs``)."""
     data = base64.b64encode(f.png).decode("ascii")
+    mark = FEW if few(f.runs) else ""
     return (f'<figure><img alt="{html.escape(f.title)}" src="data:image/png;base64,{data}">'
-            f"<figcaption>{html.escape(f.title)} ({html.escape(f.file)})</figcaption></figure>")
+            f"<figcaption>{html.escape(f.title)}{mark} ({html.escape(f.file)})</figcaption></figure>")
 
 
 def render_html(summary: dict, figures=()) -> str:
@@ -148,8 +138,6 @@ def render_html(summary: dict, figures=()) -> str:
     if rest:
         body.append("<h2>Plots</h2>")
         body += [_figure(f) for f in rest]
-    if any(_few(g["n_runs"]) for g in summary["groups"]):
-        body.append(f'<p><span class="few">{e(FEW_NOTE)}</span></p>')
     return ("<!DOCTYPE html>\n<html lang=\"en\"><head><meta charset=\"utf-8\">"
             '<meta name="viewport" content="width=device-width, initial-scale=1">'
             f"<title>{e(title)}</title><style>{_STYLE}</style></head>\n<body>\n"

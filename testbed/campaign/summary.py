@@ -49,6 +49,13 @@ CI_LEVEL = 0.95
 #: Top-level keys of the summary (the contract of ``summary.json`` and ``--json``).
 SUMMARY_KEYS = ("campaign", "runs", "failed", "settings", "metrics", "groups", "nees", "drift",
                 "mode_detection")
+#: A statistic over fewer runs than this is marked as indicative: :data:`FEW` after its runs
+#: count in every table of ``summary.md`` and ``report.html`` (``settings.few_runs`` in
+#: ``summary.json``).
+FEW_RUNS = 10
+FEW = "†"
+FEW_NOTE = (f"{FEW} fewer than {FEW_RUNS} runs: the intervals, percentiles and ANEES band of such a "
+            "group are indicative only.")
 
 SUMMARY_JSON, SUMMARY_MD, REPORT_HTML, PLOTS = "summary.json", "summary.md", "report.html", "plots"
 
@@ -254,7 +261,8 @@ def _summarize(manifest: dict, df: pd.DataFrame, n_boot: int, seed: int) -> dict
         "runs": counts, "failed": failed,
         "settings": {"n_boot": int(n_boot), "seed": int(seed), "ci_level": CI_LEVEL,
                      "ci_method": "percentile bootstrap, runs resampled with replacement",
-                     "nees_dof": NEES_DOF, "drift_percentiles": list(DRIFT_PERCENTILES)},
+                     "nees_dof": NEES_DOF, "drift_percentiles": list(DRIFT_PERCENTILES),
+                     "few_runs": FEW_RUNS},
         "metrics": {m: m.rsplit("_", 1)[1] for m in RMS_KEYS},
         "groups": groups, "nees": nees, "drift": drift, "mode_detection": detection})
 
@@ -284,7 +292,8 @@ def summarize(out_dir, n_boot: int = 2000, seed: int = 0) -> dict:
          "runs": {"planned", "stored", "ok", "failed", "pending"},      # run counts
          "failed": [{"run_id", "mission", "imu", "calibration", "gnss", "schedule", "draw",
                      "error": first line}],
-         "settings": {"n_boot", "seed", "ci_level", "ci_method", "nees_dof", "drift_percentiles"},
+         "settings": {"n_boot", "seed", "ci_level", "ci_method", "nees_dof", "drift_percentiles",
+                      "few_runs"},                                   # FEW_RUNS
          "metrics": {metric: unit},                                     # RMS_KEYS
          "groups": [{"mission", "imu", "calibration", "gnss", "schedule", "mode", "platform", "n_runs",
                      "metrics": {metric: describe()}}],                 # mode "all": whole run
@@ -334,6 +343,26 @@ def num(v) -> str:
     return f"{v:.0f}" if abs(v) >= 1000.0 else f"{v:.3g}"
 
 
+def few(n) -> bool:
+    """Whether a statistic over ``n`` runs is marked: 0 < n < :data:`FEW_RUNS`."""
+    try:
+        return 0 < int(n) < FEW_RUNS
+    except (TypeError, ValueError):
+        return False
+
+
+def runs_cell(n) -> str:
+    """A table's runs count: ``"8†"`` when :func:`few`, else ``"12"``."""
+    return f"{n}{FEW}" if few(n) else str(n)
+
+
+def any_few(summary: dict) -> bool:
+    """Whether any statistic of the summary is from fewer than :data:`FEW_RUNS` runs."""
+    return (any(few(g["n_runs"]) for g in summary["groups"])
+            or any(few(e["n"]) for e in summary["nees"] + summary["mode_detection"])
+            or any(few(n) for e in summary["drift"] for n in e["n"]))
+
+
 def with_ci(v, ci) -> str:
     """``"value [lo, hi]"`` (``num`` formatting)."""
     if v is None:
@@ -362,6 +391,8 @@ def sections(summary: dict) -> list[Section]:
         "Statistics over the ok runs: mean, median and 95th percentile (p95) of each run's RMS "
         f"error; [lo, hi] = {100 * s['ci_level']:g} % percentile-bootstrap interval "
         f"({s['n_boot']} resamples of the runs, seed {s['seed']}). Mode 'all' is the whole run."])
+    if any_few(summary):
+        head.lines.append(FEW_NOTE)
     head.lines += [f"- failed {f['run_id']} ({cell_title(f)}, draw {f['draw']}): {f['error']}"
                    for f in summary["failed"]]
     out = [head]
@@ -374,24 +405,22 @@ def sections(summary: dict) -> list[Section]:
         sec.tables.append(Table(
             "RMS error per run: mean over runs [95 % CI]",
             ["mode", "platform", "runs"] + [h for h, _ in RMS_HEADS],
-            [[g["mode"], g["platform"], str(g["n_runs"])]
+            [[g["mode"], g["platform"], runs_cell(g["n_runs"])]
              + [with_ci(g["metrics"][m]["mean"], g["metrics"][m]["mean_ci"]) for _, m in RMS_HEADS]
              for g in groups]))
         rows = []
         for g in (g for g in groups if g["mode"] == "all"):
             for stat in ("median", "p95"):
-                rows.append([g["platform"], stat] + [with_ci(g["metrics"][m][stat],
+                rows.append([g["platform"], stat, runs_cell(g["n_runs"])] + [with_ci(g["metrics"][m][stat],
                                                              g["metrics"][m][f"{stat}_ci"])
                                                      for _, m in RMS_HEADS])
         sec.tables.append(Table("Whole run: median and p95 over runs of the RMS error [95 % CI]",
-                                ["platform", "statistic"] + [h for h, _ in RMS_HEADS], rows))
+                                ["platform", "statistic", "runs"] + [h for h, _ in RMS_HEADS], rows))
         out.append(sec)
     out += [_nees_section(summary), _drift_section(summary), _detection_section(summary)]
     return out
 
 
-#: fewer runs than this and a statistic is marked as indicative (report.html: a dagger)
-FEW_RUNS = 10
 #: the figure of merit that names a mode's best platform (mean over runs)
 GLANCE_METRIC = "pos_h_rms_m"
 
@@ -445,7 +474,7 @@ def _nees_section(summary: dict) -> Section:
         return sec
     sec.tables.append(Table("ANEES", ["cell", "platform", "runs", "ANEES [95 % CI]", "χ² band",
                                       "inside", "run sd", "run min–max"],
-                            [[cell_title(e), e["platform"], str(e["n"]),
+                            [[cell_title(e), e["platform"], runs_cell(e["n"]),
                               with_ci(e["anees"], e["mean_ci"]),
                               f"{num(e['lo'])} – {num(e['hi'])}", "yes" if e["inside"] else "NO",
                               num(e["sd"]), f"{num(e['min'])} – {num(e['max'])}"]
@@ -466,7 +495,7 @@ def _drift_section(summary: dict) -> Section:
     sec.tables.append(Table(
         "Drift [m]", ["cell", "platform", "runs"]
         + [f"{summary['drift'][0]['after_s'][i]} s" for i in times],
-        [[cell_title(e), e["platform"], str(max(e["n"]))]
+        [[cell_title(e), e["platform"], runs_cell(max(e["n"]))]
          + [f"{num(e['p50'][i])} [{num(e['p5'][i])}, {num(e['p95'][i])}]" if e["n"][i] else "-"
             for i in times] for e in summary["drift"]]))
     return sec
@@ -483,7 +512,7 @@ def _detection_section(summary: dict) -> Section:
     def pct(x):          # two decimals: runs of one flight differ by hundredths of a percent
         return f"{100.0 * x:.2f}"
     sec.tables.append(Table("Detection accuracy [%]", ["cell", "runs", "mean [95 % CI]", "min", "max"],
-                            [[cell_title(e), str(e["n"]),
+                            [[cell_title(e), runs_cell(e["n"]),
                               f"{pct(e['mean'])} [{pct(e['mean_ci'][0])}, {pct(e['mean_ci'][1])}]",
                               pct(e["min"]), pct(e["max"])]
                              for e in summary["mode_detection"]]))
@@ -501,7 +530,7 @@ def format_summary(summary: dict) -> str:
     """The summary as markdown (``summary.md`` and what ``testbed summarize`` prints): run
     counts and failed runs, per campaign cell the mean RMS per mode and platform and the
     whole-run median and p95 (each with its interval), then ANEES, outage drift and mode
-    detection."""
+    detection; every table's runs count carries :data:`FEW` when fewer than :data:`FEW_RUNS`."""
     c = summary["campaign"]
     out = [f"# Campaign {c.get('name') or ''}".rstrip(), ""]
     if c.get("description"):

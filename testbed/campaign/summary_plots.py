@@ -40,6 +40,7 @@ class SummaryFigure:
     file: str        # e.g. "box_maneuvering_book-mems_pos_h_rms_m.png"
     title: str
     png: bytes
+    runs: int | None = None     # the fewest runs behind any statistic it draws (report.html marks few)
 
 
 def _slug(s) -> str:
@@ -79,8 +80,9 @@ def box_figures(ok: pd.DataFrame) -> list[SummaryFigure]:
         for metric, label in BOX_METRICS:
             fig = _new_figure(1500, 330 * len(panels) + 110)
             axes = np.atleast_1d(fig.subplots(len(panels), 1, squeeze=False).ravel())
+            fewest = []
             for ax, ((cal, gnss, schedule), g) in zip(axes, panels):
-                _box_panel(ax, g, metric, modes, platforms)
+                fewest.append(_box_panel(ax, g, metric, modes, platforms))
                 ax.set_title((f"calibration {cal} · " if cal != "none" else "")
                              + f"GNSS {gnss} · outages {schedule} ({g['run_id'].nunique()} runs)",
                              fontsize=11)
@@ -90,12 +92,15 @@ def box_figures(ok: pd.DataFrame) -> list[SummaryFigure]:
                        loc="outside lower center", ncol=len(platforms), frameon=False)
             title = f"{mission_name(mission)} · {imu}: {label} per run, by truth mode"
             fig.suptitle(title, fontsize=13)
+            fewest = [n for n in fewest if n is not None]
             out.append(SummaryFigure(
-                f"box_{_slug(mission_name(mission))}_{_slug(imu)}_{metric}.png", title, _png(fig)))
+                f"box_{_slug(mission_name(mission))}_{_slug(imu)}_{metric}.png", title, _png(fig),
+                min(fewest) if fewest else None))
     return out
 
 
-def _box_panel(ax, g: pd.DataFrame, metric: str, modes: list, platforms: list) -> None:
+def _box_panel(ax, g: pd.DataFrame, metric: str, modes: list, platforms: list) -> int | None:
+    """Draw one panel's boxes; returns the fewest runs behind a box (None: no box)."""
     slot = len(platforms) + 1                      # one empty slot between modes
     data, pos, colors = [], [], []
     for i, m in enumerate(modes):
@@ -107,7 +112,7 @@ def _box_panel(ax, g: pd.DataFrame, metric: str, modes: list, platforms: list) -
                 pos.append(i * slot + j)
                 colors.append(PLATFORM_COLORS.get(p, "0.5"))
     if not data:
-        return
+        return None
     bp = ax.boxplot(data, positions=pos, widths=0.75, patch_artist=True, whis=(5, 95),
                     medianprops={"color": "k", "lw": 1.2},
                     flierprops={"marker": ".", "markersize": 3, "alpha": 0.6})
@@ -120,6 +125,7 @@ def _box_panel(ax, g: pd.DataFrame, metric: str, modes: list, platforms: list) -
     ax.set_xlim(-1.0, len(modes) * slot - 1.0)
     _log_if_wide(ax, np.concatenate(data))
     ax.grid(True, axis="y", alpha=0.35, which="both")
+    return min(v.size for v in data)
 
 
 def drift_figures(summary: dict) -> list[SummaryFigure]:
@@ -131,9 +137,10 @@ def drift_figures(summary: dict) -> list[SummaryFigure]:
     for cell, entries in cells.items():
         fig = _new_figure(1300, 600)
         ax = fig.subplots()
-        top = 0.0
+        top, fewest = 0.0, []
         for e in entries:
             k = [i for i, n in enumerate(e["n"]) if n]
+            fewest += [e["n"][i] for i in k]
             t = np.array([0.0] + [e["after_s"][i] for i in k])
 
             def q(name):
@@ -161,7 +168,7 @@ def drift_figures(summary: dict) -> list[SummaryFigure]:
         # an uncalibrated cell's name leaves the calibration out (the names before that axis)
         named = [x for k, x in zip(CELL_KEYS, cell) if not (k == "calibration" and x == "none")]
         out.append(SummaryFigure("drift_" + "_".join(_slug(mission_name(x)) for x in named) + ".png",
-                                 title, _png(fig)))
+                                 title, _png(fig), min(fewest) if fewest else None))
     return out
 
 
@@ -189,7 +196,8 @@ def overview_figure(summary: dict) -> SummaryFigure | None:
     ax.grid(True, axis="y", alpha=0.35)
     if len(cells) > 1:
         ax.legend(fontsize=8, loc="best")
-    return SummaryFigure("overview.png", "master against the best platform, per mode", _png(fig))
+    runs = [r["runs"] for c in cells for r in c["modes"] if r["ratio"] is not None]
+    return SummaryFigure("overview.png", "master against the best platform, per mode", _png(fig), min(runs))
 
 
 def figures(ok: pd.DataFrame, summary: dict) -> list[SummaryFigure]:
