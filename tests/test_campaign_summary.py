@@ -221,11 +221,11 @@ def test_written_files_and_self_contained_report(camp, tmp_path):
     assert len(imgs) == len(pngs)
     assert {base64.b64decode(i) for i in imgs} == {(d / p).read_bytes() for p in pngs}
     n_tables = sum(line.startswith("|---") for line in format_summary(s).splitlines())
-    n_cells = len({(g["gnss"], g["schedule"]) for g in s["groups"]})          # one summary table each
-    assert page.count("<table>") == n_tables + n_cells and '<td class="bad">NO</td>' in page
-    # the page opens on the summary: the ekf is the best platform (half the master's RMS)
+    assert page.count("<table>") == n_tables + 2 and '<td class="bad">NO</td>' in page      # + the summary's two
+    # the page opens on the summary: the ekf is the best platform in every mode (half the master's RMS)
     assert page.index('id="summary"') < page.index("<h2>Runs</h2>")
-    assert '<td class="t">all</td><td>20</td><td class="t">ekf</td><td>10.5</td><td>21</td><td>2.00</td>' in page
+    assert ('<td class="t">m1 · g1 · single · none</td><td>20</td><td>2.00<small>ekf</small></td>'
+            '<td>2.00<small>ekf</small></td><td>2.00<small>ekf</small></td></tr>') in page
     # cell C has 3 runs: marked, with the note; A (20) and B (12) are not
     assert '<td class="few">3†</td>' in page and '<td class="few">20' not in page and "fewer than 10 runs" in page
     assert _marking_problems(page, (d / "summary.md").read_text(), s) == []
@@ -276,7 +276,7 @@ def real(regression_run, tmp_path_factory):
 def test_report_in_a_headless_browser(real):
     """The real campaign's report.html in a real Chromium (Playwright, 800 x 900 px): no
     sideways scrolling, no console error, no request but the file itself and its data: URIs,
-    every image decodes, and the summary comes first, inside the first screen."""
+    every image decodes, and the summary comes first, the whole of it on the first screen."""
     import os
     from conftest import import_or_need, need
     sync_api = import_or_need("playwright.sync_api")
@@ -300,7 +300,7 @@ def test_report_in_a_headless_browser(real):
                                    " t => t.getBoundingClientRect().width))")
             images = page.evaluate("Array.from(document.images).map(i => [i.complete, i.naturalWidth, i.naturalHeight])")
             first_h2 = page.evaluate("document.querySelector('h2')?.textContent")
-            top = page.evaluate("document.getElementById('summary')?.getBoundingClientRect().top")
+            box = page.evaluate("(b => b && [b.top, b.bottom])(document.getElementById('summary')?.getBoundingClientRect())")
         finally:
             browser.close()
     # no horizontal scroll at 800 px, though the page's widest table is wider than that (it
@@ -312,20 +312,21 @@ def test_report_in_a_headless_browser(real):
     n_png = sum(k.startswith("plots/") for k in written)
     assert n_png == 1 + 2 * 2 * 2 + 2 * 2                  # overview, box (missions x grades x 2), drift
     assert len(images) == n_png and all(ok and w > 100 and h > 100 for ok, w, h in images)
-    assert first_h2 == "Summary" and top is not None and top < 900
+    # the summary comes first and the whole of it, its chart included, is on the first screen
+    assert first_h2 == "Summary" and box is not None and box[1] <= 900, box
 
 
 class _Report(HTMLParser):
     """report.html as the marking tests read it: its tables (``{"summary": in the opening
-    summary, "head": [th texts], "rows": [[(td class, text)]]}``), the opening summary's
-    paragraphs per campaign cell (the h3 before them), every paragraph, the figure captions."""
+    summary, "head": [th texts], "rows": [[(td class, text)]]}``), every paragraph, those of
+    the opening summary, the figure captions."""
 
-    CAPTURE = ("th", "td", "h3", "p", "figcaption")
+    CAPTURE = ("th", "td", "p", "figcaption")
 
     def __init__(self, text: str):
         super().__init__()
-        self.tables, self.glance, self.paragraphs, self.captions = [], {}, [], []
-        self._in_summary, self._h3, self._cell, self._buf = False, None, None, None
+        self.tables, self.glance, self.paragraphs, self.captions = [], [], [], []
+        self._in_summary, self._cell, self._buf = False, None, None
         self.feed(text)
 
     def handle_starttag(self, tag, attrs):
@@ -356,12 +357,10 @@ class _Report(HTMLParser):
             self.tables[-1]["head"].append(text)
         elif tag == "td":
             self._row.append((cls, text))
-        elif tag == "h3":
-            self._h3 = text
         elif tag == "p":
             self.paragraphs.append(text)
             if self._in_summary:
-                self.glance.setdefault(self._h3, []).append(text)
+                self.glance.append(text)
         else:
             self.captions.append(text)
 
@@ -389,9 +388,10 @@ def _md_tables(md: str) -> list[tuple[list[str], list[list[str]]]]:
 def _marking_problems(page: str, md: str, summary: dict) -> list[str]:
     """Where report.html and summary.md do not mark a statistic from fewer than FEW_RUNS runs
     with FEW, or mark one from FEW_RUNS or more: every table (each has a runs column: its
-    statistics are over that many runs; in the page the cell's class is "few" too), the opening
-    summary's ANEES and drift figures, and the note in both files exactly when something is
-    marked.  [] when all is right."""
+    statistics are over that many runs; in the page the cell's class is "few" too), in the
+    opening summary each mode's ratio and each ANEES and drift figure by its own runs, and the
+    note in both files (and the opening summary) exactly when something is marked.  [] when
+    all is right."""
     bad = []
 
     def check(where, head, rows):
@@ -409,18 +409,24 @@ def _marking_problems(page: str, md: str, summary: dict) -> list[str]:
         check("report.html", t["head"], t["rows"])
     for head, rows in _md_tables(md):
         check("summary.md", head, rows)
+    ratios, consistency = [t for t in r.tables if t["summary"]]
     for c in glance(summary):
-        text = " ".join(r.glance.get(c["cell"], []))
-        bits = [(f"ANEES {p}", f"{p} {num(a)}", n) for p, (a, _, n) in c["anees"].items()]
-        bits += [(f"drift {p}", f"{p} {num(p50)} m / {num(p95)} m", n) for p, (_, p50, p95, n) in c["drift"].items()]
-        for what, fig, n in bits:
+        row = dict(zip(ratios["head"], (t for _, t in next(x for x in ratios["rows"] if x[0][1] == c["cell"]))))
+        bits = [(f"ratio {m['mode']}", row[m["mode"]], f"{m['ratio']:.2f}", m["runs"])
+                for m in c["modes"] if m["ratio"] is not None]
+        row = dict(zip(consistency["head"], (t for _, t in next(x for x in consistency["rows"] if x[0][1] == c["cell"]))))
+        bits += [(f"ANEES {p}", row["ANEES"], f"{p} {num(a)}", n) for p, (a, _, n) in c["anees"].items()]
+        for p, (_, p50, p95, n) in c["drift"].items():
+            if p == "master" or row["best other"].endswith(p):
+                bits.append((f"drift {p}", row["master" if p == "master" else "best other"], f"{num(p50)} / {num(p95)}", n))
+        for what, text, fig, n in bits:
             few = 0 < n < FEW_RUNS
             if fig not in text or (fig + FEW in text) != few:
                 bad.append(f"summary {c['cell']}: {what} ({n} runs) {'not ' if few else ''}marked: {text!r}")
     marked = any(FEW in t for tab in r.tables for row in tab["rows"] for _, t in row)
     if (FEW_NOTE in r.paragraphs) != marked or (FEW_NOTE in md.splitlines()) != marked:
         bad.append(f"the note: {marked=}, in the page {FEW_NOTE in r.paragraphs}, in summary.md {FEW_NOTE in md}")
-    if marked and FEW_NOTE not in r.glance.get(None, []) + [p for ps in r.glance.values() for p in ps]:
+    if marked and FEW_NOTE not in r.glance:
         bad.append("the note is not in the opening summary")
     if summary["settings"]["few_runs"] != FEW_RUNS:
         bad.append(f"summary.json: settings.few_runs {summary['settings']['few_runs']}")
@@ -437,7 +443,7 @@ def test_few_runs_marked_in_a_real_campaign(real):
     assert _marking_problems(page, md, s) == []
     r = _Report(page)
     rows = [row for t in r.tables for row in t["rows"]]
-    assert len(r.tables) == 4 + 2 * 4 + 3 and len(rows) > 100        # glance, RMS + whole run per cell, ANEES, drift, detection
+    assert len(r.tables) == 2 + 2 * 4 + 3 and len(rows) > 100        # summary, RMS + whole run per cell, ANEES, drift, detection
     assert all(any(c == ("few", "8†") for c in row) for row in rows)
     assert len(_md_tables(md)) == 2 * 4 + 3
     assert r.captions and all(c.endswith(f"{FEW} ({_caption_file(c)})") for c in r.captions)
@@ -445,8 +451,8 @@ def test_few_runs_marked_in_a_real_campaign(real):
 
 def test_few_runs_marking_at_its_boundary(tmp_path):
     """9 runs are marked, 10 are not: a cell of each (with an outage: drift; the ekf's ANEES); per
-    cell the glance (3 modes), RMS (3 modes x 2 platforms), whole-run (2 platforms x median, p95),
-    ANEES, drift (2 platforms) and detection rows."""
+    cell the summary's two rows, RMS (3 modes x 2 platforms), whole-run (2 platforms x median,
+    p95), ANEES, drift (2 platforms) and detection rows."""
     ids = [_run(tmp_path, f"{g}{i:02d}", gnss=g, schedule="mid-60", draw=i, pos_h=1.0 + i,
                 drift={"10": 1.0 + i, "30": 2.0 + i, "60": 3.0 + i, "120": None})
            for g, n in (("nine", 9), ("ten", 10)) for i in range(n)]
@@ -458,4 +464,4 @@ def test_few_runs_marking_at_its_boundary(tmp_path):
     page, md = w["report.html"].read_text(), w["summary.md"].read_text()
     assert _marking_problems(page, md, s) == []
     runs = [row[t["head"].index("runs")] for t in _Report(page).tables for row in t["rows"]]
-    assert set(runs) == {("few", "9†"), ("", "10")} and len(runs) == 2 * (3 + 3 * 2 + 2 * 2 + 1 + 2 + 1)
+    assert set(runs) == {("few", "9†"), ("", "10")} and len(runs) == 2 * (2 + 3 * 2 + 2 * 2 + 1 + 2 + 1)

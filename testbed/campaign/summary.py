@@ -351,9 +351,14 @@ def few(n) -> bool:
         return False
 
 
+def mark(text: str, n) -> str:
+    """``text`` (a statistic over ``n`` runs) with :data:`FEW` after it when :func:`few`."""
+    return f"{text}{FEW}" if few(n) else text
+
+
 def runs_cell(n) -> str:
     """A table's runs count: ``"8†"`` when :func:`few`, else ``"12"``."""
-    return f"{n}{FEW}" if few(n) else str(n)
+    return mark(str(n), n)
 
 
 def any_few(summary: dict) -> bool:
@@ -460,6 +465,13 @@ def glance(summary: dict) -> list[dict]:
                     c["drift"][e["platform"]] = (e["after_s"][i], e["p50"][i], e["p95"][i], e["n"][i])
         out.append({"cell": c["cell"], "modes": rows, "anees": c["anees"], "drift": c["drift"]})
     return out
+
+
+def glance_modes(cells: list[dict]) -> list[str]:
+    """The truth modes of :func:`glance` cells, in :data:`MODES` order, then "all"."""
+    order = [*MODES, "all"]
+    return sorted({r["mode"] for c in cells for r in c["modes"]},
+                  key=lambda m: (order.index(m) if m in order else len(order), m))
 
 
 def _nees_section(summary: dict) -> Section:

@@ -176,12 +176,12 @@ def overview_figure(summary: dict) -> SummaryFigure | None:
     """``overview.png``, the chart of the report's opening summary: per truth mode, the
     master's horizontal RMS over the best other platform's (means over runs; below 1 the
     master is better), one bar per campaign cell, a line at 1.  None without a ratio."""
-    from testbed.campaign.summary import glance
+    from testbed.campaign.summary import glance, glance_modes
     cells = glance(summary)
-    modes = list(dict.fromkeys(r["mode"] for c in cells for r in c["modes"]))
+    modes = glance_modes(cells)
     if not any(r["ratio"] for c in cells for r in c["modes"]):
         return None
-    fig = _new_figure(760, 300)
+    fig = _new_figure(760, 230)             # small: the report's first screen holds it too
     ax = fig.add_subplot(1, 1, 1)
     w = 0.8 / max(1, len(cells))
     for k, c in enumerate(cells):
@@ -191,11 +191,12 @@ def overview_figure(summary: dict) -> SummaryFigure | None:
     ax.axhline(1.0, color="k", lw=1.0)
     ax.set_xticks(range(len(modes)), modes)
     ax.set_ylabel("master / best platform")
-    ax.set_title("horizontal position RMS of the master against the best platform, per mode")
-    ax.set_ylim(bottom=0.0)
+    ax.set_title("horizontal position RMS of the master against the best platform, per mode", fontsize=10)
+    top = max(r["ratio"] for c in cells for r in c["modes"] if r["ratio"] is not None)
+    ax.set_ylim(0.0, max(top, 1.0) * (1.0 + 0.12 * (1 + (len(cells) + 1) // 2)))   # room for the legend
     ax.grid(True, axis="y", alpha=0.35)
     if len(cells) > 1:
-        ax.legend(fontsize=8, loc="best")
+        ax.legend(fontsize=7, loc="upper center", ncol=2, frameon=False)
     runs = [r["runs"] for c in cells for r in c["modes"] if r["ratio"] is not None]
     return SummaryFigure("overview.png", "master against the best platform, per mode", _png(fig), min(runs))
 
