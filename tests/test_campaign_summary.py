@@ -410,15 +410,19 @@ def _marking_problems(page: str, md: str, summary: dict) -> list[str]:
     for head, rows in _md_tables(md):
         check("summary.md", head, rows)
     ratios, consistency = [t for t in r.tables if t["summary"]]
+
+    def texts(table, cell):           # {column head: text} of the cell's row
+        return dict(zip(table["head"], (t for _, t in next(x for x in table["rows"] if x[0][1] == cell))))
     for c in glance(summary):
-        row = dict(zip(ratios["head"], (t for _, t in next(x for x in ratios["rows"] if x[0][1] == c["cell"]))))
+        row = texts(ratios, c["cell"])
         bits = [(f"ratio {m['mode']}", row[m["mode"]], f"{m['ratio']:.2f}", m["runs"])
                 for m in c["modes"] if m["ratio"] is not None]
-        row = dict(zip(consistency["head"], (t for _, t in next(x for x in consistency["rows"] if x[0][1] == c["cell"]))))
+        row = texts(consistency, c["cell"])
         bits += [(f"ANEES {p}", row["ANEES"], f"{p} {num(a)}", n) for p, (a, _, n) in c["anees"].items()]
         for p, (_, p50, p95, n) in c["drift"].items():
-            if p == "master" or row["best other"].endswith(p):
-                bits.append((f"drift {p}", row["master" if p == "master" else "best other"], f"{num(p50)} / {num(p95)}", n))
+            column = "master" if p == "master" else "best other"
+            if p == "master" or row[column].endswith(p):
+                bits.append((f"drift {p}", row[column], f"{num(p50)} / {num(p95)}", n))
         for what, text, fig, n in bits:
             few = 0 < n < FEW_RUNS
             if fig not in text or (fig + FEW in text) != few:
@@ -443,7 +447,8 @@ def test_few_runs_marked_in_a_real_campaign(real):
     assert _marking_problems(page, md, s) == []
     r = _Report(page)
     rows = [row for t in r.tables for row in t["rows"]]
-    assert len(r.tables) == 2 + 2 * 4 + 3 and len(rows) > 100        # summary, RMS + whole run per cell, ANEES, drift, detection
+    # the summary's two, RMS and whole run per cell, ANEES, drift, detection
+    assert len(r.tables) == 2 + 2 * 4 + 3 and len(rows) > 100
     assert all(any(c == ("few", "8†") for c in row) for row in rows)
     assert len(_md_tables(md)) == 2 * 4 + 3
     assert r.captions and all(c.endswith(f"{FEW} ({_caption_file(c)})") for c in r.captions)

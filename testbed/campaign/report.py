@@ -3,13 +3,14 @@
 It opens on a one-screen summary (:func:`testbed.campaign.summary.glance`, a row per campaign
 cell: per truth mode the master's ratio to the best other platform and which that is, the
 cell's ANEES and outage drift; the overview chart): a campaign of four cells fits an 800 x 900
-px window with it (tested on the regression campaign), then the tables of :func:`testbed.campaign.summary.sections` (the same as
-``summary.md``), as HTML tables; the figures (:mod:`.summary_plots`) are embedded as base64
-PNG data URIs; the style sheet is inline.  Nothing is loaded from elsewhere, so the file can
-be mailed or archived on its own.  It fits an 800 px wide window without sideways scrolling
-(wide tables scroll inside their own box), and every statistic from fewer than
-:data:`~testbed.campaign.summary.FEW_RUNS` runs is marked with a dagger (its runs count in every
-table, its figure's caption, the summary's ANEES and drift figures) and explained by a note.
+px window with it (tested on the regression campaign), then the tables of
+:func:`testbed.campaign.summary.sections` (the same as ``summary.md``), as HTML tables; the
+figures (:mod:`.summary_plots`) are embedded as base64 PNG data URIs; the style sheet is
+inline.  Nothing is loaded from elsewhere, so the file can be mailed or archived on its own.
+It fits an 800 px wide window without sideways scrolling (wide tables scroll inside their own
+box), and every statistic from fewer than :data:`~testbed.campaign.summary.FEW_RUNS` runs is
+marked with a dagger (its runs count in every table, its figure's caption, the summary's
+ratios, ANEES and drift figures) and explained by a note.
 """
 
 from __future__ import annotations
@@ -102,7 +103,8 @@ def _glance(summary: dict, chart) -> str:
                 row.append(("", f"{e(ratio)}<small>{e(r['best'])}</small>"))
         rows.append(row)
     parts.append(_html_table("Master ÷ best other platform, horizontal position RMS per truth mode "
-                             "(means over runs; below 1 the master is better)", ["cell", "runs", *modes], rows))
+                             "(means over runs; below 1 the master is better)",
+                             ["cell", "runs", *modes], rows))
     rows = []
     for c in cells:
         n = max(r["runs"] for r in c["modes"])
@@ -123,7 +125,8 @@ def _glance(summary: dict, chart) -> str:
             row += [("", "-")] * 3
         rows.append(row)
     parts.append(_html_table("ANEES (9 if consistent; its χ² band) and drift after the first outage's "
-                             "start, median / p95 [m]", ["cell", "runs", "ANEES", "after", "master", "best other"], rows))
+                             "start, median / p95 [m]",
+                             ["cell", "runs", "ANEES", "after", "master", "best other"], rows))
     if any_few(summary):
         parts.append(_note())
     if chart is not None:

@@ -416,9 +416,8 @@ def sections(summary: dict) -> list[Section]:
         rows = []
         for g in (g for g in groups if g["mode"] == "all"):
             for stat in ("median", "p95"):
-                rows.append([g["platform"], stat, runs_cell(g["n_runs"])] + [with_ci(g["metrics"][m][stat],
-                                                             g["metrics"][m][f"{stat}_ci"])
-                                                     for _, m in RMS_HEADS])
+                rows.append([g["platform"], stat, runs_cell(g["n_runs"])]
+                            + [with_ci(g["metrics"][m][stat], g["metrics"][m][f"{stat}_ci"]) for _, m in RMS_HEADS])
         sec.tables.append(Table("Whole run: median and p95 over runs of the RMS error [95 % CI]",
                                 ["platform", "statistic", "runs"] + [h for h, _ in RMS_HEADS], rows))
         out.append(sec)
