@@ -7,14 +7,16 @@ from __future__ import annotations
 import base64
 import json
 import re
+from html.parser import HTMLParser
 
 import numpy as np
 import pytest
 from scipy.stats import chi2
 
 from testbed.campaign import store
-from testbed.campaign.summary import (RMS_KEYS, SUMMARY_KEYS, describe, format_summary, summarize,
-                                      summary_json, write_summary)
+from testbed.campaign.summary import (FEW, FEW_NOTE, FEW_RUNS, RMS_KEYS, SUMMARY_KEYS, describe,
+                                      format_summary, glance, num, summarize, summary_json,
+                                      write_summary)
 from testbed.errors import InputError
 from testbed.scoring import SCORE_KEYS
 
@@ -219,13 +221,18 @@ def test_written_files_and_self_contained_report(camp, tmp_path):
     assert len(imgs) == len(pngs)
     assert {base64.b64decode(i) for i in imgs} == {(d / p).read_bytes() for p in pngs}
     n_tables = sum(line.startswith("|---") for line in format_summary(s).splitlines())
-    n_cells = len({(g["gnss"], g["schedule"]) for g in s["groups"]})          # one summary table each
-    assert page.count("<table>") == n_tables + n_cells and '<td class="bad">NO</td>' in page
-    # the page opens on the summary: the ekf is the best platform (half the master's RMS)
+    assert page.count("<table>") == n_tables + 2 and '<td class="bad">NO</td>' in page      # + the summary's two
+    # the page opens on the summary: the ekf is the best platform in every mode (half the master's RMS)
     assert page.index('id="summary"') < page.index("<h2>Runs</h2>")
-    assert '<td class="t">all</td><td>20</td><td>ekf</td><td>10.5</td><td>21</td><td>2.00</td>' in page
+    assert ('<td class="t">m1 · g1 · single · none</td><td>20</td><td>2.00<small>ekf</small></td>'
+            '<td>2.00<small>ekf</small></td><td>2.00<small>ekf</small></td></tr>') in page
     # cell C has 3 runs: marked, with the note; A (20) and B (12) are not
     assert '<td class="few">3†</td>' in page and '<td class="few">20' not in page and "fewer than 10 runs" in page
+    assert _marking_problems(page, (d / "summary.md").read_text(), s) == []
+    # the box plots and the overview draw cell C too; the drift plot only B (12 runs)
+    assert {_caption_file(c): c.endswith(f"{FEW} ({_caption_file(c)})") for c in _Report(page).captions} == {
+        "overview.png": True, "box_m1_g1_heading_rms_deg.png": True, "box_m1_g1_pos_h_rms_m.png": True,
+        "drift_m1_g1_single_mid-60.png": False}
     write_summary(d, n_boot=2000, seed=0)
     assert (d / "summary.json").read_bytes() == first
 
@@ -238,23 +245,45 @@ def test_no_campaign_is_an_input_error(tmp_path):
 #: headless Chromium builds Playwright can drive by path (its own browser download cannot run
 #: here; Debian's packages: chromium-headless-shell, chromium)
 BROWSERS = ("/usr/bin/chromium-headless-shell", "/usr/lib/chromium/chromium-headless-shell", "/usr/bin/chromium")
+#: a generated mission's name (the random-mission battery's): the real campaign's smooth-cruise
+#: runs are relabelled with it, so its cell titles are as long as a random-mission campaign's
+LONG_MISSION = "random-3008401835-8-30min"
 
 
-def test_report_in_a_headless_browser(camp, tmp_path):
-    """report.html in a real Chromium (Playwright, 800 x 900 px): no console error, no request
-    but the file itself and its data: URIs, every image decodes, no sideways scrolling, and
-    the summary comes first, inside the first screen."""
+@pytest.fixture(scope="module")
+def real(regression_run, tmp_path_factory):
+    """A real campaign's summary and report: the store of the committed regression campaign
+    (conftest's regression_run, which the regression guard runs anyway: 32 runs of real scores,
+    the six platforms, every truth mode the missions fly, outage drift, ANEES, mode detection,
+    2 missions x 2 grades, 8 draws per cell), smooth-cruise relabelled as :data:`LONG_MISSION`.
+    Its tables are as wide as a real campaign's: the report before its 800 px fix (44f8c59) was
+    1130 px wide on it.  Returns (directory, summary, report.html text, files written)."""
+    src = regression_run.out
+    d = tmp_path_factory.mktemp("real") / "c"
+    manifest = store.read_manifest(src)
+    old = next(m for m in manifest["missions"] if m.endswith("smooth-cruise.toml"))
+    new = old.replace("smooth-cruise.toml", f"{LONG_MISSION}.toml")
+    store.open_store(d, {**manifest, "missions": [new if m == old else m for m in manifest["missions"]]})
+    df = store.read_results(src)
+    assert (df["status"] == "ok").all() and df["run_id"].nunique() == 32
+    df["mission"] = df["mission"].replace(old, new)
+    for rid, rows in df.groupby("run_id", sort=False):
+        store.write_result(d, rid, rows.reset_index(drop=True))
+    w = write_summary(d, n_boot=200, seed=0)
+    return d, json.loads(w["summary.json"].read_text()), w["report.html"].read_text(), w
+
+
+def test_report_in_a_headless_browser(real):
+    """The real campaign's report.html in a real Chromium (Playwright, 800 x 900 px): no
+    sideways scrolling, no console error, no request but the file itself and its data: URIs,
+    every image decodes, and the summary comes first, the whole of it on the first screen."""
     import os
-    import shutil
     from conftest import import_or_need, need
     sync_api = import_or_need("playwright.sync_api")
     exe = os.environ.get("TESTBED_CHROMIUM") or next((b for b in BROWSERS if os.path.exists(b)), None)
     if exe is None:
         need("a headless Chromium", f"none of {', '.join(BROWSERS)} (apt-get install chromium-headless-shell)")
-    out, _ = camp
-    d = tmp_path / "c"
-    shutil.copytree(out, d)
-    write_summary(d, n_boot=200, seed=0)
+    d, _, _, written = real
     url = (d / "report.html").as_uri()
     errors, requests = [], []
     with sync_api.sync_playwright() as pw:
@@ -265,15 +294,179 @@ def test_report_in_a_headless_browser(camp, tmp_path):
             page.on("pageerror", lambda exc: errors.append(str(exc)))
             page.on("request", lambda r: requests.append(r.url))
             page.goto(url, wait_until="load")
-            images = page.evaluate("Array.from(document.images).map(i => [i.complete, i.naturalWidth, i.naturalHeight])")
             widths = page.evaluate("[document.documentElement.scrollWidth, document.documentElement.clientWidth,"
                                    " document.body.scrollWidth]")
-            first_h2 = page.evaluate("document.querySelector('h2').textContent")
-            top = page.evaluate("document.getElementById('summary').getBoundingClientRect().top")
+            widest = page.evaluate("Math.max(...Array.from(document.querySelectorAll('table'),"
+                                   " t => t.getBoundingClientRect().width))")
+            images = page.evaluate("Array.from(document.images).map(i => [i.complete, i.naturalWidth, i.naturalHeight])")
+            first_h2 = page.evaluate("document.querySelector('h2')?.textContent")
+            box = page.evaluate("(b => b && [b.top, b.bottom])(document.getElementById('summary')?.getBoundingClientRect())")
         finally:
             browser.close()
+    # no horizontal scroll at 800 px, though the page's widest table is wider than that (it
+    # scrolls in its own box): the content is as wide as the real campaign's that overflowed
+    assert widths[0] <= widths[1] and widths[2] <= widths[1], widths
+    assert widest > 800.0
     assert errors == []
     assert [u for u in requests if not (u == url or u.startswith("data:"))] == []
-    assert len(images) == 4 and all(ok and w > 100 and h > 100 for ok, w, h in images)
-    assert widths[0] <= widths[1] and widths[2] <= widths[1], widths          # no horizontal scroll
-    assert first_h2 == "Summary" and top < 900
+    n_png = sum(k.startswith("plots/") for k in written)
+    assert n_png == 1 + 2 * 2 * 2 + 2 * 2                  # overview, box (missions x grades x 2), drift
+    assert len(images) == n_png and all(ok and w > 100 and h > 100 for ok, w, h in images)
+    # the summary comes first and the whole of it, its chart included, is on the first screen
+    assert first_h2 == "Summary" and box is not None and box[1] <= 900, box
+
+
+class _Report(HTMLParser):
+    """report.html as the marking tests read it: its tables (``{"summary": in the opening
+    summary, "head": [th texts], "rows": [[(td class, text)]]}``), every paragraph, those of
+    the opening summary, the figure captions."""
+
+    CAPTURE = ("th", "td", "p", "figcaption")
+
+    def __init__(self, text: str):
+        super().__init__()
+        self.tables, self.glance, self.paragraphs, self.captions = [], [], [], []
+        self._in_summary, self._cell, self._buf = False, None, None
+        self.feed(text)
+
+    def handle_starttag(self, tag, attrs):
+        a = dict(attrs)
+        if tag == "section" and a.get("id") == "summary":
+            self._in_summary = True
+        elif tag == "table":
+            self.tables.append({"summary": self._in_summary, "head": [], "rows": []})
+        elif tag == "tr":
+            self._row = []
+        if tag in self.CAPTURE:
+            self._cell, self._buf = (tag, a.get("class") or ""), []
+
+    def handle_data(self, data):
+        if self._buf is not None:
+            self._buf.append(data)
+
+    def handle_endtag(self, tag):
+        if tag == "section":
+            self._in_summary = False
+        elif tag == "tr" and self._row:
+            self.tables[-1]["rows"].append(self._row)
+        if self._cell is None or tag != self._cell[0]:
+            return
+        text, cls = "".join(self._buf).strip(), self._cell[1]
+        self._cell, self._buf = None, None
+        if tag == "th":
+            self.tables[-1]["head"].append(text)
+        elif tag == "td":
+            self._row.append((cls, text))
+        elif tag == "p":
+            self.paragraphs.append(text)
+            if self._in_summary:
+                self.glance.append(text)
+        else:
+            self.captions.append(text)
+
+
+def _caption_file(caption: str) -> str:
+    return re.search(r"\(([^()]+\.png)\)$", caption).group(1)
+
+
+def _md_tables(md: str) -> list[tuple[list[str], list[list[str]]]]:
+    """summary.md's tables: (head, rows of cells)."""
+    lines, out = md.splitlines(), []
+    for i, line in enumerate(lines[1:], 1):
+        if line.startswith("|---"):
+            def cells(x):
+                return [c.strip() for c in x.strip().strip("|").split("|")]
+            rows = []
+            for r in lines[i + 1:]:
+                if not r.startswith("|"):
+                    break
+                rows.append(cells(r))
+            out.append((cells(lines[i - 1]), rows))
+    return out
+
+
+def _marking_problems(page: str, md: str, summary: dict) -> list[str]:
+    """Where report.html and summary.md do not mark a statistic from fewer than FEW_RUNS runs
+    with FEW, or mark one from FEW_RUNS or more: every table (each has a runs column: its
+    statistics are over that many runs; in the page the cell's class is "few" too), in the
+    opening summary each mode's ratio and each ANEES and drift figure by its own runs, and the
+    note in both files (and the opening summary) exactly when something is marked.  [] when
+    all is right."""
+    bad = []
+
+    def check(where, head, rows):
+        if "runs" not in head:
+            bad.append(f"{where} table {head}: no runs column")
+            return
+        k = head.index("runs")
+        for row in rows:
+            cls, text = row[k] if isinstance(row[k], tuple) else (None, row[k])
+            few = 0 < int(text.rstrip(FEW)) < FEW_RUNS
+            if text.endswith(FEW) != few or (cls is not None and (cls == "few") != few):
+                bad.append(f"{where} table {head}: row {row} {'not ' if few else ''}marked")
+    r = _Report(page)
+    for t in r.tables:
+        check("report.html", t["head"], t["rows"])
+    for head, rows in _md_tables(md):
+        check("summary.md", head, rows)
+    ratios, consistency = [t for t in r.tables if t["summary"]]
+
+    def texts(table, cell):           # {column head: text} of the cell's row
+        return dict(zip(table["head"], (t for _, t in next(x for x in table["rows"] if x[0][1] == cell))))
+    for c in glance(summary):
+        row = texts(ratios, c["cell"])
+        bits = [(f"ratio {m['mode']}", row[m["mode"]], f"{m['ratio']:.2f}", m["runs"])
+                for m in c["modes"] if m["ratio"] is not None]
+        row = texts(consistency, c["cell"])
+        bits += [(f"ANEES {p}", row["ANEES"], f"{p} {num(a)}", n) for p, (a, _, n) in c["anees"].items()]
+        for p, (_, p50, p95, n) in c["drift"].items():
+            column = "master" if p == "master" else "best other"
+            if p == "master" or row[column].endswith(p):
+                bits.append((f"drift {p}", row[column], f"{num(p50)} / {num(p95)}", n))
+        for what, text, fig, n in bits:
+            few = 0 < n < FEW_RUNS
+            if fig not in text or (fig + FEW in text) != few:
+                bad.append(f"summary {c['cell']}: {what} ({n} runs) {'not ' if few else ''}marked: {text!r}")
+    marked = any(FEW in t for tab in r.tables for row in tab["rows"] for _, t in row)
+    if (FEW_NOTE in r.paragraphs) != marked or (FEW_NOTE in md.splitlines()) != marked:
+        bad.append(f"the note: {marked=}, in the page {FEW_NOTE in r.paragraphs}, in summary.md {FEW_NOTE in md}")
+    if marked and FEW_NOTE not in r.glance:
+        bad.append("the note is not in the opening summary")
+    if summary["settings"]["few_runs"] != FEW_RUNS:
+        bad.append(f"summary.json: settings.few_runs {summary['settings']['few_runs']}")
+    return bad
+
+
+def test_few_runs_marked_in_a_real_campaign(real):
+    """Every statistic of the real campaign (8 runs per cell) is marked as from fewer than 10
+    runs: every row of every table of report.html and summary.md, the opening summary's ANEES
+    and drift figures, every figure's caption; and the note says what the mark means."""
+    d, s, page, _ = real
+    assert {g["n_runs"] for g in s["groups"]} == {8} and {e["n"] for e in s["nees"]} == {8}
+    md = (d / "summary.md").read_text()
+    assert _marking_problems(page, md, s) == []
+    r = _Report(page)
+    rows = [row for t in r.tables for row in t["rows"]]
+    # the summary's two, RMS and whole run per cell, ANEES, drift, detection
+    assert len(r.tables) == 2 + 2 * 4 + 3 and len(rows) > 100
+    assert all(any(c == ("few", "8†") for c in row) for row in rows)
+    assert len(_md_tables(md)) == 2 * 4 + 3
+    assert r.captions and all(c.endswith(f"{FEW} ({_caption_file(c)})") for c in r.captions)
+
+
+def test_few_runs_marking_at_its_boundary(tmp_path):
+    """9 runs are marked, 10 are not: a cell of each (with an outage: drift; the ekf's ANEES); per
+    cell the summary's two rows, RMS (3 modes x 2 platforms), whole-run (2 platforms x median,
+    p95), ANEES, drift (2 platforms) and detection rows."""
+    ids = [_run(tmp_path, f"{g}{i:02d}", gnss=g, schedule="mid-60", draw=i, pos_h=1.0 + i,
+                drift={"10": 1.0 + i, "30": 2.0 + i, "60": 3.0 + i, "120": None})
+           for g, n in (("nine", 9), ("ten", 10)) for i in range(n)]
+    store.open_store(tmp_path, {"name": "boundary", "n_runs": len(ids), "run_ids": ids,
+                                "missions": ["/x/missions/m1.toml"], "imu": ["g1"], "gnss": ["nine", "ten"],
+                                "outage_schedules": {"mid-60": [[300.0, 60.0]]}})
+    w = write_summary(tmp_path, n_boot=200, seed=0, plots=False)
+    s = json.loads(w["summary.json"].read_text())
+    page, md = w["report.html"].read_text(), w["summary.md"].read_text()
+    assert _marking_problems(page, md, s) == []
+    runs = [row[t["head"].index("runs")] for t in _Report(page).tables for row in t["rows"]]
+    assert set(runs) == {("few", "9†"), ("", "10")} and len(runs) == 2 * (2 + 3 * 2 + 2 * 2 + 1 + 2 + 1)
