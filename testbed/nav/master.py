@@ -103,7 +103,14 @@ LEVEL_POLICY = {
 #: the ``ekf``'s velocity was the best single one in 145 of 168 mode segments and
 #: ``scalar``'s, 1.3-1.9x it in the median, pulled a blend off)
 NAV_POLICY = {True: ("ekf", "ekf_tc", "scalar"), False: ("ekf", "ekf_tc")}
-GROUP_POLICY = {"velocity": {True: ("ekf", "ekf_tc"), False: ("ekf", "ekf_tc")}}
+#: Heading too: scalar has no heading aid of its own (it sees the heading only through the
+#: GNSS velocity in horizontal acceleration) and its heading sigma falls faster than its error
+#: after a manoeuvre (0.2 deg claimed, 0.6-0.8 deg off in a climb, tuning seed 100), so with
+#: GNSS it pulled the blend off the ekf's (tuning battery, base seed 100, seeds 100-101, 96
+#: runs: runs where the master is over 1.2x the ekf in some mode 13 -> 9, heading mode
+#: segments over 1.2x the best platform 56 -> 55).
+GROUP_POLICY = {"velocity": {True: ("ekf", "ekf_tc"), False: ("ekf", "ekf_tc")},
+                "heading": {True: ("ekf", "ekf_tc"), False: ("ekf", "ekf_tc")}}
 #: platforms that keep their own aiding when the receiver's fix is lost, so their sigma may
 #: fall in a GNSS outage (:func:`_outage_sigma_hold` leaves them alone)
 OWN_AIDING = ("ekf_tc",)
@@ -516,10 +523,13 @@ def _blend(sols, sigs, health, code, gnss_ok, since_calm_break, t, ref_name, cfg
         # satellites: tuning seed 101, book-mems, smooth-cruise)
         out &= ~(own[:, None] & ~np.asarray(gnss_ok, bool)[None, :])
         ok = elig[g] & valid & ~out
-        # nobody left: the healthiest eligible platform with the smallest sigma carries on
+        # nobody left: the platform with the smallest sigma carries on, first among those the
+        # fault detector did not exclude (the policy's all failed: the best of the rest),
+        # then among the eligible, then any healthy one
         none = ~ok.any(axis=0)
         if none.any():
-            cand = elig[g] & valid
+            cand = valid & ~out
+            cand = np.where(cand.any(axis=0), cand, elig[g] & valid)
             cand = np.where(cand.any(axis=0), cand, valid)
             s_c = np.where(cand, sg, np.inf)
             best = np.argmin(s_c, axis=0)
