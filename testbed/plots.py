@@ -12,15 +12,18 @@ from __future__ import annotations
 import os
 from pathlib import Path
 
+from typing import TYPE_CHECKING
+
 import numpy as np
-import pandas as pd
-from matplotlib.backends.backend_agg import FigureCanvasAgg
-from matplotlib.collections import LineCollection
-from matplotlib.figure import Figure
-from matplotlib.lines import Line2D
-from matplotlib.patches import Patch
 
 from testbed.io.schema import MODES
+
+# matplotlib and pandas are imported where a figure is drawn: importing this module (for
+# FIGURE_FORMATS, the colours) costs neither, so `testbed --help` and the tests' collection
+# do not load them
+if TYPE_CHECKING:
+    import pandas as pd
+    from matplotlib.figure import Figure
 
 #: One colour per motion mode (order of MODES), shared by bands, track and legend.
 MODE_COLORS: dict[str, str] = dict(zip(MODES, (
@@ -37,6 +40,16 @@ MODE_COLORS: dict[str, str] = dict(zip(MODES, (
 MAX_POINTS = 5000          # per line
 _WGS84_A = 6378137.0
 _WGS84_E2 = 6.69437999014e-3
+
+
+def new_figure(width_px: int, height_px: int, dpi: int = 100) -> Figure:
+    """A matplotlib Figure of ``width_px`` x ``height_px`` pixels at ``dpi`` on its own Agg
+    canvas (no pyplot, no global backend), with the constrained layout."""
+    from matplotlib.backends.backend_agg import FigureCanvasAgg
+    from matplotlib.figure import Figure
+    fig = Figure(figsize=(width_px / dpi, height_px / dpi), dpi=dpi, layout="constrained")
+    FigureCanvasAgg(fig)
+    return fig
 
 
 def _stride(n: int, max_points: int = MAX_POINTS) -> int:
@@ -101,6 +114,9 @@ def flight_figure(df: pd.DataFrame, meta: dict, width_px: int = 1600, height_px:
     ``meta``: run.json dict (mission, aircraft, seed and segment names are
     shown when present).  At most :data:`MAX_POINTS` points per line.
     """
+    from matplotlib.collections import LineCollection
+    from matplotlib.patches import Patch
+
     n = len(df)
     if n == 0:
         raise ValueError("plot_flight: empty truth table")
@@ -116,9 +132,7 @@ def flight_figure(df: pd.DataFrame, meta: dict, width_px: int = 1600, height_px:
     seg_runs = _runs(seg)
     seg_names = _segment_names(meta)
 
-    dpi = 100
-    fig = Figure(figsize=(width_px / dpi, height_px / dpi), dpi=dpi, layout="constrained")
-    FigureCanvasAgg(fig)
+    fig = new_figure(width_px, height_px)
     gs = fig.add_gridspec(3, 2, width_ratios=[1.0, 1.35])
     ax_trk = fig.add_subplot(gs[:, 0])
     ax_alt = fig.add_subplot(gs[0, 1])
@@ -369,6 +383,8 @@ def save_figure(fig, path, dpi: float = PNG_DPI) -> Path:
 def _labels(x) -> np.ndarray:
     """Mode labels as an array of str objects; a categorical's without a string per row (its
     categories indexed by its codes)."""
+    import pandas as pd
+
     if isinstance(getattr(x, "dtype", None), pd.CategoricalDtype):
         cat = pd.Categorical(x)
         names = np.asarray([str(c) for c in cat.categories] + [""], dtype=object)
@@ -408,6 +424,10 @@ def errors_figure(t_s, errors: dict, sigmas: dict, truth_modes, title: str = "",
     ``band_colors`` {label: truth mode whose colour shades it} for labels that are not
     truth modes (a replay's detected classes), named as themselves in the legend.
     """
+    import pandas as pd
+    from matplotlib.lines import Line2D
+    from matplotlib.patches import Patch
+
     from testbed.scoring import MAGNITUDES
 
     t = np.asarray(t_s, dtype=float)
@@ -418,9 +438,7 @@ def errors_figure(t_s, errors: dict, sigmas: dict, truth_modes, title: str = "",
         labels = np.asarray([band_colors.get(m, m) for m in uniq], dtype=object)[codes]
     else:
         labels = shown
-    dpi = 100
-    fig = Figure(figsize=(width_px / dpi, height_px / dpi), dpi=dpi, layout="constrained")
-    FigureCanvasAgg(fig)
+    fig = new_figure(width_px, height_px)
     axes = fig.subplots(3, 2, sharex=True).T.ravel()     # attitude left, velocity/position right
     for ax in axes:
         _mode_bands(ax, t, labels)
@@ -486,6 +504,9 @@ def plot_modes(t_s, truth_modes, detected, path, title: str = "", accuracy=None,
     mapped by ``mapping``, default :data:`testbed.scoring.MASTER_MODE_MAPPING`) over time,
     the raw truth labels shaded, disagreement marked in red along the bottom.  ``detected``
     None (no master): the truth classes only, said so in the title."""
+    import pandas as pd
+    from matplotlib.patches import Patch
+
     from testbed.scoring import MASTER_MODE_MAPPING
 
     mapping = MASTER_MODE_MAPPING if mapping is None else mapping
@@ -498,9 +519,7 @@ def plot_modes(t_s, truth_modes, detected, path, title: str = "", accuracy=None,
         det = _labels(detected)
         classes += sorted(set(det) - set(classes))
     y = {c: i for i, c in enumerate(classes)}
-    dpi = 100
-    fig = Figure(figsize=(width_px / dpi, height_px / dpi), dpi=dpi, layout="constrained")
-    FigureCanvasAgg(fig)
+    fig = new_figure(width_px, height_px)
     ax = fig.add_subplot(1, 1, 1)
     _mode_bands(ax, t, labels, alpha=0.25)
     idx = _decimate(len(t)) if len(t) else np.zeros(0, int)
@@ -542,9 +561,7 @@ def plot_detected_modes(t_s, detected, path, title: str = "", gnss_t_s=None,
     det = np.asarray(detected).astype(str)
     classes = list(CLASSES) + sorted(set(det) - set(CLASSES))
     y = {c: i for i, c in enumerate(classes)}
-    dpi = 100
-    fig = Figure(figsize=(width_px / dpi, height_px / dpi), dpi=dpi, layout="constrained")
-    FigureCanvasAgg(fig)
+    fig = new_figure(width_px, height_px)
     ax = fig.add_subplot(1, 1, 1)
     idx = _decimate(len(t)) if len(t) else np.zeros(0, int)
     ax.step(t[idx], [y[c] for c in det[idx]], where="post", color="k", lw=1.6, label="detected (master)")
@@ -599,12 +616,13 @@ def plot_mode_summary(score: dict, path, title: str = "", width_px: int = 1600, 
     horizontal position, heading and velocity RMS (score.json's ``modes`` and ``overall``),
     log axes (the free-inertial platforms' kilometres beside the aided ones' metres), the
     master's bar outlined.  A figure that does not exist (NaN, null) leaves a gap."""
+    from matplotlib.patches import Patch
+
     modes = dict(score.get("modes") or {})
     groups = list(modes) + ["overall"]
     rows = {**modes, "overall": score.get("overall") or {}}
     platforms = list(score.get("platforms") or [])
-    fig = Figure(figsize=(width_px / 100, height_px / 100), dpi=100, layout="constrained")
-    FigureCanvasAgg(fig)
+    fig = new_figure(width_px, height_px)
     axes = fig.subplots(1, len(_SUMMARY_PANELS))
     w = 0.8 / max(1, len(platforms))
     x0 = np.arange(len(groups))

@@ -17,15 +17,16 @@ from __future__ import annotations
 import io
 import re
 from dataclasses import dataclass
+from typing import TYPE_CHECKING
 
 import numpy as np
 import pandas as pd
-from matplotlib.backends.backend_agg import FigureCanvasAgg
-from matplotlib.figure import Figure
-from matplotlib.patches import Patch
 
 from testbed.campaign.summary import CELL_KEYS, cell_title, mission_name
-from testbed.plots import PLATFORM_COLORS
+from testbed.plots import PLATFORM_COLORS, new_figure
+
+if TYPE_CHECKING:                      # matplotlib is imported where a figure is drawn
+    from matplotlib.figure import Figure
 
 #: (metric, axis label) of the box plots.
 BOX_METRICS = (("pos_h_rms_m", "horizontal position RMS [m]"),
@@ -53,9 +54,7 @@ def _png(fig: Figure) -> bytes:
 
 
 def _new_figure(width_px: int, height_px: int) -> Figure:
-    fig = Figure(figsize=(width_px / _DPI, height_px / _DPI), dpi=_DPI, layout="constrained")
-    FigureCanvasAgg(fig)
-    return fig
+    return new_figure(width_px, height_px, _DPI)
 
 
 def _log_if_wide(ax, values: np.ndarray) -> None:
@@ -71,6 +70,8 @@ def _log_if_wide(ax, values: np.ndarray) -> None:
 def box_figures(ok: pd.DataFrame) -> list[SummaryFigure]:
     """Box plots of :data:`BOX_METRICS` from the ok rows (:func:`summary.ok_rows`, whose order
     gives the order of missions, grades, panels, modes and platforms)."""
+    from matplotlib.patches import Patch
+
     out = []
     for (mission, imu), sub in ok.groupby(["mission", "imu"], sort=False, observed=True):
         panels = list(sub.groupby(["calibration", "gnss", "schedule"], sort=False, observed=True))
