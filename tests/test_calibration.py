@@ -10,15 +10,20 @@ import math
 import numpy as np
 import pytest
 
+from testbed import cli
 from testbed.calibration import coefficients as co
 from testbed.calibration.calfile import Calibration, load_calibration, write_calibration
-from testbed.calibration.cli import main
 from testbed.calibration.estimate import _Group, _noise_cov, calibrate, calibration_run_seed
 from testbed.calibration.table import PROCEDURES, face, schedule, table_truth
 from testbed.errors import InputError
 from testbed.io.schema import DTHETA_COLS, DV_COLS, FORCE_COLS, RATE_COLS
 from testbed.sensors.grades import GRADES_DIR, SensorSpec, list_grades, load_grade
 from testbed.sensors.imu import simulate_imu
+
+
+def main(argv: list[str]) -> int:
+    """``testbed calibrate ARGV``: the exit code."""
+    return cli.main(["calibrate", *argv])
 
 
 def _kind(x) -> str:
@@ -370,16 +375,11 @@ def test_cli_bad_input(capsys):
         calibrate("book-mems", "x")
 
 
-def test_add_parser_wires_calibrate_into_a_testbed_parser(capsys):
-    """As testbed.cli.build_parser will: its subparsers, add_parser, then a.func(a)."""
-    from testbed.calibration.cli import add_parser
-    from testbed.cli import _Parser
-
-    p = _Parser(prog="testbed")
-    sub = p.add_subparsers(dest="command", metavar="COMMAND", parser_class=_Parser)
-    add_parser(sub)
+def test_calibrate_is_a_testbed_command(capsys):
+    """testbed's parser wires calibrate to its command: parse, then a.func(a)."""
+    p = cli.build_parser()
     a = p.parse_args(["calibrate", "perfect", "--procedure", "six-position", "--json"])
-    assert a.func(a) == 0
+    assert a.func is cli.cmd_calibrate and a.func(a) == 0
     assert json.loads(capsys.readouterr().out)["procedure"] == "six-position"
     with pytest.raises(SystemExit) as e:
         p.parse_args(["calibrate", "book-mems", "--seed", "one"])

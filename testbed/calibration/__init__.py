@@ -13,7 +13,8 @@
   raw increments -> compensated increments (the error model inverted exactly).
 * :mod:`~testbed.calibration.zupt` -- appendix A: accelerometer scale factors from the
   zero-velocity stops of a land vehicle on a known track.
-* :mod:`~testbed.calibration.cli` -- ``testbed calibrate``.
+
+``testbed calibrate`` is :mod:`testbed.cli.calibrate`.
 
 Imports nothing heavy at package level: the navigator imports ``compensate`` alone.
 """

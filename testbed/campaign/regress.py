@@ -39,13 +39,19 @@ from __future__ import annotations
 
 import json
 import math
+import tempfile
 from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
 import pandas as pd
 
+from testbed.campaign import store
+from testbed.campaign.engines import run_campaign
+from testbed.campaign.spec import Campaign, load_campaign
 from testbed.errors import InputError
+from testbed.io.outpath import out_dir, out_file
+from testbed.io.rundir import atomic_output
 
 K_SIGMA = 3.5
 REL_FLOOR = 0.01
@@ -250,6 +256,65 @@ def compare(df: pd.DataFrame, baseline: dict) -> Comparison:
     cols = [*keys, "direction", "scale", "n", "base_mean", "new_mean", "center", "spread", "new_center",
             "delta", "tolerance", "ratio", "verdict"]
     return Comparison(t[cols], missing, extra)
+
+
+@dataclass
+class RegressionRun:
+    """What :func:`run_regression` did.  ``summary``: :func:`~testbed.campaign.engines.run_campaign`'s
+    (n_runs, ok, failed, wall_s, interrupted, dropped, ...); ``results``: every run's stored
+    rows (None when interrupted); ``comparison``: against the baseline (None with ``update``
+    or when interrupted); ``baseline``: the baseline written (``update``)."""
+    campaign: Campaign
+    summary: dict
+    results: pd.DataFrame | None = None
+    comparison: Comparison | None = None
+    baseline: dict | None = None
+
+    @property
+    def interrupted(self) -> bool:
+        return bool(self.summary["interrupted"])
+
+    @property
+    def failed(self) -> pd.DataFrame:
+        """The rows of runs that failed (one per run and group, with its error)."""
+        return self.results[self.results["status"] != "ok"]
+
+
+def run_regression(campaign_file, baseline_file, update: bool = False, out=None, engine: str = "local",
+                   workers: int | None = None, progress: bool = True) -> RegressionRun:
+    """``testbed regress``: run the regression campaign ``campaign_file`` fresh and compare it
+    with ``baseline_file`` (or, with ``update``, write that baseline from it, atomically).
+
+    Checked before any run: the campaign, the baseline (taken from this campaign: the same
+    run ids), ``out`` (a new or empty directory: a stored result would be the old code's;
+    default a temporary directory, removed) and, with ``update``, that the baseline can be
+    written; :class:`InputError` naming the file or option otherwise.  Ctrl-C during the
+    campaign: a result with ``interrupted`` set and nothing compared."""
+    c = load_campaign(campaign_file)
+    base = None
+    if not update:
+        base = load_baseline(baseline_file)
+        if base.get("run_ids") != [r.run_id for r in c.runs]:
+            raise InputError(f"{baseline_file}: taken from another campaign than {campaign_file} "
+                             f"(its run ids differ); compare with its own campaign or --update")
+    if out and store.finished_ids(out_dir(out, "--out")):
+        raise InputError(f"--out: {out} already holds results; regress runs fresh "
+                         f"(use a new directory)")
+    if update:
+        out_file(baseline_file, "--baseline")
+    with tempfile.TemporaryDirectory(prefix="testbed-regress-") as tmp:
+        where = out or tmp
+        r = run_campaign(c, where, engine=engine, workers=workers, progress=progress)
+        if r["interrupted"]:              # a part of the campaign compares to nothing
+            return RegressionRun(c, r)
+        df = store.read_results(where)
+    if update:
+        doc = baseline_from(df, c.manifest())
+        with atomic_output(Path(baseline_file), "w") as f:
+            json.dump(doc, f, indent=1)
+            f.write("\n")
+        return RegressionRun(c, r, df, baseline=doc)
+    return RegressionRun(c, r, df, comparison=compare(df, base))
 
 
 def format_comparison(c: Comparison, limit: int = 40) -> str:

@@ -3,8 +3,7 @@
 Simulates a factory calibration of one part of an IMU grade and prints, per eq. 7.1
 coefficient, the part's true (repeatable) value, the estimate, its sigma and the residual;
 ``--out`` writes the calibration file (:mod:`testbed.calibration.calfile`) that the
-compensation reads.  Wired into ``testbed`` by :func:`add_parser`; :func:`main` runs it
-alone (``main(["book-mems", "--json"])``).  Exit codes as ``testbed``: 0 done, 2 bad input.
+compensation reads.
 """
 
 from __future__ import annotations
@@ -12,11 +11,13 @@ from __future__ import annotations
 import argparse
 import json
 import math
-import sys
 
-EXIT_OK, EXIT_BAD_INPUT = 0, 2
-PROCEDURES = ("six-position", "twelve-position", "rate-table", "full")     # = table.PROCEDURES
-G0 = 9.80665
+from testbed.calibration.table import PROCEDURES
+from testbed.cli.base import EXIT_OK, out_file
+from testbed.errors import InputError
+from testbed.sensors.grades import G0, load_grade
+from testbed.tomlcheck import MAX_SEED
+
 #: Printed units per coefficient kind: (label, factor from SI).
 _SHOW = {"accel bias": ("mg", 1e3 / G0), "gyro bias": ("deg/h", 180.0 / math.pi * 3600.0),
          "scale_factor": ("ppm", 1e6), "misalignment": ("mrad", 1e3),
@@ -40,12 +41,12 @@ def _add_arguments(sp: argparse.ArgumentParser) -> None:
                          '"estimate", "sigma", ...}], ...}')
 
 
-def add_parser(subparsers) -> argparse.ArgumentParser:
-    """Add ``calibrate`` to ``testbed``'s subparsers (``build_parser``'s ``sub``)."""
-    sp = subparsers.add_parser("calibrate", help="simulate a factory calibration of an IMU grade (eq. 7.1 "
-                                                 "coefficients with sigmas); print true, estimate, residual")
+def add_parser(sub) -> argparse.ArgumentParser:
+    """Add ``testbed calibrate`` to ``testbed``'s subparsers (its function is set by
+    :func:`testbed.cli.build_parser`)."""
+    sp = sub.add_parser("calibrate", help="simulate a factory calibration of an IMU grade (eq. 7.1 "
+                                          "coefficients with sigmas); print true, estimate, residual")
     _add_arguments(sp)
-    sp.set_defaults(func=cmd_calibrate)
     return sp
 
 
@@ -101,11 +102,6 @@ def cmd_calibrate(a) -> int:
     """Calibrate part ``--seed`` of ``GRADE`` with ``--procedure``; print, and write ``--out``."""
     from testbed.calibration.calfile import write_calibration
     from testbed.calibration.estimate import calibrate
-    from testbed.errors import InputError
-    from testbed.sensors.grades import load_grade
-
-    from testbed.cli import out_file
-    from testbed.tomlcheck import MAX_SEED
 
     if not 0 <= a.seed <= MAX_SEED:
         raise InputError(f"--seed: {a.seed} is out of range (allowed: 0 <= N <= 2^63-1)")
@@ -125,17 +121,3 @@ def cmd_calibrate(a) -> int:
             print(f"wrote {path}")
     return EXIT_OK
 
-
-def main(argv: list[str] | None = None) -> int:
-    """``testbed calibrate`` on its own (the tests call this): parse, run, map InputError to 2."""
-    from testbed.cli import _Parser
-    from testbed.errors import InputError
-
-    p = _Parser(prog="testbed calibrate", description="Simulated factory calibration of an IMU grade.")
-    _add_arguments(p)
-    a = p.parse_args(argv)
-    try:
-        return cmd_calibrate(a)
-    except InputError as e:
-        print(f"error: {e}", file=sys.stderr)
-        return EXIT_BAD_INPUT
