@@ -1,13 +1,13 @@
 """``report.html`` of a campaign summary: one self-contained file.
 
-It opens on a one-screen summary (:func:`testbed.campaign.summary.glance`: per mode the best
+It opens on a one-screen summary (:func:`testbed.campaign.summary_tables.glance`: per mode the best
 platform and the master's ratio to it, the cell's ANEES and outage drift, the overview chart),
-then the tables of :func:`testbed.campaign.summary.sections` (the same as
+then the tables of :func:`testbed.campaign.summary_tables.sections` (the same as
 ``summary.md``), as HTML tables; the figures (:mod:`.summary_plots`) are embedded as base64
 PNG data URIs; the style sheet is inline.  Nothing is loaded from elsewhere, so the file can
 be mailed or archived on its own.  It fits an 800 px wide window without sideways scrolling
 (wide tables scroll inside their own box), and every statistic from fewer than
-:data:`~testbed.campaign.summary.FEW_RUNS` runs carries a dagger and a note.
+:data:`~testbed.campaign.summary_tables.FEW_RUNS` runs carries a dagger and a note.
 """
 
 from __future__ import annotations
@@ -15,7 +15,7 @@ from __future__ import annotations
 import base64
 import html
 
-from testbed.campaign.summary import FEW_RUNS, Section, Table, glance, num, sections
+from testbed.campaign.summary_tables import FEW_RUNS, Section, Table, glance, num, sections
 
 _STYLE = """
 body { font-family: sans-serif; margin: 1em; color: #222; max-width: 1200px; overflow-wrap: anywhere; }

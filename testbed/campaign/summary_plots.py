@@ -22,7 +22,8 @@ from typing import TYPE_CHECKING
 import numpy as np
 import pandas as pd
 
-from testbed.campaign.summary import CELL_KEYS, cell_title, mission_name
+from testbed.campaign.summary_stats import CELL_KEYS, mission_name
+from testbed.campaign.summary_tables import cell_title, glance
 from testbed.plots import PLATFORM_COLORS, new_figure
 
 if TYPE_CHECKING:                      # matplotlib is imported where a figure is drawn
@@ -68,7 +69,7 @@ def _log_if_wide(ax, values: np.ndarray) -> None:
 
 
 def box_figures(ok: pd.DataFrame) -> list[SummaryFigure]:
-    """Box plots of :data:`BOX_METRICS` from the ok rows (:func:`summary.ok_rows`, whose order
+    """Box plots of :data:`BOX_METRICS` from the ok rows (:func:`~testbed.campaign.summary_stats.ok_rows`, whose order
     gives the order of missions, grades, panels, modes and platforms)."""
     from matplotlib.patches import Patch
 
@@ -170,7 +171,6 @@ def overview_figure(summary: dict) -> SummaryFigure | None:
     """``overview.png``, the chart of the report's opening summary: per truth mode, the
     master's horizontal RMS over the best other platform's (means over runs; below 1 the
     master is better), one bar per campaign cell, a line at 1.  None without a ratio."""
-    from testbed.campaign.summary import glance
     cells = glance(summary)
     modes = list(dict.fromkeys(r["mode"] for c in cells for r in c["modes"]))
     if not any(r["ratio"] for c in cells for r in c["modes"]):
