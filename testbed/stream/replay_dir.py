@@ -32,6 +32,9 @@ import numpy as np
 import pandas as pd
 
 from testbed.errors import InputError
+from testbed.io.schema import MODES, TRUTH_COLS
+from testbed.rotations import quat_conj, quat_mult, quat_to_rotvec
+from testbed.stream.rundata import COLUMNS, RunData, check_nav, nav_metadata, read_parquet
 
 REPLAY_FILE = "replay.json"
 REFERENCE_FILE = "reference.parquet"
@@ -47,7 +50,6 @@ def is_replay_dir(d: Path) -> bool:
 def _rates_from_quat(t, q) -> np.ndarray:
     """(n, 3) body rates [rad/s] at the rows of q_nb (n, 4): the rotation from row k to k+1
     over its interval, assigned to the interval's midpoint and interpolated to the rows."""
-    from testbed.rotations import quat_conj, quat_mult, quat_to_rotvec
     if len(t) < 2:
         return np.zeros((len(t), 3))
     dq = quat_mult(quat_conj(q[:-1]), q[1:])
@@ -79,7 +81,6 @@ def _hold_col(src: pd.DataFrame | None, col: str, t) -> np.ndarray:
 def reference_truth(ref: pd.DataFrame, imu: pd.DataFrame, baro, airspeed, nav: pd.DataFrame, path: Path):
     """The stream's truth table (the columns of :data:`testbed.io.schema.TRUTH_COLS`) from a
     replay's reference (module docstring)."""
-    from testbed.io.schema import MODES, TRUTH_COLS
     q = ref[["qw", "qx", "qy", "qz"]].to_numpy(float)
     r = ref[np.isfinite(q).all(axis=1)].reset_index(drop=True)
     if len(r) < 2:
@@ -120,8 +121,7 @@ def reference_truth(ref: pd.DataFrame, imu: pd.DataFrame, baro, airspeed, nav: p
 
 
 def _table(path: Path, columns, fill=()) -> pd.DataFrame:
-    from testbed.stream.source import _parquet
-    df = _parquet(path, [c for c in columns if c not in fill])
+    df = read_parquet(path, [c for c in columns if c not in fill])
     for c in fill:
         if c not in df.columns:
             df[c] = np.nan
@@ -133,9 +133,8 @@ def _nan_table(t0: float, cols) -> pd.DataFrame:
 
 
 def load_replay_dir(d: Path):
-    """:class:`~testbed.stream.source.RunData` of a replay directory (module docstring);
+    """:class:`~testbed.stream.rundata.RunData` of a replay directory (module docstring);
     InputError naming what is missing."""
-    from testbed.stream.source import _COLUMNS, RunData, check_nav, nav_metadata
     missing = [f for f in REQUIRED_FILES if not (d / f).is_file()]
     if missing:
         raise InputError(f"{d}: missing {', '.join(missing)} (a replay directory from `testbed replay LOG "
@@ -146,11 +145,10 @@ def load_replay_dir(d: Path):
         raise InputError(f"{d / REPLAY_FILE}: invalid JSON: {e}") from None
     if not isinstance(replay, dict):
         raise InputError(f"{d / REPLAY_FILE}: expected a JSON object, got {type(replay).__name__}")
-    from testbed.stream.source import _parquet
-    nav = _parquet(d / "nav.parquet", ["t_s"])
+    nav = read_parquet(d / "nav.parquet", ["t_s"])
     nav_meta = nav_metadata(d / "nav.parquet")
-    imu = _parquet(d / "imu.parquet", _COLUMNS["imu.parquet"])
-    gnss = _table(d / "gnss.parquet", _COLUMNS["gnss.parquet"],
+    imu = read_parquet(d / "imu.parquet", COLUMNS["imu.parquet"])
+    gnss = _table(d / "gnss.parquet", COLUMNS["gnss.parquet"],
                   fill=("hdop", "vdop", "sigma_n_m", "sigma_e_m", "sigma_d_m"))
     if "t_avail_s" not in gnss.columns:
         gnss["t_avail_s"] = gnss["t_s"]
@@ -159,14 +157,14 @@ def load_replay_dir(d: Path):
         raise InputError(f"{d / 'gnss.parquet'}: no GNSS fix: the stream draws the vehicles on a map "
                          f"(allowed: a replay of a log with GNSS)")
     t0 = float(imu["t_s"].iloc[0])
-    baro = (_parquet(d / "baro.parquet", ["t_s", "baro_alt_m"]) if (d / "baro.parquet").is_file() else None)
+    baro = (read_parquet(d / "baro.parquet", ["t_s", "baro_alt_m"]) if (d / "baro.parquet").is_file() else None)
     if baro is not None and "pressure_pa" not in baro.columns:
         baro["pressure_pa"] = np.nan
-    airspeed = (_parquet(d / "airspeed.parquet", _COLUMNS["airspeed.parquet"])
+    airspeed = (read_parquet(d / "airspeed.parquet", COLUMNS["airspeed.parquet"])
                 if (d / "airspeed.parquet").is_file() else None)
-    mag = _parquet(d / "mag.parquet", _COLUMNS["mag.parquet"]) if (d / "mag.parquet").is_file() else None
-    ref = _parquet(d / REFERENCE_FILE, ["t_s", "lat_rad", "lon_rad", "alt_m", "vn_mps", "ve_mps", "vd_mps",
-                                         "qw", "qx", "qy", "qz"])
+    mag = read_parquet(d / "mag.parquet", COLUMNS["mag.parquet"]) if (d / "mag.parquet").is_file() else None
+    ref = read_parquet(d / REFERENCE_FILE, ["t_s", "lat_rad", "lon_rad", "alt_m", "vn_mps", "ve_mps", "vd_mps",
+                                            "qw", "qx", "qy", "qz"])
     platforms, stride = check_nav(d, nav, nav_meta, imu)
     truth = reference_truth(ref, imu, baro, airspeed, nav, d / REFERENCE_FILE)
     baro = baro if baro is not None and len(baro) else _nan_table(t0, ["baro_alt_m", "pressure_pa"])

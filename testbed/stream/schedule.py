@@ -52,7 +52,7 @@ from testbed.io.rundir import rate_divisor as divisor  # noqa: F401 (re-exported
 from testbed.stream import status as S
 from testbed.stream.mavlink_env import mavlink as L
 from testbed.stream.sender import tlog_epoch_us
-from testbed.stream.source import RunData
+from testbed.stream.rundata import RunData
 
 MASTER_SYSID = 1
 TRUTH_SYSID = 2
