@@ -96,6 +96,18 @@ class Airframe:
         return math.radians(self.max_roll_rate_dps)
 
 
+#: Share of an airframe's endurance at cruise a mission may plan to fly: the rest is a
+#: reserve for what the estimate misses (climbs and maneuvers at full throttle burn more than
+#: cruise, captures take longer than planned).
+ENDURANCE_USABLE_SHARE = 0.8
+
+
+def usable_endurance_s(airframe: Airframe) -> float | None:
+    """Longest planned duration a mission on ``airframe`` may have, s (None: not checked)."""
+    e = airframe.endurance_s
+    return None if e is None else ENDURANCE_USABLE_SHARE * e
+
+
 def aircraft_dir() -> Path:
     """``$TESTBED_AIRCRAFT_DIR`` or the ``aircraft/`` directory of the data root (the
     installed package's copy or the checkout's: :func:`testbed.resources.data_root`)."""

@@ -40,8 +40,7 @@ from types import SimpleNamespace
 import numpy as np
 
 from testbed.flight import _segments
-from testbed.flight import missions as M
-from testbed.flight.airframes import Airframe, load_airframe
+from testbed.flight.airframes import Airframe, load_airframe, usable_endurance_s
 from testbed.flight.guidance import Context, make_guidance
 
 #: Default planned duration range of a generated mission, s (8-30 min).
@@ -273,7 +272,7 @@ def generate_mission(seed: int, airframe: str | Airframe, *, min_s: float = DEFA
     af = load_airframe(airframe) if isinstance(airframe, str) else airframe
     rng = np.random.default_rng(np.random.SeedSequence(int(seed)))
     name = name or generated_name(seed, min_s, max_s)
-    cap = M.usable_endurance_s(af)
+    cap = usable_endurance_s(af)
     if cap is not None:
         max_s = min(max_s, cap)
         min_s = min(min_s, max_s)

@@ -41,8 +41,9 @@ import tomllib
 from testbed.errors import InputError, format_problem
 from testbed.flight import _segments
 from testbed.tomlcheck import Problems, Table, fmt, read_top
-from testbed.flight.airframes import (Airframe, AirframeError, UnknownAirframeError,
-                                       list_airframes, load_airframe)
+from testbed.flight import generator
+from testbed.flight.airframes import (ENDURANCE_USABLE_SHARE, Airframe, AirframeError, UnknownAirframeError,
+                                      list_airframes, load_airframe, usable_endurance_s)
 
 __all__ = [
     "MissionError", "Mission", "Start", "Wind", "Gust", "Segment", "Takeoff", "Climb", "Descent",
@@ -291,18 +292,6 @@ class Mission:
         return hashlib.sha256(text.encode()).hexdigest()
 
 
-#: Share of an airframe's endurance at cruise a mission may plan to fly: the rest is a
-#: reserve for what the estimate misses (climbs and maneuvers at full throttle burn more than
-#: cruise, captures take longer than planned).
-ENDURANCE_USABLE_SHARE = 0.8
-
-
-def usable_endurance_s(airframe: Airframe) -> float | None:
-    """Longest planned duration a mission on ``airframe`` may have, s (None: not checked)."""
-    e = airframe.endurance_s
-    return None if e is None else ENDURANCE_USABLE_SHARE * e
-
-
 # ------------------------------------------------------------------- loading
 def load_mission(path: str | Path, aircraft: str | None = None) -> Mission:
     """Parse and validate a mission file; ``aircraft`` overrides the file's ``aircraft``.
@@ -313,7 +302,6 @@ def load_mission(path: str | Path, aircraft: str | None = None) -> Mission:
     ``aircraft`` (required then) and checked like a file.  Raises :class:`MissionError`
     listing every problem found.
     """
-    from testbed.flight import generator
     gen = generator.parse_generated_name(str(path)) if not Path(path).exists() else None
     if gen is not None:
         if aircraft is None:
