@@ -9,11 +9,11 @@ import numpy as np
 import pytest
 
 from testbed.calibration.calfile import Calibration, CoefficientEstimate
-from testbed.calibration.compensate import compensate
 from testbed.calibration.estimate import calibrate
 from testbed.calibration.table import schedule, table_truth
 from testbed.errors import InputError
 from testbed.io.schema import DTHETA_COLS, DV_COLS
+from testbed.nav.calibration import apply_calibration
 from testbed.sensors.grades import load_grade
 from testbed.sensors.imu import simulate_imu
 
@@ -37,7 +37,7 @@ def test_true_coefficients_give_back_the_truth():
     residual: the raw error is up to 3.5e-3 m/s and 3.5e-4 rad per sample)."""
     tr = _truth()
     run = _run(NOT_CALIBRATABLE)
-    c = compensate(run.imu, Calibration.from_imu_errors(run.errors))
+    c = apply_calibration(run.imu, Calibration.from_imu_errors(run.errors))
     for cols in (DTHETA_COLS, DV_COLS):
         raw = np.abs(run.imu[cols].to_numpy() - tr[cols].to_numpy()).max()
         err = np.abs(c[cols].to_numpy() - tr[cols].to_numpy()).max()
@@ -53,7 +53,7 @@ def test_only_the_non_calibratable_terms_are_left():
     tr = _truth()
     run = _run(("random_walk", "rate_random_walk", "quantization", "saturation"))
     cal = Calibration.from_imu_errors(run.errors)
-    c = compensate(run.imu, cal)
+    c = apply_calibration(run.imu, cal)
     p = cal.arrays()
     dt = 0.01
     b = run.bias.to_numpy()[1:, 1:]
@@ -78,7 +78,7 @@ def test_quantization_residual_is_within_one_lsb():
     tr = _truth()
     g = load_grade("book-mems")
     run = _run(tuple(t for t in NOT_CALIBRATABLE if t != "quantization"))
-    c = compensate(run.imu, Calibration.from_imu_errors(run.errors))
+    c = apply_calibration(run.imu, Calibration.from_imu_errors(run.errors))
     for cols, lsb in ((DTHETA_COLS, g.gyro.lsb), (DV_COLS, g.accel.lsb)):
         d = c[cols].to_numpy() - tr[cols].to_numpy()
         assert np.abs(d).max() < 1.05 * lsb
@@ -96,7 +96,7 @@ def test_estimated_calibration_removes_the_repeatable_errors():
     for u in (7, 9):
         cal = calibrate(g, "full", unit_seed=u).calibration()
         run = simulate_imu(tr, g, seed=5, unit_seed=u, disabled=("random_walk", "quantization", "bias_instability"))
-        c = compensate(run.imu, cal)
+        c = apply_calibration(run.imu, cal)
         for cols in (DV_COLS, DTHETA_COLS):
             raw = run.imu[cols].to_numpy()[1:] - tr[cols].to_numpy()[1:]
             got = c[cols].to_numpy()[1:] - tr[cols].to_numpy()[1:]
@@ -108,7 +108,7 @@ def test_missing_coefficients_are_not_compensated():
     run = _run(NOT_CALIBRATABLE)
     coefs = {"alpha_x": CoefficientEstimate("alpha_x", "m/s^2", 0.5, 0.1),
              "beta_xx": CoefficientEstimate("beta_xx", "-", None, None, "too weak")}
-    c = compensate(run.imu, Calibration("book-mems", "six-position", "2026-01-01T00:00:00Z", coefs))
+    c = apply_calibration(run.imu, Calibration("book-mems", "six-position", "2026-01-01T00:00:00Z", coefs))
     assert np.array_equal(c[DTHETA_COLS].to_numpy(), run.imu[DTHETA_COLS].to_numpy())
     d = c[DV_COLS].to_numpy() - run.imu[DV_COLS].to_numpy()
     assert np.allclose(d[1:, 0], -0.5 * 0.01) and np.all(d[1:, 1:] == 0) and np.all(d[0] == 0)
@@ -118,8 +118,14 @@ def test_compensate_checks_its_input():
     run = _run(NOT_CALIBRATABLE)
     cal = Calibration.from_imu_errors(run.errors)
     with pytest.raises(InputError, match="missing columns dvz_mps"):
-        compensate(run.imu.drop(columns=["dvz_mps"]), cal)
+        apply_calibration(run.imu.drop(columns=["dvz_mps"]), cal)
     bad = run.imu.iloc[:10].copy()
     bad.loc[5, "t_s"] = bad.loc[4, "t_s"]
     with pytest.raises(InputError, match=r"t_s must increase: t\[5\]"):
-        compensate(bad, cal)
+        apply_calibration(bad, cal)
+
+
+def test_the_readmes_name_is_the_same_function():
+    """README's `testbed.calibration.compensate.compensate` is the navigator's apply_calibration."""
+    from testbed.calibration.compensate import compensate
+    assert compensate is apply_calibration

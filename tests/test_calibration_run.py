@@ -11,8 +11,8 @@ import pytest
 
 from testbed import cli
 from testbed.calibration.calfile import Calibration
-from testbed.calibration.compensate import compensate
 from testbed.nav.alignment import ImuPrior
+from testbed.nav.calibration import apply_calibration
 from testbed.nav.navigator import NavConfig, navigate
 from testbed.sensors.grades import load_grade
 from testbed.sensors.gnss import GNSS_SPECS
@@ -37,7 +37,7 @@ def test_compensated_stream_is_the_truth(sensed):
     the truth's own increments (to the rounding of the exact inverse)."""
     truth, _, streams, cal = sensed
     raw = streams["imu"]
-    comp = compensate(raw, cal)
+    comp = apply_calibration(raw, cal)
     cols = ["dthx_rad", "dthy_rad", "dthz_rad", "dvx_mps", "dvy_mps", "dvz_mps"]
     want = truth[cols].to_numpy()[1:]
     got, was = comp[cols].to_numpy()[1:], raw[cols].to_numpy()[1:]
@@ -53,7 +53,7 @@ def test_navigator_compensates_before_the_platforms(sensed):
     prior = ImuPrior(**cal.residual_prior(grade))
     cfg = NavConfig(prior=prior, grade=grade, platforms=("schuler", "ekf"), master=False)
     a = navigate(streams["imu"], streams["gnss"], streams["baro"], dataclasses.replace(cfg, calibration=cal))
-    b = navigate(compensate(streams["imu"], cal), streams["gnss"], streams["baro"], cfg)
+    b = navigate(apply_calibration(streams["imu"], cal), streams["gnss"], streams["baro"], cfg)
     for p in ("schuler", "ekf"):
         for x, y in zip(dataclasses.astuple(a.solutions[p]), dataclasses.astuple(b.solutions[p])):
             assert np.array_equal(np.asarray(x), np.asarray(y), equal_nan=True)

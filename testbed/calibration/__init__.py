@@ -9,12 +9,14 @@
   run the project's IMU model on the table truth and estimate every coefficient with its
   sigma by generalized least squares; what the procedure cannot separate is unobservable.
 * :mod:`~testbed.calibration.calfile` -- calibration files (JSON): write, load and check.
-* :mod:`~testbed.calibration.compensate` -- :func:`~testbed.calibration.compensate.compensate`:
-  raw increments -> compensated increments (the error model inverted exactly).
+* applying a calibration -- raw increments -> compensated increments (the error model
+  inverted exactly) -- is the navigator's: :func:`testbed.nav.calibration.apply_calibration`
+  (``testbed.calibration.compensate.compensate`` is the same function).
 * :mod:`~testbed.calibration.zupt` -- appendix A: accelerometer scale factors from the
   zero-velocity stops of a land vehicle on a known track.
 
 ``testbed calibrate`` is :mod:`testbed.cli.calibrate`.
 
-Imports nothing heavy at package level: the navigator imports ``compensate`` alone.
+Imports nothing heavy at package level.  The navigator imports nothing of this package: it
+takes the calibration it is given (:class:`~testbed.calibration.calfile.Calibration`).
 """

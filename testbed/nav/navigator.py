@@ -28,6 +28,7 @@ from testbed.errors import InputError
 from testbed.io.schema import DTHETA_COLS, DV_COLS
 from testbed.kernels.compensation import compensate
 from testbed.nav.alignment import ImuPrior, align, gnss_sigma_ned
+from testbed.nav.calibration import apply_calibration
 from testbed.nav.platforms import PLATFORM_NAMES, make_platform
 from testbed.nav.platforms.base import Block, Fix, InitState
 
@@ -257,8 +258,7 @@ def navigate(imu, gnss, baro=None, config: NavConfig | None = None, progress=Non
     from testbed.nav.alignment import gnss_velocity_noise
     cfg = config or NavConfig()
     if cfg.calibration is not None:
-        from testbed.calibration.compensate import compensate
-        imu = compensate(imu, cfg.calibration)
+        imu = apply_calibration(imu, cfg.calibration)
     t = imu["t_s"].to_numpy(float)
     dth_raw = imu[DTHETA_COLS].to_numpy(float)
     dv_raw = imu[DV_COLS].to_numpy(float)
