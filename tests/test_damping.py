@@ -2,7 +2,6 @@
 
 from dataclasses import replace
 
-import control
 import numpy as np
 import pytest
 
@@ -176,6 +175,8 @@ def test_gnss_damped_steady_states():
 
 
 def test_gnss_damped_noise_step_against_transfer_functions():
+    import control          # here, not at the top: collecting the suite does not load it
+
     m = D.gnss_damped()
     K1, K2, K3 = m.gains["K1_per_s"], m.gains["K2"], m.gains["K3_per_s"]
     nu2 = m.g_mps2 / m.R_m

@@ -22,11 +22,14 @@ linear model's).
 from __future__ import annotations
 
 from dataclasses import dataclass, field
+from typing import TYPE_CHECKING
 
-import control
 import numpy as np
 
 from testbed import earth
+
+if TYPE_CHECKING:       # python-control (and the matplotlib and scipy it loads) where used
+    import control
 
 INPUTS = ("accel_bias", "gyro_drift", "true_accel", "gnss_vel_noise")
 INPUT_UNITS = {"accel_bias": "m/s^2", "gyro_drift": "rad/s", "true_accel": "m/s^2",
@@ -78,6 +81,7 @@ class DampingModel:
         third root, P1's integrator pole at 0) are not a pair; with no complex pair at all
         the slowest non-zero real pole is returned with zeta = 1.
         """
+        import control
         with np.errstate(invalid="ignore"):          # a pole at 0 has no zeta (nan)
             wn, zeta, _ = control.damp(self.sys, doprint=False)
         # a discrete pole at z = 1 maps to omega_n ~ 1e-16, not exactly 0
@@ -107,6 +111,7 @@ class DampingModel:
 
     def time_grid(self, T_s: float, n_points: int = 2001) -> np.ndarray:
         """Times [s] from 0 to T_s: n_points evenly, or every sample when discrete."""
+        import control
         _check_positive(T_s=T_s)
         if control.isdtime(self.sys, strict=True):
             return np.arange(int(np.floor(T_s / self.sys.dt + 1e-9)) + 1) * self.sys.dt
@@ -117,6 +122,7 @@ class DampingModel:
 
         Returns {"t_s": times [s], "vel_err": [m/s], "tilt": [rad]}.
         """
+        import control
         t = np.asarray(t_s, dtype=float)
         U = np.zeros((len(INPUTS), t.size))
         for name, u in inputs.items():
@@ -141,6 +147,7 @@ class DampingModel:
         has its continuous parent's step response at the samples, hence its limits: they are
         taken from the parent, since z - 1 formed in float64 keeps only ~6 digits at dt=10 ms.
         """
+        import control
         j = self._input_index(input_name)
         sys = self.sys if self.continuous is None else self.continuous
         A, B, C, D = (np.asarray(m, float) for m in (sys.A, sys.B, sys.C, sys.D))
@@ -164,6 +171,7 @@ class DampingModel:
 
 
 def _model(name, A, B, states, gains, design, g, R) -> DampingModel:
+    import control
     C = np.zeros((2, len(states)))
     C[0, 0] = C[1, 1] = 1.0                  # states start with dV_E, Phi_N
     sys = control.ss(A, B, C, np.zeros((2, len(INPUTS))), states=list(states),
@@ -309,6 +317,7 @@ def turn_tilt(model: DampingModel, bank_rad: float = np.deg2rad(30.0),
 
 def discretize(model: DampingModel, dt_s: float) -> DampingModel:
     """Zero-order-hold equivalent at step dt_s [s] (control.c2d), names and gains kept."""
+    import control
     _check_positive(dt_s=dt_s)
     if not control.isctime(model.sys, strict=True):
         raise ValueError(f"model: expected a continuous-time model, found dt={model.sys.dt}")
@@ -332,6 +341,7 @@ def self_damped_discrete(tau_s: float, zeta: float, dt_s: float, smoothing_gain:
     this one is what the tests hold the code to.  ``gains`` (kp_rad_s_per_m, ki_rad_per_m)
     override the lag-free placement (see :func:`place_self_damped_discrete`).
     """
+    import control
     import scipy.linalg
 
     _check_positive(tau_s=tau_s, zeta=zeta, dt_s=dt_s, smoothing_gain=smoothing_gain)
