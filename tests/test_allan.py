@@ -25,7 +25,6 @@ import math
 import numpy as np
 import pytest
 from scipy import integrate, optimize
-from scipy.signal import lfilter
 
 from testbed.sensors import allan as A
 
@@ -47,6 +46,8 @@ RRW_UNIT = DEG / 3600.0 / 60.0      # 1 deg/h/sqrt(h) in rad/s/sqrt(s)
 
 def _gm_rate(rng, n, k, dt, sigma_b, T):
     """(n, k) first-order Gauss-Markov rate, exact discretization, stationary start."""
+    from scipy.signal import lfilter      # here, not at the top: collecting does not load it
+
     phi = math.exp(-dt / T)
     w = rng.standard_normal((n + 1, k))
     return lfilter([1.0], [1.0, -phi], sigma_b * math.sqrt(1.0 - phi * phi) * w[1:], axis=0,

@@ -10,7 +10,6 @@ import re
 
 import numpy as np
 import pytest
-from scipy.stats import chi2
 
 from testbed.campaign import store
 from testbed.campaign.summary import (RMS_KEYS, SUMMARY_KEYS, describe, format_summary, summarize,
@@ -134,6 +133,8 @@ def test_nan_values_and_empty_input():
 
 
 def test_anees_band_and_verdict(camp):
+    from scipy.stats import chi2          # here, not at the top: collecting does not load it
+
     _, s = camp
     a, b = (next(e for e in s["nees"] if e["schedule"] == sch and e["gnss"] == "single")
             for sch in ("none", "mid-60"))

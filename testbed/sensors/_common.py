@@ -15,7 +15,6 @@ from collections.abc import Sequence
 
 import numpy as np
 import pandas as pd
-from scipy.signal import lfilter
 
 from testbed.errors import InputError
 from testbed.io.schema import QUAT_COLS
@@ -38,6 +37,7 @@ def gauss_markov(rng: np.random.Generator, n: int, dt_s: float, sigma, tau_s: fl
     phi = math.exp(-dt_s / tau_s)
     u = w * (sigma * math.sqrt(1.0 - phi * phi))
     u[0] = w[0] * sigma
+    from scipy.signal import lfilter          # here: scipy.signal loads most of scipy
     return lfilter([1.0], [1.0, -phi], u, axis=0)
 
 

@@ -38,7 +38,6 @@ from dataclasses import dataclass
 
 import numpy as np
 import pandas as pd
-from scipy.signal import lfilter
 
 from testbed.sensors._common import child_rngs, epochs_s, gauss_markov
 from testbed.tomlcheck import spec_done, spec_from_table
@@ -138,6 +137,7 @@ def first_order_lag(t_s: np.ndarray, u: np.ndarray, tau_s: float) -> np.ndarray:
         h0 = float(h.mean())
         phi = math.exp(-h0 / tau_s)
         c = -math.expm1(-h0 / tau_s) * tau_s / h0
+        from scipy.signal import lfilter      # here: scipy.signal loads most of scipy
         return u[0] + lfilter([1.0 - c, c - phi], [1.0, -phi], du)
     phi = np.exp(-h / tau_s)
     c = -np.expm1(-h / tau_s) * tau_s / h

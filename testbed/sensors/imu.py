@@ -26,7 +26,6 @@ import math
 from dataclasses import dataclass
 
 import numpy as np
-from scipy.signal import lfilter
 
 from testbed.errors import InputError
 from testbed.io.schema import DTHETA_COLS, DV_COLS, IMU_COLS, RATE_COLS  # noqa: F401 (IMU_COLS re-exported)
@@ -84,6 +83,7 @@ def _inrun_bias(spec: SensorSpec, n: int, dt: float, rng_bi, rng_rrw, off_bi: bo
             x0 = s * w_bi[0]
             drive = s * math.sqrt(1.0 - phi * phi) * w_bi[1:]
             zi = phi * x0[None, :]
+            from scipy.signal import lfilter          # here: scipy.signal loads most of scipy
             b += lfilter([1.0], [1.0, -phi], drive, axis=0, zi=zi)[0]
         else:
             b += np.cumsum(spec.bias_instability / math.sqrt(spec.bias_tau_s) * math.sqrt(dt) * w_bi[1:],

@@ -30,7 +30,6 @@ import math
 
 import numpy as np
 import pandas as pd
-from scipy.stats import chi2
 
 from testbed import earth
 from testbed.sensors.gnss import FIX_2D, FIX_3D, FIX_NONE
@@ -117,6 +116,7 @@ def solve(nav: NavData, sig: dict, spec: SatGnssSpec) -> tuple[pd.DataFrame, dic
     E = np.flatnonzero(nuse >= 4)
     fix = np.full(n, FIX_NONE, np.uint8)
     if E.size:
+        from scipy.stats import chi2          # here: scipy.stats loads most of scipy
         w = w_all[E].copy()
         xe, v, _ = _gn(pos[E], prc0[E], w, np.zeros((E.size, 4)), 30)
         for _ in range(spec.fde_max_exclusions):
