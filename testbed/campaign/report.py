@@ -1,14 +1,14 @@
 """``report.html`` of a campaign summary: one self-contained file.
 
-It opens on a one-screen summary (:func:`testbed.campaign.summary.glance`, a row per campaign
+It opens on a one-screen summary (:func:`testbed.campaign.summary_tables.glance`, a row per campaign
 cell: per truth mode the master's ratio to the best other platform and which that is, the
 cell's ANEES and outage drift; the overview chart): a campaign of four cells fits an 800 x 900
 px window with it (tested on the regression campaign), then the tables of
-:func:`testbed.campaign.summary.sections` (the same as ``summary.md``), as HTML tables; the
+:func:`testbed.campaign.summary_tables.sections` (the same as ``summary.md``), as HTML tables; the
 figures (:mod:`.summary_plots`) are embedded as base64 PNG data URIs; the style sheet is
 inline.  Nothing is loaded from elsewhere, so the file can be mailed or archived on its own.
 It fits an 800 px wide window without sideways scrolling (wide tables scroll inside their own
-box), and every statistic from fewer than :data:`~testbed.campaign.summary.FEW_RUNS` runs is
+box), and every statistic from fewer than :data:`~testbed.campaign.summary_stats.FEW_RUNS` runs is
 marked with a dagger (its runs count in every table, its figure's caption, the summary's
 ratios, ANEES and drift figures) and explained by a note.
 """
@@ -18,8 +18,8 @@ from __future__ import annotations
 import base64
 import html
 
-from testbed.campaign.summary import (FEW, FEW_NOTE, Section, Table, any_few, few, glance, glance_modes, mark,
-                                      num, runs_cell, sections)
+from testbed.campaign.summary_tables import (FEW, FEW_NOTE, Section, Table, any_few, few, glance, glance_modes,
+                                             mark, num, runs_cell, sections)
 
 _STYLE = """
 body { font-family: sans-serif; margin: 1em; color: #222; max-width: 1200px; overflow-wrap: anywhere; }
