@@ -845,3 +845,19 @@ def test_replay_takes_heading_from_the_magnetometer(flown_mag):
         replay_log(log, mag_declination_deg=400.0)
     with pytest.raises(InputError, match="no magnetometer"):
         replay_log(flown_mag[0].parent / "ardupilot-bin" / LOG_NAMES["ardupilot-bin"], mag="on")
+
+
+def test_replay_cli_magnetometer_options(flown_mag, tmp_path, capsys):
+    """testbed replay --mag off|on and --mag-declination-deg reach replay.json; an out-of-range
+    declination or an unknown choice is a usage error (exit 2) naming the option."""
+    run_dir, log = flown_mag
+    out = tmp_path / "r"
+    assert cli.main(["replay", str(log), "--reference", str(run_dir), "--mag-declination-deg", "5.5",
+                     "--out", str(out)]) == 0
+    m = json.loads((out / "replay.json").read_text())["config"]["magnetometer"]
+    assert m["used"] and m["declination_deg"] == 5.5 and m["declination_source"] == "--mag-declination-deg"
+    capsys.readouterr()
+    for bad in (["--mag-declination-deg", "200"], ["--mag", "maybe"]):
+        with pytest.raises(SystemExit) as e:
+            cli.main(["replay", str(log), *bad, "--out", str(tmp_path / "x")])
+        assert e.value.code == 2 and bad[0] in capsys.readouterr().err

@@ -54,6 +54,14 @@ def add_parser(sub) -> argparse.ArgumentParser:
                          "min_heading_s, max_rate_radps, window_s, and the quiet-window tests "
                          "static.NAME / steady.NAME with NAME gyro_norm_radps, accel_norm_mps2 (the |f| - g "
                          "test), gyro_std_radps, accel_std_mps2, gyro_step_radps, accel_step_mps2")
+    sp.add_argument("--mag", choices=("auto", "on", "off"), default="auto",
+                    help="the log's magnetometer for the ekf's heading, with the World Magnetic Model's field at "
+                         "the first fix and the log's date (auto, the default: when the log has one; on: "
+                         "insist; off: never)")
+    sp.add_argument("--mag-declination-deg", metavar="DEG", dest="mag_declination",
+                    type=number_arg("DEG", -180, 180, unit=" deg"),
+                    help="magnetic declination (deg, east positive) instead of the model's, e.g. the "
+                         "autopilot's COMPASS_DEC")
     sp.add_argument("--gnss-latency-s", "--gnss-latency", metavar="S", dest="gnss_latency",
                     type=number_arg("S", 0, 2, unit=" s"),
                     help="the fixes are valid S seconds before they are logged (default: the log's, e.g. "
@@ -104,6 +112,7 @@ def cmd_replay(a) -> int:
                    vehicle=a.vehicle, align=a.align, initial_heading_deg=heading,
                    gnss_latency_s=a.gnss_latency, align_thresholds=dict(a.align_threshold or ()),
                    initial_attitude_deg=a.initial_attitude, initial_position=a.initial_position,
+                   mag=a.mag, mag_declination_deg=a.mag_declination,
                    progress=progress_bar(None, True, "replaying")[0])
     paths = write_replay(r, out)
     if a.json:
