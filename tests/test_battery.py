@@ -234,3 +234,17 @@ def test_a_speed_change_on_a_straight_does_not_overshoot_the_ekf_heading():
     for p in ("ekf", "master"):
         bad = B.attitude_badness(errs[p].rpy_rad, np.asarray(r.run.sigmas[p])[r.run.row0:])
         assert B.longest_excursion_s(t, bad, avail, threshold=1.0) <= B.LOCKOUT_S, p
+
+
+def test_summarize_pools_ekf_ratios_and_sigma_honesty():
+    """The summary's master-vs-ekf count, the median worst ratio and the pooled sigma
+    honesty (sums of samples, z^2 and within-3-sigma counts added over runs)."""
+    def row(ekf_ratio, max_ratio, n, z2, n3):
+        return dict(status="ok", lockout_s={}, lockout=False, anees=None, ratio_failures=[],
+                    ratios=[{"mode": "cruise", "metric": "heading", "ratio": max_ratio, "ekf_ratio": ekf_ratio}],
+                    max_ratio=max_ratio, sigma_honesty={"ekf": {"smooth/gnss": {"heading": [n, z2, n3]}}})
+    s = B.summarize([row(1.3, 1.5, 10, 40.0, 9), row(1.0, 1.1, 30, 20.0, 30), row(float("nan"), 2.0, 0, 0.0, 0)])
+    assert s["ekf_ratio_failure_runs"] == 1 and s["median_max_ratio"] == pytest.approx(1.5)
+    h = s["sigma_honesty"]["ekf"]["smooth/gnss"]["heading"]
+    assert h["samples"] == 40 and h["inside_3sigma"] == pytest.approx(39 / 40)
+    assert h["rms_z"] == pytest.approx(math.sqrt(60.0 / 40.0))

@@ -311,7 +311,7 @@ def summarize(rows: list[dict]) -> dict:
             # the blend's own losses: a (mode, metric) where the master is over RATIO_MAX x
             # the ekf it is referenced to
             "ekf_ratio_failure_runs": sum(1 for r in ok if any(
-                x.get("ekf_ratio", math.nan) > RATIO_MAX for x in r["ratios"])),
+                x.get("ekf_ratio", math.nan) > RATIO_MAX for x in r.get("ratios", ()))),
             "median_max_ratio": (float(np.median([r["max_ratio"] for r in ok
                                                   if r.get("max_ratio") is not None]))
                                  if any(r.get("max_ratio") is not None for r in ok) else None),
