@@ -1,6 +1,6 @@
 """Speed benchmarks (not tests): print figures and ratios.
 
-    python bench/bench.py [--json] [--mission missions/maneuvering.toml] [--only campaign|mavlink|allan]
+    python bench/bench.py [--json] [--mission missions/maneuvering.toml] [--only campaign|mavlink|allan|navigator]
 
 Figures (this issue):
   flight_rtf               simulated s per wall s flying the mission at 200 Hz, truth recording
@@ -26,6 +26,10 @@ Figures (this issue):
                            simulated s per wall s on one core, best of 3 after a warm-up run
                            (numba compile excluded; goal >= 2000, floor 500); the sensing is
                            outside the timing; navigator_platform_s gives each stage's share
+  navigator_rtf_tc         the same with the satellite-level receiver (--gnss satellites): every
+                           platform of navigator_rtf plus the tightly coupled ekf_tc on the
+                           pseudoranges and Doppler, the master (issue 15: floor 500);
+                           navigator_tc_platform_s gives each platform's share
   campaign_runs_per_s      runs per wall second of a campaign on the mission (book-mems, single GNSS,
                            no outage, --campaign-draws draws), truth cached, local engine on all
                            of this machine's cores, pool start-up included (goal >= 2)
@@ -242,17 +246,28 @@ def bench_pyins(truth, repeats: int = 5) -> dict:
     return out
 
 
-def bench_navigator(truth, repeats: int = 3) -> dict:
-    """Whole-navigator real-time factor on sensed streams of ``truth`` (see module doc)."""
+def bench_navigator(truth, repeats: int = 3, mission=None, gnss: str = "single") -> dict:
+    """Whole-navigator real-time factor on sensed streams of ``truth`` (see module doc).
+    ``gnss`` "satellites" (needs ``mission``, for the antenna and the GPS time): the
+    satellite-level receiver with ``ekf_tc`` among the platforms, figures ``navigator_rtf_tc``,
+    ``navigator_tc_wall_s``, ``navigator_tc_platform_s``."""
+    from dataclasses import replace
+
     from testbed.nav.alignment import ImuPrior
     from testbed.nav.navigator import NavConfig, navigate
-    from testbed.sensors.gnss import GNSS_SPECS
+    from testbed.pipeline import _gnss_context, _gnss_lever_arm, _tight_platform
     from testbed.sensors.grades import load_grade
-    from testbed.sensors.sense import SensorSuite, sense
+    from testbed.sensors.sense import SensorSuite, gnss_spec, sense
 
     grade = load_grade("book-mems")
-    streams, _ = sense(truth, SensorSuite(imu=grade, gnss=GNSS_SPECS["single"]), seed=1)
-    cfg = NavConfig(prior=ImuPrior.from_grade(grade), grade=grade)
+    spec = gnss_spec(gnss)
+    ctx = _gnss_context(spec, mission) if mission is not None else {}
+    streams, _ = sense(truth, SensorSuite(imu=grade, gnss=spec, **ctx), seed=1)
+    tight = _tight_platform(spec, streams)
+    cfg = NavConfig(prior=ImuPrior.from_grade(grade), grade=grade,
+                    gnss_lever_arm_b_m=_gnss_lever_arm(spec, streams["gnss"]))
+    if tight:
+        cfg = replace(cfg, platforms=cfg.platforms + tuple(tight), params=tight)
     sim_s = float(truth["t_s"].iloc[-1] - truth["t_s"].iloc[0])
 
     def once(c):
@@ -262,12 +277,19 @@ def bench_navigator(truth, repeats: int = 3) -> dict:
     once(cfg)
     best = min(once(cfg) for _ in range(repeats))
     parts = {}
-    from dataclasses import replace
     for name in cfg.platforms:
         parts[name] = round(min(once(replace(cfg, platforms=(name,), master=False))
                                 for _ in range(2)), 3)
-    return {"navigator_rtf": round(sim_s / best, 1), "navigator_wall_s": round(best, 3),
-            "navigator_platform_s": parts}
+    key = "navigator_tc" if tight else "navigator"
+    return {f"navigator_rtf{'_tc' if tight else ''}": round(sim_s / best, 1),
+            f"{key}_wall_s": round(best, 3), f"{key}_platform_s": parts}
+
+
+def _navigator_goals(r: dict) -> None:
+    for k in ("navigator_rtf", "navigator_rtf_tc"):
+        if k in r:
+            print(f"goals: {k} >= 2000 ({'met' if r[k] >= 2000 else 'NOT met'}; "
+                  f"floor 500 {'met' if r[k] >= 500 else 'NOT met'})")
 
 
 CAMPAIGN = """
@@ -340,7 +362,7 @@ def main() -> int:
     p.add_argument("--json", action="store_true")
     p.add_argument("--mission", default=str(REPO / "missions" / "maneuvering.toml"))
     p.add_argument("--campaign-draws", type=int, default=24, help="runs of the campaign figures")
-    p.add_argument("--only", choices=["campaign", "mavlink", "allan"], help="only these figures")
+    p.add_argument("--only", choices=["campaign", "mavlink", "allan", "navigator"], help="only these figures")
     a = p.parse_args()
     if a.only == "allan":
         from allan_bench import bench_allan
@@ -353,6 +375,15 @@ def main() -> int:
         if not a.json:
             _mavlink_goals(r)
         return 0
+    if a.only == "navigator":            # the truth from the cache: the navigator figures alone
+        from testbed.pipeline import load_truth
+        m, truth, _, _ = load_truth(a.mission)
+        r = {"mission": Path(a.mission).name, **bench_navigator(truth),
+             **bench_navigator(truth, mission=m, gnss="satellites"), "cpu_count": os.cpu_count()}
+        _print(r, a.json)
+        if not a.json:
+            _navigator_goals(r)
+        return 0
     if a.only == "campaign":
         r = {"mission": Path(a.mission).name, **bench_campaign(a.mission, a.campaign_draws),
              "cpu_count": os.cpu_count()}
@@ -364,6 +395,8 @@ def main() -> int:
     sps = bench_strapdown(flight.truth)
     py = bench_pyins(flight.truth)
     nav = bench_navigator(flight.truth)
+    from testbed.flight.missions import load_mission
+    nav_tc = bench_navigator(flight.truth, mission=load_mission(a.mission), gnss="satellites")
     r = {
         "mission": Path(a.mission).name,
         "aircraft": flight.meta["aircraft"],
@@ -374,6 +407,7 @@ def main() -> int:
         "strapdown_samples_per_s": round(sps),
         **py,
         **nav,
+        **nav_tc,
         **bench_campaign(a.mission, a.campaign_draws),
         **_bench_mavlink(),
         **_bench_allan(),
@@ -384,9 +418,8 @@ def main() -> int:
         _campaign_goals(r)
         _mavlink_goals(r)
         print(f"goals: flight_overhead <= 1.5 ({'met' if r['flight_overhead'] <= 1.5 else 'NOT met'}), "
-              f"strapdown >= 1e6 samples/s ({'met' if sps >= 1e6 else 'NOT met'}), "
-              f"navigator_rtf >= 2000 ({'met' if r['navigator_rtf'] >= 2000 else 'NOT met'}; "
-              f"floor 500 {'met' if r['navigator_rtf'] >= 500 else 'NOT met'})")
+              f"strapdown >= 1e6 samples/s ({'met' if sps >= 1e6 else 'NOT met'})")
+        _navigator_goals(r)
     return 0
 
 

@@ -83,8 +83,9 @@ import numpy as np
 
 from testbed.earth import C_en, geodetic_to_ecef
 from testbed.kernels import ekf as K
+from testbed.kernels import ekf_tc as KT
 from testbed.nav.platforms.base import Block
-from testbed.nav.platforms.ekf import DEG, EkfPlatform, _skew
+from testbed.nav.platforms.ekf import DEG, EkfPlatform
 from testbed.sensors.gnss_sat.interface import ObsArrays, clock_q_m, obs_arrays, predict
 
 
@@ -185,6 +186,22 @@ class EkfTcPlatform(EkfPlatform):
         self.info["pr_no_slot"] = 0
         self.info["pr_resets"] = 0
         self._pr_rej_since = None
+        o = self.obs
+        #: the satellites each epoch offers (tracked, finite, above the elevation mask)
+        with np.errstate(invalid="ignore"):
+            self._ok = (o.tracked & np.isfinite(o.pr_corr) & np.isfinite(o.prr_corr)
+                        & np.isfinite(o.sigma_pr) & (o.el >= self.el_mask))
+        # the divergence monitor's record (the EKF's deque of (t, nis, dof), here arrays:
+        # every entry is one row, 1 dof; at most 2 rows per satellite and epoch)
+        cap = 2 * int(self._ok.sum()) + 1
+        self._nis = None
+        self._nis_t = np.empty(cap)
+        self._nis_v = np.empty(cap)
+        self._nis_a = self._nis_b = 0
+        self._chi2_hi: dict[int, float] = {}
+        # row scratch of apply_rows
+        m = o.tracked.shape[1]
+        self._row_nis = np.zeros(2 * m)
 
     def _grow(self, k: int) -> None:
         """Append ``k`` states (zero mean, no process noise in the kernel, unit variance until
@@ -225,8 +242,29 @@ class EkfTcPlatform(EkfPlatform):
         return super()._own_increments(blk)
 
     def advance(self, blk: Block) -> None:
-        super().advance(blk)
+        """The EKF's block (strapdown, mean and covariance over the rows: its
+        :meth:`~testbed.nav.platforms.ekf.EkfPlatform.advance` with
+        :func:`testbed.kernels.ekf_tc.propagate`, which carries the clock, iono and bias states
+        as the diagonal block they are), then the clock's transition and noise."""
         T = blk.dt_s
+        self.u[:] = 0.0
+        if self.spread and T > 0.0:
+            Ts = max(T, self.spread_s)
+            self.u[K.I_V:K.I_V + 3] = -self.x[K.I_V:K.I_V + 3] / Ts
+            self.u[K.I_E:K.I_E + 3] = -self.x[K.I_E:K.I_E + 3] / Ts
+        self.sd.corr[0:3] = self.u[K.I_E:K.I_E + 3]
+        self.sd.corr[3:6] = self.u[K.I_V:K.I_V + 3]
+        dth, dv = self._own_increments(blk)
+        self.sd.run(blk.t_s, dth, dv, out=self.sol, out_offset=blk.a, validated=True)
+        sl = slice(blk.a, blk.b + 1)
+        s = self.sol
+        KT.propagate(np.ascontiguousarray(blk.t_s), np.ascontiguousarray(dth),
+                     np.ascontiguousarray(dv), s.q_nb[sl], s.lat_rad[sl], s.alt_m[sl],
+                     s.v_n_mps[sl], self.x, self.P, self.Qc, self.tau, self.k_man, self.u,
+                     self.dt_sub_s, self.sd.gravity, self.i_sg, self.n_sg, self.i_sa,
+                     max(self._yaw_coupling, self._ins_coupling(blk)), self.i_c)
+        self._m2_end = self._second_moment()
+        self.end_block(blk)
         if T <= 0.0:
             return
         i = self.i_c
@@ -332,21 +370,15 @@ class EkfTcPlatform(EkfPlatform):
         self._last_reset_t = t_tick
 
     def _antenna_state(self, t_s: float, lever):
-        """(r ECEF [m], v ECEF [m/s], C_en, C_nb, w x l in b) of the INS antenna at t_s."""
+        """(r ECEF [m], v ECEF [m/s], C_en, C_nb, w x l in b) of the INS antenna at t_s
+        (:func:`testbed.kernels.ekf_tc.antenna_state`)."""
         s = self.sol
-        k = int(np.clip(np.searchsorted(self.t, t_s), self.row0 + 1, len(self.t) - 1))
-        w = float(np.clip((t_s - self.t[k - 1]) / (self.t[k] - self.t[k - 1]), 0.0, 1.0))
-        la = (1.0 - w) * s.lat_rad[k - 1] + w * s.lat_rad[k]
-        lo = (1.0 - w) * s.lon_rad[k - 1] + w * s.lon_rad[k]
-        h = (1.0 - w) * s.alt_m[k - 1] + w * s.alt_m[k]
-        v = (1.0 - w) * s.v_n_mps[k - 1] + w * s.v_n_mps[k]
-        q = s.q_nb[k if w >= 0.5 else k - 1]
-        C = np.empty((3, 3))
-        K.dcm_into(q[0], q[1], q[2], q[3], C)
-        wl = np.cross(self.ctx.body_rate_at(t_s), lever)
-        Cen = C_en(la, lo)
-        r = geodetic_to_ecef(la, lo, h) + Cen.T @ (C @ lever)
-        return r, Cen.T @ (v + C @ wl), Cen, C, wl
+        r, v, wl = np.empty(3), np.empty(3), np.empty(3)
+        Cen, C = np.empty((3, 3)), np.empty((3, 3))
+        KT.antenna_state(self.t, self.row0, s.lat_rad, s.lon_rad, s.alt_m, s.v_n_mps, s.q_nb,
+                         float(t_s), np.asarray(lever, float), self.ctx.t_s, self.ctx.dtheta_rad,
+                         r, v, Cen, C, wl)
+        return r, v, Cen, C, wl
 
     def _slot(self, j: int, t_s: float, var_b: float) -> int:
         """The bias slot of satellite column ``j`` (assigned, with its prior ``var_b`` [m^2],
@@ -385,12 +417,12 @@ class EkfTcPlatform(EkfPlatform):
         self.slot_sat[i] = -1
 
     def _fix_rows(self, ep, blk, t_tick, lever, has_lever):
-        """[(kind, H (1, n), z (1,), r (1,))]: a pseudorange row and a Doppler row per
-        satellite of the epoch (kinds ``gnss_pos`` / ``gnss_vel``, the EKF's counters)."""
+        """[("gnss_tc", rows, None, None)]: the epoch's pseudorange and Doppler rows (a
+        pseudorange and a Doppler row per satellite, see the module), as the arguments of
+        :func:`testbed.kernels.ekf_tc.apply_rows`; applied by :meth:`_apply_group`, each row
+        a group of its own (the EKF's counters ``gnss_pos`` / ``gnss_vel``)."""
         o, k = self.obs, ep.k
-        ok = (o.tracked[k] & np.isfinite(o.pr_corr[k]) & np.isfinite(o.prr_corr[k])
-              & np.isfinite(o.sigma_pr[k]) & (o.el[k] >= self.el_mask))
-        sel = np.flatnonzero(ok)
+        sel = np.flatnonzero(self._ok[k])
         ns = len(sel)
         self.info["sats_min"] = ns if self.info["sats_min"] is None else min(ns, self.info["sats_min"])
         if ns == 0:
@@ -398,7 +430,10 @@ class EkfTcPlatform(EkfPlatform):
         r, v, Cen, C, wl = self._antenna_state(ep.t_s, lever)
         dt = t_tick - ep.t_s
         i = self.i_c
-        pr_hat, prr_hat, los = predict(o.sat_pos[k, sel], o.sat_vel[k, sel], r, v)
+        pr_hat, prr_hat = np.empty(ns), np.empty(ns)
+        los_n, e_sp, e_sv = np.empty((ns, 3)), np.empty((ns, 3)), np.empty((ns, 3))
+        KT.epoch_geometry(o.sat_pos[k], o.sat_vel[k], sel, r, v, Cen, C, np.asarray(lever, float),
+                          wl, pr_hat, prr_hat, los_n, e_sp, e_sv)
         if self.clk is None:
             self.clk = np.array([float(np.median(o.pr_corr[k, sel] - pr_hat)),
                                  float(np.median(o.prr_corr[k, sel] - prr_hat))])
@@ -422,32 +457,68 @@ class EkfTcPlatform(EkfPlatform):
             self.info["pr_no_slot"] += int((slots < 0).sum())
         zp = pr_hat + cb + self.io * iono + self.beta[np.maximum(slots, 0)] * (slots >= 0) - o.pr_corr[k, sel]
         zd = prr_hat + self.clk[1] - o.prr_corr[k, sel]
-        los_n = los @ Cen.T                              # (ns, 3) NED
-        Sp = _skew(C @ lever)
-        Sv = _skew(C @ wl)
-        pend = self.u * dt
-        n = self.n
-        rows = []
-        rp = self.r_scale[0] * self.white_k * v_white
-        rd = self.r_scale[1] * o.sigma_prr[k, sel] ** 2
-        for m in range(ns):
-            e = los_n[m]
-            Hp = np.zeros((1, n))
-            Hp[0, K.I_R:K.I_R + 3] = -e
-            Hp[0, K.I_E:K.I_E + 3] = e @ Sp
-            Hp[0, i] = 1.0
-            Hp[0, i + 1] = -dt
-            Hp[0, self.i_io] = iono[m]
-            if slots[m] >= 0:
-                Hp[0, self.i_s + slots[m]] = 1.0
-            Hv = np.zeros((1, n))
-            Hv[0, K.I_V:K.I_V + 3] = -e
-            Hv[0, K.I_E:K.I_E + 3] = e @ Sv
-            Hv[0, i + 1] = 1.0
-            if slots[m] >= 0:        # a satellite without a bias state is not used
-                rows.append(("gnss_pos", Hp, np.array([zp[m] + Hp[0] @ pend]), rp[m:m + 1]))
-            rows.append(("gnss_vel", Hv, np.array([zd[m] + Hv[0] @ pend]), rd[m:m + 1]))
-        return rows
+        rows = (los_n, e_sp, e_sv, iono, slots, zp, zd,
+                self.r_scale[0] * self.white_k * v_white, self.r_scale[1] * o.sigma_prr[k, sel] ** 2,
+                self.u * dt, dt)
+        return [("gnss_tc", rows, None, None)]
+
+    def _apply_group(self, kind, H, z, r, fix, t_tick) -> None:
+        """An epoch's rows (``kind`` "gnss_tc", ``H`` the rows of :meth:`_fix_rows`): each
+        gated and applied alone, as the EKF's :meth:`_apply_group` does a 1-dof group (no
+        group reset: this filter's is :meth:`_pseudorange_reset`); other kinds: the EKF's."""
+        if kind != "gnss_tc":
+            super()._apply_group(kind, H, z, r, fix, t_tick)
+            return
+        los_n, e_sp, e_sv, iono, slots, zp, zd, rp, rd, pend, dt = H
+        frozen = t_tick - self._last_reset_t < self.bias_freeze_after_reset_s
+        est_frozen = self.est.copy()
+        est_frozen[K.I_BG + 2] = 0.0           # as _est_now
+        est_frozen[K.I_BA:K.I_BA + 2] = 0.0
+        since = np.array([np.nan if self._rej_since[k] is None else self._rej_since[k]
+                          for k in ("gnss_pos", "gnss_vel")])
+        tally = np.zeros(4, np.int64)
+        nis = self._row_nis
+        nr = KT.apply_rows(self.x, self.P, los_n, e_sp, e_sv, iono, slots.astype(np.int64), zp, zd,
+                           rp, rd, pend, dt, self.i_c, self.i_io, self.i_s, self._gates[1], self.est,
+                           est_frozen, self.bias_freeze_yaw ** 2, frozen, t_tick, since, tally, nis)
+        inf = self.info
+        for key, s in zip(("gnss_pos", "gnss_vel"), since.tolist()):
+            self._rej_since[key] = None if math.isnan(s) else s
+        pos_used, pos_rej, vel_used, vel_rej = tally.tolist()
+        inf["gnss_pos_used"] += pos_used
+        inf["gnss_pos_rejected"] += pos_rej
+        inf["gnss_vel_used"] += vel_used
+        inf["gnss_vel_rejected"] += vel_rej
+        if vel_rej:
+            self._last_vel_reject_t = t_tick
+        b = self._nis_b
+        self._nis_t[b:b + nr] = t_tick
+        self._nis_v[b:b + nr] = nis[:nr]
+        self._nis_b = b + nr
+
+    def _monitor(self, t_tick: float) -> None:
+        """The EKF's divergence monitor on this filter's rows (windowed NIS against its
+        chi-square 99.9 % bound, the covariance inflated by the excess), the window summed
+        by :func:`testbed.kernels.ekf_tc.window_nis` and the bound kept per dof."""
+        a, b = self._nis_a, self._nis_b
+        a += int(np.searchsorted(self._nis_t[a:b], t_tick - self.nis_window_s, side="left"))
+        self._nis_a = a
+        dof, tot = KT.window_nis(self._nis_v, a, b)
+        if dof < 10:
+            self._inconsistent = False
+            return
+        hi = self._chi2_hi.get(dof)
+        if hi is None:
+            from scipy.stats import chi2
+            hi = self._chi2_hi[dof] = float(chi2.isf(1e-3, dof))
+        self._inconsistent = tot > hi
+        if self._inconsistent and t_tick - self._last_inflate_t >= self.nis_window_s:
+            k = min(tot / dof, 10.0)
+            nav = slice(0, 9)
+            self.P[nav, :] *= math.sqrt(k)
+            self.P[:, nav] *= math.sqrt(k)
+            self._last_inflate_t = t_tick
+            self.info["inflations"] += 1
 
     def _close_loop(self, t_s: float) -> None:
         if self.clk is not None:
