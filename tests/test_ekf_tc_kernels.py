@@ -41,37 +41,41 @@ def _block(rng, m=101, rate=100.0):
     return t, dth, dv, q, lat, h, v
 
 
-def test_propagate_matches_the_ekf_kernel_on_the_whole_state():
+@pytest.mark.parametrize("i_sg, n_sg, i_sa, n1", [(I_SG, N_SG, I_SA, N1),     # the default
+                                                  (16, 3, 19, 26),             # gyro scale only
+                                                  (-1, 0, -1, 20)])            # biases only
+def test_propagate_matches_the_ekf_kernel_on_the_whole_state(i_sg, n_sg, i_sa, n1):
     rng = np.random.default_rng(5)
     t, dth, dv, q, lat, h, v = _block(rng)
+    n = n1 + 23
     scale = np.r_[np.full(3, 5.0), np.full(3, 0.3), np.full(3, 0.01), np.full(3, 1e-3),
-                  np.full(3, 0.05), 3.0, np.full(9, 1e-3), np.full(3, 1e-3), np.full(2, 2.0),
+                  np.full(3, 0.05), 3.0, np.full(n1 - 20, 1e-3), np.full(2, 2.0),
                   0.01, 0.5, 30.0, 1.0, 0.2, np.full(20, 1.5)]
-    P0 = _spd(rng, N, scale)
-    x0 = 0.1 * scale * rng.standard_normal(N)
+    P0 = _spd(rng, n, scale)
+    x0 = 0.1 * scale * rng.standard_normal(n)
     Qc = (0.01 * scale) ** 2
-    Qc[N1 + 3] = 0.0                                 # a slot without noise: pure decay
-    tau = np.full(N, np.inf)
+    Qc[n1 + 3] = 0.0                                 # a slot without noise: pure decay
+    tau = np.full(n, np.inf)
     tau[KE.I_BG:KE.I_BG + 3] = 300.0                 # nav-block Gauss-Markov states
-    tau[N1 + 2] = 1800.0                             # iono scale
-    tau[N1 + 3:N1 + 13] = 1800.0                     # half the bias slots in use
-    u = np.zeros(N)
+    tau[n1 + 2] = 1800.0                             # iono scale
+    tau[n1 + 3:n1 + 13] = 1800.0                     # half the bias slots in use
+    u = np.zeros(n)
     u[KE.I_V:KE.I_E + 3] = 1e-3 * rng.standard_normal(6)
     k_man = np.array([2e-3, 1e-3])
     args = (t, dth, dv, q, lat, h, v)
     x_ref, P_ref = x0.copy(), P0.copy()
-    KE.propagate(*args, x_ref, P_ref, Qc, tau, k_man, u, 0.1, KS.GRAVITY_J2, I_SG, N_SG, I_SA, 0.7)
+    KE.propagate(*args, x_ref, P_ref, Qc, tau, k_man, u, 0.1, KS.GRAVITY_J2, i_sg, n_sg, i_sa, 0.7)
     x, P = x0.copy(), P0.copy()
-    KT.propagate(*args, x, P, Qc, tau, k_man, u, 0.1, KS.GRAVITY_J2, I_SG, N_SG, I_SA, 0.7, N1)
+    KT.propagate(*args, x, P, Qc, tau, k_man, u, 0.1, KS.GRAVITY_J2, i_sg, n_sg, i_sa, 0.7, n1)
     s = np.sqrt(np.diag(P_ref))
     assert np.max(np.abs(P - P_ref) / np.outer(s, s)) < 1e-12
     assert np.max(np.abs(x - x_ref) / s) < 1e-12
     assert np.array_equal(P, P.T)
     # it propagated something: the nav block moved, the cross block too, the slots decayed
-    assert np.max(np.abs(P - P0)[:N1, :N1] / np.outer(s, s)[:N1, :N1]) > 1e-2
-    assert np.max(np.abs(P - P0)[:N1, N1:] / np.outer(s, s)[:N1, N1:]) > 1e-2
+    assert np.max(np.abs(P - P0)[:n1, :n1] / np.outer(s, s)[:n1, :n1]) > 1e-2
+    assert np.max(np.abs(P - P0)[:n1, n1:] / np.outer(s, s)[:n1, n1:]) > 1e-2
     T = t[-1] - t[0]
-    assert P[N1 + 3, N1 + 3] / P0[N1 + 3, N1 + 3] == pytest.approx(math.exp(-2.0 * T / 1800.0), rel=1e-7)
+    assert P[n1 + 3, n1 + 3] / P0[n1 + 3, n1 + 3] == pytest.approx(math.exp(-2.0 * T / 1800.0), rel=1e-7)
 
 
 def _rows_reference(x, P, los_n, e_sp, e_sv, iono, slot, zp, zd, rp, rd, pend, dt, i_c, i_io,

@@ -11,7 +11,7 @@ with the zeros of Phi, and the summation order of the nav block's matrix product
 
 :func:`apply_rows` applies one epoch's pseudorange and Doppler rows, each a scalar group
 through the EKF's chi-square gate (1 dof) and, if it passes, the sequential Joseph update of
-:func:`testbed.kernels.ekf.update`; the rows are sparse (at most 12 non-zeros) and the kernel
+:func:`testbed.kernels.ekf.update`; the rows are sparse (at most 10 non-zeros) and the kernel
 uses that; :func:`epoch_geometry` gives it the INS antenna's predicted observables and
 lines of sight.  :func:`window_nis` is the divergence monitor's window sum.
 """
@@ -23,8 +23,7 @@ import math
 import numpy as np
 from numba import njit
 
-from testbed.kernels.ekf import (I_E, I_R, I_V, TAU_A_S, THETA_C, THETA_SUB, build_F,
-                                 dcm_into, update)
+from testbed.kernels.ekf import I_E, I_R, I_V, TAU_A_S, THETA_C, THETA_SUB, build_F, dcm_into
 from testbed.earth import A_M, E2
 from testbed.kernels.aiding import _search_left
 from testbed.kernels.strapdown import gravity_ned
@@ -35,64 +34,129 @@ ROW_PR, ROW_PRR = 0, 1
 
 
 @njit(cache=True)
-def _step_split(x, P, F, Phi, tmp, P11, FF, X, Qc, q_man, dt, u, d):
+def _rows_nz(A, cols, cnt):
+    """The non-zero columns of each row of A (n, n), in order: cols[i, :cnt[i]]."""
+    n = A.shape[0]
+    for i in range(n):
+        c = 0
+        for k in range(n):
+            if A[i, k] != 0.0:
+                cols[i, c] = k
+                c += 1
+        cnt[i] = c
+
+
+@njit(cache=True)
+def _sparse_mul(A, cols, cnt, B, out):
+    """out = A B for A (r, k) whose row i is non-zero in columns cols[i, :cnt[i]] only, B (k, c):
+    each out[i, j] summed over those columns in order."""
+    for i in range(out.shape[0]):
+        for j in range(out.shape[1]):
+            out[i, j] = 0.0
+        for c in range(cnt[i]):
+            k = cols[i, c]
+            f = A[i, k]
+            for j in range(out.shape[1]):
+                out[i, j] += f * B[k, j]
+
+
+@njit(cache=True)
+def _pattern(n1, tau, gravity_model, i_sg, n_sg, i_sa, colsF, cntF, colsP, cntP):
+    """Where F (n1, n1) of :func:`testbed.kernels.ekf.build_F` and Phi = I + F dt + F^2 dt^2 / 2
+    can be non-zero, per row (columns in order): F built at generic values (no entry it
+    writes vanishes there), Phi's pattern that of I + |F| + |F|^2.  A sum over a superset of
+    the non-zeros in the same order is the sum over the non-zeros: the zeros add nothing."""
+    F = np.zeros((n1, n1))
+    C = np.empty((3, 3))
+    dcm_into(0.81, 0.23, -0.37, 0.39, C)     # a generic attitude (every element non-zero)
+    build_F(F, np.array([0.31, -0.72, -9.3]), C, np.array([0.21, -0.37, 0.53]),
+            np.array([0.43, 0.29, -9.1]), 0.61, 1234.0, 51.3, -17.9, 2.3, tau, gravity_model,
+            i_sg, n_sg, i_sa)
+    A = np.abs(F)
+    B = np.dot(A, A)
+    for i in range(n1):
+        B[i, i] += 1.0
+        for k in range(n1):
+            B[i, k] += A[i, k]
+    _rows_nz(F, colsF, cntF)
+    _rows_nz(B, colsP, cntP)
+
+
+@njit(cache=True)
+def _step_split(x, P, F, Phi, PhiT, tmp, tT, FF, colsF, cntF, colsP, cntP, Qc, q_man, dt, u, d):
     """One sub-step of the block-diagonal system (:func:`testbed.kernels.ekf._step` on the
     whole state): Phi = blockdiag(Phi_n = I + F dt + F^2 dt^2 / 2, D = diag(d)) with F (n1, n1)
     the nav block's and d (n - n1,) the other states'; x <- Phi x + u dt;
-    P <- Phi P Phi^T + Qd, Qd = (Phi Qc Phi^T + Qc) dt / 2 + diag(q_man).  P stays symmetric:
-    each off-diagonal pair is computed once."""
+    P <- Phi P Phi^T + Qd, Qd = (Phi Qc Phi^T + Qc) dt / 2 + diag(q_man).
+
+    The products skip the zeros of F and Phi_n (:func:`_pattern`: the EKF's F has ~90
+    non-zeros in 32 x 32: only the position, velocity and attitude rows move, the
+    sensor-error states are random walks or Gauss-Markov), each sum over k in increasing
+    order.  P stays symmetric: each off-diagonal pair of the cross and other blocks is
+    computed once."""
     n = x.shape[0]
     n1 = F.shape[0]
     m = n - n1
-    np.dot(F, F, FF)
+    _sparse_mul(F, colsF, cntF, F, FF)
     for i in range(n1):
         for j in range(n1):
             Phi[i, j] = F[i, j] * dt + 0.5 * FF[i, j] * dt * dt
+            PhiT[j, i] = Phi[i, j]
         Phi[i, i] += 1.0
-    xn = np.dot(Phi, x[:n1])
+        PhiT[i, i] = Phi[i, i]
+    xn = np.empty(n1)
+    for i in range(n1):
+        s = 0.0
+        for c in range(cntP[i]):
+            k = colsP[i, c]
+            s += Phi[i, k] * x[k]
+        xn[i] = s
     for i in range(n1):
         x[i] = xn[i] + u[i] * dt
     for j in range(m):
         x[n1 + j] = d[j] * x[n1 + j] + u[n1 + j] * dt
-    # nav block: Phi_n P_nn Phi_n^T
+    # tmp = Phi_n [P_nn P_nx]: the nav rows of Phi P
+    _sparse_mul(Phi, colsP, cntP, P, tmp)
+    # P_nn = tmp_nn Phi_n^T, as its transpose Phi_n tmp_nn^T (rows contiguous; FF is free)
+    for i in range(n1):
+        for k in range(n1):
+            tT[k, i] = tmp[i, k]
+    _sparse_mul(Phi, colsP, cntP, tT, FF)
     for i in range(n1):
         for j in range(n1):
-            P11[i, j] = P[i, j]
-    np.dot(Phi, P11, tmp)
-    np.dot(tmp, Phi.T, P11)
+            P[i, j] = FF[j, i]
+    # P_nx = tmp_nx D (and its transpose), P_xx = D P_xx D
     for i in range(n1):
-        for j in range(n1):
-            P[i, j] = P11[i, j]
-    # cross block Phi_n P_nx D (and its transpose), other block D P_xx D
-    if m > 0:
-        for i in range(n1):
-            for j in range(m):
-                X[i, j] = P[i, n1 + j]
-        Y = np.dot(Phi, X)
-        for i in range(n1):
-            for j in range(m):
-                v = Y[i, j] * d[j]
-                P[i, n1 + j] = v
-                P[n1 + j, i] = v
-        for i in range(m):
-            for j in range(i, m):
-                v = d[i] * P[n1 + i, n1 + j] * d[j]
-                P[n1 + i, n1 + j] = v
-                P[n1 + j, n1 + i] = v
-    # + Phi Qc Phi^T dt / 2 (Qc diagonal): dense in the nav block, diagonal in the other
-    for i in range(n1):
-        for j in range(i, n1):
-            s = 0.0
-            for k in range(n1):
-                s += Phi[i, k] * Qc[k] * Phi[j, k]
-            P[i, j] += 0.5 * dt * s
+        for j in range(m):
+            v = tmp[i, n1 + j] * d[j]
+            P[i, n1 + j] = v
+            P[n1 + j, i] = v
+    for i in range(m):
+        for j in range(i, m):
+            v = d[i] * P[n1 + i, n1 + j] * d[j]
+            P[n1 + i, n1 + j] = v
+            P[n1 + j, n1 + i] = v
+    # + Phi Qc Phi^T dt / 2 (Qc diagonal): s_ij = sum_k Phi[i, k] Qc[k] Phi[j, k], i <= j, in
+    # the nav block; the other block's is diagonal
+    row = np.empty(n1)
+    for j in range(n1):
+        for i in range(j + 1):
+            row[i] = 0.0
+        for c in range(cntP[j]):
+            k = colsP[j, c]
+            f = Phi[j, k]
+            q = Qc[k]
+            for i in range(j + 1):
+                row[i] += PhiT[k, i] * q * f
+        for i in range(j + 1):
+            P[i, j] += 0.5 * dt * row[i]
             if i != j:
-                P[j, i] += 0.5 * dt * s
+                P[j, i] += 0.5 * dt * row[i]
     for j in range(m):
         P[n1 + j, n1 + j] += 0.5 * dt * (d[j] * Qc[n1 + j] * d[j])
     for i in range(n):
         P[i, i] += 0.5 * dt * Qc[i] + q_man[i]
-    # symmetrize (the nav block's products are not exactly symmetric)
+    # symmetrize the nav block (its two triangles were summed apart)
     for i in range(n1):
         for j in range(i + 1, n1):
             s = 0.5 * (P[i, j] + P[j, i])
@@ -111,12 +175,17 @@ def propagate(t, dth, dv, q, lat, h, v, x, P, Qc, tau, k_man, u, dt_sub, gravity
     n = x.shape[0]
     F = np.zeros((n1, n1))
     Phi = np.zeros((n1, n1))
-    tmp = np.zeros((n1, n1))
-    P11 = np.zeros((n1, n1))
+    PhiT = np.zeros((n1, n1))
+    tmp = np.zeros((n1, n))
+    tT = np.zeros((n1, n1))
     FF = np.zeros((n1, n1))
-    X = np.zeros((n1, n - n1))
-    d = np.ones(n - n1)
+    colsF = np.zeros((n1, n1), dtype=np.int64)
+    cntF = np.zeros(n1, dtype=np.int64)
+    colsP = np.zeros((n1, n1), dtype=np.int64)
+    cntP = np.zeros(n1, dtype=np.int64)
     tau1 = tau[:n1].copy()
+    _pattern(n1, tau1, gravity_model, i_sg, n_sg, i_sa, colsF, cntF, colsP, cntP)
+    d = np.ones(n - n1)
     C = np.zeros((3, 3))
     q_man = np.zeros(n)
     f_n = np.zeros(3)
@@ -166,7 +235,8 @@ def propagate(t, dth, dv, q, lat, h, v, x, P, Qc, tau, k_man, u, dt_sub, gravity
             for i in range(3):
                 q_man[I_E + i] = k_man[0] * k_man[0] * th * THETA_C
                 q_man[I_V + i] = k_man[1] * k_man[1] * a2 * TAU_A_S * T
-            _step_split(x, P, F, Phi, tmp, P11, FF, X, Qc, q_man, T, u, d)
+            _step_split(x, P, F, Phi, PhiT, tmp, tT, FF, colsF, cntF, colsP, cntP, Qc, q_man, T,
+                        u, d)
             acc_dt = 0.0
             sth0 = sth1 = sth2 = 0.0
             sv0 = sv1 = sv2 = 0.0
@@ -187,9 +257,12 @@ def apply_rows(x, P, los_n, e_sp, e_sv, iono, slot, zp, zd, rp, rd, pend, dt, i_
     (los_n (ns, 3) unit lines of sight in NED; e_sp, e_sv (ns, 3) los_n times the lever-arm
     skew matrices; states i_c (c b; c d at i_c + 1), i_io (iono scale), i_s + slot).  Each row
     is gated alone: NIS = nu^2 / S (S = h P h^T + r) against ``gate`` (the chi-square quantile,
-    1 dof); a row that passes is applied by :func:`testbed.kernels.ekf.update` with the
+    1 dof); a row that passes is applied as :func:`testbed.kernels.ekf.update` does (the
+    Schmidt gain K = P h^T / S est, Joseph form P - K ph^T - ph K^T + S K K^T), with the
     estimated-state mask ``est``, or ``est_frozen`` when ``frozen`` or P[eps_D, eps_D] >
-    ``freeze_var`` (the EKF's ``_est_now``, judged at each row).
+    ``freeze_var`` (the EKF's ``_est_now``, judged at each row).  The covariance is written
+    whole row by row, P[a, b] = (P[a, b] - (K[a] ph[b] + ph[a] K[b])) + (K[a] K[b]) S, a form
+    symmetric to the bit (the update kernel's triangle-and-mirror loop does not vectorize).
 
     The EKF's bookkeeping of a group, per kind (0 pseudorange, 1 Doppler): ``tally`` (4,)
     += (pseudoranges used, rejected, Dopplers used, rejected); ``since`` (2,) the time a kind
@@ -197,10 +270,8 @@ def apply_rows(x, P, los_n, e_sp, e_sv, iono, slot, zp, zd, rp, rd, pend, dt, i_
     NIS sets it to ``t_tick`` when clear); ``nis`` the NIS of each row in the order applied
     (2 ns at most; NaN where S <= 0).  Returns the row count."""
     n = x.shape[0]
-    H = np.zeros((1, n))
-    z1 = np.zeros(1)
-    r1 = np.zeros(1)
-    acc = np.zeros(1, dtype=np.bool_)
+    ph = np.zeros(n)
+    K = np.zeros(n)
     idx = np.zeros(10, dtype=np.int64)
     val = np.zeros(10)
     nr = 0
@@ -241,15 +312,17 @@ def apply_rows(x, P, los_n, e_sp, e_sv, iono, slot, zp, zd, rp, rd, pend, dt, i_
             for c in range(L):
                 hp += val[c] * pend[idx[c]]
             z += hp
-            # S = h P h^T + r and nu = z - h x, in the order update() sums them
+            # ph = P h^T, S = h P h^T + r and nu = z - h x, in the order update() sums them
+            for a in range(n):
+                s = 0.0
+                for c in range(L):
+                    s += P[a, idx[c]] * val[c]
+                ph[a] = s
             S = r
             nu = z
             for c in range(L):
                 a = idx[c]
-                s = 0.0
-                for k in range(L):
-                    s += P[a, idx[k]] * val[k]
-                S += val[c] * s
+                S += val[c] * ph[a]
                 nu -= val[c] * x[a]
             if S > 0.0:
                 y = nu / math.sqrt(S)
@@ -259,13 +332,15 @@ def apply_rows(x, P, los_n, e_sp, e_sv, iono, slot, zp, zd, rp, rd, pend, dt, i_
             nis[nr] = v
             nr += 1
             if math.isfinite(v) and v <= gate:
-                H[0, :] = 0.0
-                for c in range(L):
-                    H[0, idx[c]] = val[c]
-                z1[0] = z
-                r1[0] = r
                 use = est_frozen if (frozen or P[e, e] > freeze_var) else est
-                update(x, P, H, z1, r1, math.inf, acc, use)
+                for a in range(n):
+                    K[a] = ph[a] / S * use[a]
+                    x[a] += K[a] * nu
+                for a in range(n):
+                    ka = K[a]
+                    pa = ph[a]
+                    for b in range(n):
+                        P[a, b] = (P[a, b] - (ka * ph[b] + pa * K[b])) + (ka * K[b]) * S
                 tally[2 * kind] += 1
                 since[kind] = np.nan
             else:

@@ -179,7 +179,7 @@ class EkfTcPlatform(EkfPlatform):
         self.beta = np.zeros(S)
         self.slot_sat = np.full(S, -1)
         self.slot_seen = np.full(S, -math.inf)
-        self.slot_of: dict[int, int] = {}
+        self.slot_of = np.full(self.obs.tracked.shape[1], -1)    # satellite column -> slot
         for k in ("clock_t_s", "clock_bias_m", "clock_drift_mps", "clock_sigma_m"):
             self.info[k] = []
         self.info["sats_min"] = None
@@ -236,9 +236,12 @@ class EkfTcPlatform(EkfPlatform):
         d_g = self._shared_used[0] - self.ctx.comp.b_g
         d_a = self._shared_used[1] - self.ctx.comp.b_a
         if d_g.any() or d_a.any():
-            dt = np.diff(blk.t_s, prepend=blk.t_s[0])[:, None]
-            blk = dataclasses.replace(blk, dtheta_rad=blk.dtheta_rad + d_g * dt,
-                                      dv_mps=blk.dv_mps + d_a * dt)
+            t = blk.t_s
+            dt = np.empty((len(t), 1))           # np.diff(t, prepend=t[0]), without its cost
+            dt[0] = 0.0
+            np.subtract(t[1:], t[:-1], out=dt[1:, 0])
+            blk = Block(blk.a, blk.b, t, blk.dtheta_rad + d_g * dt, blk.dv_mps + d_a * dt,
+                        blk.baro_alt_m, blk.tas_mps, blk.mag_uT)
         return super()._own_increments(blk)
 
     def advance(self, blk: Block) -> None:
@@ -380,11 +383,20 @@ class EkfTcPlatform(EkfPlatform):
                          r, v, Cen, C, wl)
         return r, v, Cen, C, wl
 
+    def _slots(self, sel, t_s: float, var_b) -> np.ndarray:
+        """The bias slots of satellite columns ``sel`` (:meth:`_slot` each, in order; at once
+        when every one has its slot already, the common case)."""
+        slots = self.slot_of[sel]
+        if (slots >= 0).all():
+            self.slot_seen[slots] = t_s
+            return slots
+        return np.array([self._slot(int(j), t_s, float(vb)) for j, vb in zip(sel, var_b)])
+
     def _slot(self, j: int, t_s: float, var_b: float) -> int:
         """The bias slot of satellite column ``j`` (assigned, with its prior ``var_b`` [m^2],
         if it has none; slots unused for ``slot_release_s`` are freed first); -1 if all busy."""
-        i = self.slot_of.get(j)
-        if i is None:
+        i = int(self.slot_of[j])
+        if i < 0:
             for q in np.flatnonzero((self.slot_sat >= 0) & (self.slot_seen < t_s - self.slot_release_s)):
                 self._free_slot(int(q))
             free = np.flatnonzero(self.slot_sat < 0)
@@ -413,7 +425,7 @@ class EkfTcPlatform(EkfPlatform):
         self.tau[k] = math.inf
         self.x[k] = 0.0
         self.beta[i] = 0.0
-        del self.slot_of[int(self.slot_sat[i])]
+        self.slot_of[self.slot_sat[i]] = -1
         self.slot_sat[i] = -1
 
     def _fix_rows(self, ep, blk, t_tick, lever, has_lever):
@@ -452,7 +464,7 @@ class EkfTcPlatform(EkfPlatform):
         v_corr = v_io + (self.io_frac[1] * o.tropo_m[k, sel]) ** 2 + self.sisre_var
         var_b = v_corr - self.io_share * v_io
         v_white = np.maximum(o.sigma_pr[k, sel] ** 2 - v_corr, 0.1 ** 2)
-        slots = np.array([self._slot(int(j), ep.t_s, float(vb)) for j, vb in zip(sel, var_b)])
+        slots = self._slots(sel, ep.t_s, var_b)
         if (slots < 0).any():
             self.info["pr_no_slot"] += int((slots < 0).sum())
         zp = pr_hat + cb + self.io * iono + self.beta[np.maximum(slots, 0)] * (slots >= 0) - o.pr_corr[k, sel]
