@@ -2,6 +2,12 @@
 satellite receiver's solution (issue 15, point 6), printed as a table.
 
     python bench/ekf_tc_figures.py [--seeds 1-5] [--imu industrial-mems,book-mems] [--keep 2,3]
+                                   [--plots DIR]
+
+Per mission and seed, open sky: the satellites tracked and the receiver's HDOP in level flight
+(|bank| < 5 deg) and in the steepest-bank decile of the epochs, and ``DIR/satellites-<mission>-
+s<seed>.png`` (the plot ``testbed run --gnss satellites`` writes: tracked and HDOP against
+bank angle; default DIR runs/ekf_tc_figures).
 
 Per IMU grade and seed (c172x, ``--gnss satellites``):
 
@@ -35,6 +41,7 @@ from testbed.flight.missions import load_mission  # noqa: E402
 from testbed.nav.alignment import ImuPrior  # noqa: E402
 from testbed.nav.navigator import NavConfig, navigate  # noqa: E402
 from testbed.pipeline import _gnss_context, _tight_platform, fly_truth  # noqa: E402
+from testbed.satellite_plot import plot_satellites, satellites_by_epoch  # noqa: E402
 from testbed.scoring import covariance_nees, outage_drift, run_errors  # noqa: E402
 from testbed.sensors.gnss_sat import SAT_SPECS  # noqa: E402
 from testbed.sensors.grades import load_grade  # noqa: E402
@@ -48,14 +55,22 @@ def _seeds(s: str) -> list[int]:
     return [int(x) for x in s.split(",")]
 
 
-def one(mission_name, imu, seed, t_end_s=None, partial=()):
+def sensed(mission_name, imu, seed, t_end_s=None, partial=()):
+    """(truth, streams) of the mission (c172x) with the satellite-level receiver."""
     m = load_mission(REPO / "missions" / f"{mission_name}.toml")
     truth, _, _ = fly_truth(m)
     if t_end_s is not None:
         truth = truth[truth["t_s"] <= t_end_s].reset_index(drop=True)
+    spec = dataclasses.replace(SAT_SPECS["satellites"], partial_outages=tuple(partial))
+    streams, _ = sense(truth, SensorSuite(imu=load_grade(imu), gnss=spec, **_gnss_context(spec, m)),
+                       seed=seed)
+    return truth, streams
+
+
+def one(mission_name, imu, seed, t_end_s=None, partial=()):
+    truth, streams = sensed(mission_name, imu, seed, t_end_s, partial)
     grade = load_grade(imu)
     spec = dataclasses.replace(SAT_SPECS["satellites"], partial_outages=tuple(partial))
-    streams, _ = sense(truth, SensorSuite(imu=grade, gnss=spec, **_gnss_context(spec, m)), seed=seed)
     g = streams["gnss"]
     tight = _tight_platform(spec, streams)
     cfg = NavConfig(prior=ImuPrior.from_grade(grade), grade=grade,
@@ -77,9 +92,29 @@ def main(argv=None) -> int:
     ap.add_argument("--seeds", default="1-5")
     ap.add_argument("--imu", default="industrial-mems,book-mems")
     ap.add_argument("--keep", default="2,3")
+    ap.add_argument("--plots", default=str(REPO / "runs" / "ekf_tc_figures"),
+                    help="directory of the satellites-against-bank plots")
     a = ap.parse_args(argv)
     seeds = _seeds(a.seeds)
     imus = a.imu.split(",")
+    print("satellites against bank, open sky: tracked (mean) and HDOP (median), level (|bank| < 5 deg) "
+          "and steepest-bank decile")
+    print(f"{'mission':14} {'seed':>4} {'decile':>7} {'trk lvl':>8} {'trk steep':>9} {'hdop lvl':>8} "
+          f"{'hdop steep':>10} {'no fix':>6}")
+    for mission in ("maneuvering", "smooth-cruise"):
+        for s in seeds:
+            truth, streams = sensed(mission, imus[0], s)
+            tab = satellites_by_epoch(truth, streams["gnss"], streams["gnss_obs"])
+            b = tab["abs_bank_deg"]
+            q = float(b.quantile(0.9))
+            lvl, steep = tab[b < 5.0], tab[b >= q]
+            print(f"{mission:14} {s:4d} {q:6.1f}° {lvl['tracked'].mean():8.1f} {steep['tracked'].mean():9.1f} "
+                  f"{lvl['hdop'].median():8.2f} {steep['hdop'].median():10.2f} "
+                  f"{int((tab['fix_type'] == 0).sum()):6d}")
+            p = plot_satellites(tab, Path(a.plots) / f"satellites-{mission}-s{s}.png",
+                                title=f"{mission} | c172x | GNSS satellites | seed {s}")
+            print(f"{'':14} wrote {p}")
+    print()
     print("maneuvering, open sky")
     print(f"{'imu':16} {'seed':>4} {'ekf h rms':>10} {'tc h rms':>10} {'tc ANEES':>9} {'band':>13} "
           f"{'clock rms':>10} {'nav rtf':>8}")

@@ -18,6 +18,8 @@ directory:
     aircraft, imu, gnss, seed and ``row0``.
 ``errors.png``, ``modes.png``
     :func:`testbed.plots.plot_errors`, :func:`testbed.plots.plot_modes`.
+``satellites.png`` (satellite-level GNSS)
+    :func:`testbed.satellite_plot.plot_satellites`: satellites tracked and HDOP against bank.
 
 Seeds: the run's ``seed`` drives the sensors (:func:`testbed.sensors.sense.sense`).  The
 flight takes it too when the mission has turbulence, its only random element; without
@@ -409,6 +411,8 @@ NAV_FILE = "nav.parquet"
 ERRORS_PNG = "errors.png"
 MODES_PNG = "modes.png"
 SUMMARY_PNG = "summary.png"
+#: a satellite-level GNSS run's satellites tracked and HDOP against bank angle (issue 15)
+SATELLITES_PNG = "satellites.png"
 
 
 def _figure(name: str, fmt: str) -> str:
@@ -536,7 +540,9 @@ def write_run(result: RunResult, out_dir, nav_rate_hz="default", plot_format: st
     ``score.json`` (strict JSON: a figure that does not exist is ``null``), ``nav.parquet``,
     ``errors.png`` (the master and the two platforms with the best overall horizontal RMS;
     every platform with ``all_platforms``), ``modes.png``, ``summary.png`` (per-mode RMS bars
-    of every platform) (``plot_format`` "pdf" or "svg": ``errors.pdf``, ... instead), the truth
+    of every platform), with satellite-level GNSS ``satellites.png`` (tracked satellites and
+    HDOP against bank angle, :mod:`testbed.satellite_plot`) (``plot_format`` "pdf" or "svg":
+    ``errors.pdf``, ... instead), the truth
     (``truth.parquet`` and ``run.json``, as ``testbed fly`` writes them) and the sensed streams
     (``imu.parquet``, ``gnss.parquet``, ``baro.parquet``, ... and ``errors.json``, as
     ``testbed sense`` writes them), so that the directory holds everything the run saw.
@@ -581,4 +587,8 @@ def write_run(result: RunResult, out_dir, nav_rate_hz="default", plot_format: st
     paths.append(plot_modes(t, labels, det, out / _figure(MODES_PNG, plot_format),
                             title=title, accuracy=(result.score.get("mode_detection") or {}).get("accuracy")))
     paths.append(plot_mode_summary(result.score, out / _figure(SUMMARY_PNG, plot_format), title=title))
+    if "gnss_obs" in result.streams:
+        from testbed.satellite_plot import plot_satellites, satellites_by_epoch
+        table = satellites_by_epoch(result.truth, result.streams["gnss"], result.streams["gnss_obs"])
+        paths.append(plot_satellites(table, out / _figure(SATELLITES_PNG, plot_format), title=title))
     return paths

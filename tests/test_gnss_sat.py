@@ -445,6 +445,36 @@ def test_run_with_satellites_end_to_end(sat_run):
     assert first.startswith("     3.04") and "OBSERVATION DATA" in first
 
 
+def test_satellites_figure_of_the_run_tracked_and_hdop_against_bank(sat_run, tmp_path):
+    """satellites.png: the run's own epochs (the receiver's HDOP, the observation table's
+    counts, the truth's bank at each epoch); in maneuvering's steep turns the airframe masks
+    the raised wing's sky: fewer satellites, a higher HDOP than in level flight."""
+    from testbed.satellite_plot import plot_satellites, satellites_by_epoch, satellites_figure
+    _, _, _, out = sat_run
+    assert (out / "satellites.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+    truth = pd.read_parquet(out / "truth.parquet", columns=["t_s", "roll_rad"])
+    gnss = pd.read_parquet(out / "gnss.parquet")
+    obs = pd.read_parquet(out / "gnss_obs.parquet")
+    tab = satellites_by_epoch(truth, gnss, obs)
+    assert len(tab) == len(gnss) and np.array_equal(tab["hdop"], gnss["hdop"])
+    assert np.array_equal(tab["tracked"], obs.groupby("t_s")["tracked"].sum())
+    r = truth.set_index("t_s")["roll_rad"]
+    assert np.allclose(tab["bank_deg"], np.degrees(r.reindex(tab["t_s"]).to_numpy()), atol=1e-9)
+    steep = tab["abs_bank_deg"] >= tab["abs_bank_deg"].quantile(0.9)
+    level = tab["abs_bank_deg"] < 5.0
+    # measured (seed 1): HDOP median 1.36 in the steepest decile (|bank| >= 45 deg), 0.71 level;
+    # 11.0 satellites tracked there against 15.6
+    assert tab.loc[steep, "hdop"].median() > 1.5 * tab.loc[level, "hdop"].median()
+    assert tab.loc[steep, "tracked"].mean() < tab.loc[level, "tracked"].mean() - 3.0
+    assert tab["abs_bank_deg"].max() > 55.0
+    # the figure draws those epochs: tracked (jittered < 0.2) and HDOP against |bank|
+    ax_n, ax_h = satellites_figure(tab).axes
+    xy_n, xy_h = ax_n.collections[0].get_offsets(), ax_h.collections[0].get_offsets()
+    assert np.array_equal(xy_n[:, 0], tab["abs_bank_deg"]) and np.array_equal(xy_h[:, 0], tab["abs_bank_deg"])
+    assert np.max(np.abs(xy_n[:, 1] - tab["tracked"])) < 0.2 and np.array_equal(xy_h[:, 1], tab["hdop"])
+    assert plot_satellites(tab, tmp_path / "s.pdf").read_bytes()[:5] == b"%PDF-"
+
+
 def test_export_rinex_of_a_pv_run_exits_2(flights, tmp_path, capsys):
     from testbed import cli
     from testbed.io.rundir import write_truth

@@ -285,6 +285,7 @@ def test_end_to_end_json_and_files(end_to_end):
             assert f"{p}.{c}" in nav.columns
     for f in ("errors.png", "modes.png", "summary.png"):
         assert (out / f).read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+    assert not list(out.glob("satellites.*"))          # a PV receiver: no satellites figure
     if importlib.util.find_spec("testbed.nav.master") is None:
         pytest.skip("testbed/nav/master.py is absent: no master platform or mode detection yet")
     assert s["platforms"] == PLATFORMS
