@@ -30,6 +30,9 @@ Figures (this issue):
                            platform of navigator_rtf plus the tightly coupled ekf_tc on the
                            pseudoranges and Doppler, the master (issue 15: floor 500);
                            navigator_tc_platform_s gives each platform's share
+  navigator_cpu_rtf(_tc)   the same per CPU second of this process (best of the repeats): on a
+                           machine shared with other work the wall-clock figure measures the
+                           load as much as the navigator
   campaign_runs_per_s      runs per wall second of a campaign on the mission (book-mems, single GNSS,
                            no outage, --campaign-draws draws), truth cached, local engine on all
                            of this machine's cores, pool start-up included (goal >= 2)
@@ -271,17 +274,18 @@ def bench_navigator(truth, repeats: int = 3, mission=None, gnss: str = "single")
     sim_s = float(truth["t_s"].iloc[-1] - truth["t_s"].iloc[0])
 
     def once(c):
-        t0 = time.perf_counter()
+        t0, c0 = time.perf_counter(), time.process_time()
         navigate(streams["imu"], streams["gnss"], streams["baro"], c)
-        return time.perf_counter() - t0
+        return time.perf_counter() - t0, time.process_time() - c0
     once(cfg)
-    best = min(once(cfg) for _ in range(repeats))
+    runs = [once(cfg) for _ in range(repeats)]
+    best, best_cpu = min(w for w, _ in runs), min(c for _, c in runs)
     parts = {}
     for name in cfg.platforms:
-        parts[name] = round(min(once(replace(cfg, platforms=(name,), master=False))
+        parts[name] = round(min(once(replace(cfg, platforms=(name,), master=False))[0]
                                 for _ in range(2)), 3)
-    key = "navigator_tc" if tight else "navigator"
-    return {f"navigator_rtf{'_tc' if tight else ''}": round(sim_s / best, 1),
+    key, tc = ("navigator_tc", "_tc") if tight else ("navigator", "")
+    return {f"navigator_rtf{tc}": round(sim_s / best, 1), f"navigator_cpu_rtf{tc}": round(sim_s / best_cpu, 1),
             f"{key}_wall_s": round(best, 3), f"{key}_platform_s": parts}
 
 

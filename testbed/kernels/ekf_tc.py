@@ -5,15 +5,18 @@ followed by states the IMU error model does not touch: the receiver clock, the K
 scale, the per-satellite pseudorange biases.  In F they are constant or Gauss-Markov (a
 diagonal -1/tau), coupled to nothing, so Phi is block diagonal: the nav block's Phi_n and a
 diagonal D.  :func:`propagate` uses that: P_nn <- Phi_n P_nn Phi_n^T + Q, P_nx <- Phi_n P_nx D,
-P_xx <- D P_xx D (the dense step on 55 states costs four times the nav block's 32).  Same
+P_xx <- D P_xx D (the dense step on 55 states costs four times the nav block's 32), and the
+sparsity of Phi_n itself (only the position, velocity and attitude rows move).  Same
 arithmetic as :func:`testbed.kernels.ekf.propagate` on the whole state but for the products
-with the zeros of Phi, and the summation order of the nav block's matrix products.
+with the zeros of Phi and the order of the sums (in increasing index here, BLAS's there):
+the two agree to rounding.
 
 :func:`apply_rows` applies one epoch's pseudorange and Doppler rows, each a scalar group
 through the EKF's chi-square gate (1 dof) and, if it passes, the sequential Joseph update of
 :func:`testbed.kernels.ekf.update`; the rows are sparse (at most 10 non-zeros) and the kernel
-uses that; :func:`epoch_geometry` gives it the INS antenna's predicted observables and
-lines of sight.  :func:`window_nis` is the divergence monitor's window sum.
+uses that; :func:`antenna_state` and :func:`epoch_geometry` give it the INS antenna and its
+predicted observables and lines of sight.  :func:`window_nis` is the divergence monitor's
+window sum.
 """
 
 from __future__ import annotations
@@ -23,9 +26,9 @@ import math
 import numpy as np
 from numba import njit
 
-from testbed.kernels.ekf import I_E, I_R, I_V, TAU_A_S, THETA_C, THETA_SUB, build_F, dcm_into
 from testbed.earth import A_M, E2
 from testbed.kernels.aiding import _search_left
+from testbed.kernels.ekf import I_E, I_R, I_V, TAU_A_S, THETA_C, THETA_SUB, build_F, dcm_into
 from testbed.kernels.strapdown import gravity_ned
 from testbed.sensors.gnss_sat.ephemeris import C_MPS, OMEGA_E_RADPS
 

@@ -51,7 +51,10 @@ tick where the epoch became available (t_s + ``latency_s``), with the antenna at
 from :func:`~testbed.sensors.gnss_sat.interface.predict` at the INS antenna with the clock,
 scale and bias estimates).  Each is one scalar group through the EKF's chi-square gate
 (1 dof): a satellite whose innovation fails is dropped alone.  In the EKF's info counters
-``gnss_pos_*`` count pseudoranges and ``gnss_vel_*`` Dopplers.
+``gnss_pos_*`` count pseudoranges and ``gnss_vel_*`` Dopplers.  The per-epoch arithmetic
+(the antenna, the predictions, the rows, their gating and updates) and the propagation are
+compiled (:mod:`testbed.kernels.ekf_tc`): with them the filter costs about what the loosely
+coupled EKF does.
 
 Fewer than 4 satellites: every satellite still updates what it observes (its line of sight,
 the clock), so 1-3 satellites bound the drift along their lines of sight; the loosely coupled
