@@ -84,7 +84,6 @@ import math
 
 import numpy as np
 
-from testbed.earth import C_en, geodetic_to_ecef
 from testbed.kernels import ekf as K
 from testbed.kernels import ekf_tc as KT
 from testbed.nav.platforms.base import Block
