@@ -284,6 +284,7 @@ def test_end_to_end_json_and_files(end_to_end):
             assert f"{p}.{c}" in nav.columns
     for f in ("errors.png", "modes.png", "summary.png"):
         assert (out / f).read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+    assert not list(out.glob("satellites.*"))          # a PV receiver: no satellites figure
     assert s["platforms"] == PLATFORMS
     assert "master.mode" in nav.columns
     md = s["mode_detection"]
