@@ -26,6 +26,11 @@ F = 1.0 / 298.257223563              # flattening [-]
 E2 = F * (2.0 - F)                   # first eccentricity squared [-]
 B_M = A_M * (1.0 - F)                # semi-minor axis [m], 6356752.314245...
 OMEGA_IE_RADPS = 7.292115e-5         # Earth rotation rate [rad/s]
+#: the GNSS interface documents' constants (IS-GPS-200, Galileo ICD): the speed of light
+#: [m/s] and the WGS-84 Earth rotation rate to their digits [rad/s] (the satellite orbits and
+#: the Sagnac term use these, the navigation frame OMEGA_IE_RADPS)
+C_MPS = 299792458.0
+OMEGA_E_RADPS = 7.2921151467e-5
 
 # --- Gravitation constants: JSBSim FGInertial's, converted at 0.3048 m/ft ---
 # FGInertial hard-codes GM = 14.0764417572e15 ft^3/s^2, J2 = 1.08262982e-3,

@@ -26,11 +26,10 @@ import math
 import numpy as np
 from numba import njit
 
-from testbed.earth import A_M, E2
+from testbed.earth import A_M, C_MPS, E2, OMEGA_E_RADPS
 from testbed.kernels.aiding import _search_left
 from testbed.kernels.ekf import I_E, I_R, I_V, TAU_A_S, THETA_C, THETA_SUB, build_F, dcm_into
 from testbed.kernels.strapdown import gravity_ned
-from testbed.sensors.gnss_sat.ephemeris import C_MPS, OMEGA_E_RADPS
 
 #: row kinds of :func:`apply_rows`
 ROW_PR, ROW_PRR = 0, 1

@@ -27,10 +27,11 @@ from pathlib import Path
 
 import numpy as np
 
+# the speed of light (IS-GPS-200 and Galileo ICD) and the WGS-84 Earth rotation rate
+# (IS-GPS-200 20.3.3.4.3) live in earth, where the kernels take them too
+from testbed.earth import C_MPS, OMEGA_E_RADPS
 from testbed.errors import InputError, format_problem
 
-C_MPS = 299792458.0                       # speed of light (IS-GPS-200 and Galileo ICD)
-OMEGA_E_RADPS = 7.2921151467e-5           # WGS-84 Earth rotation rate, IS-GPS-200 20.3.3.4.3
 WEEK_S = 604800.0
 HALF_WEEK_S = 302400.0
 
