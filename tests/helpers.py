@@ -171,3 +171,41 @@ def stored_rows(out) -> pd.DataFrame:
     key = ["run_id", "mode", "platform"]
     df = store.read_results(out).drop(columns=["wall_s", "error"])
     return df.sort_values(key, na_position="first").reset_index(drop=True)
+
+
+class CampaignGate:
+    """The test's side of $TESTBED_CAMPAIGN_GATE (testbed.campaign.engines): which runs are
+    held at the gate, which are stored in ``out``, letting a run go, and waiting for a state.
+    ``TIMEOUT_S`` is a hang guard on reaching a state, not a speed figure; :meth:`check` (a
+    subclass's) is asked on every poll whether waiting still makes sense."""
+
+    TIMEOUT_S = 120.0
+    POLL_S = 0.02
+
+    def __init__(self, gate: Path, out: Path):
+        self.gate, self.out = Path(gate), Path(out)
+
+    def held(self) -> set[str]:
+        return {p.name.removesuffix(".held") for p in self.gate.glob("*.held")}
+
+    def stored(self) -> set[str]:
+        return {p.stem for p in (self.out / "results").glob("*.parquet")}
+
+    def release(self, run_id: str) -> None:
+        (self.gate / f"{run_id}.go").touch()
+
+    def check(self, what: str) -> None:
+        """Raise when waiting for ``what`` is hopeless (here: never)."""
+
+    def details(self) -> str:
+        """Text appended to a timeout's message."""
+        return ""
+
+    def wait_until(self, cond, what: str) -> None:
+        import time
+        deadline = time.monotonic() + self.TIMEOUT_S
+        while not cond():
+            self.check(what)
+            if time.monotonic() > deadline:
+                raise AssertionError(f"no {what} after {self.TIMEOUT_S} s" + self.details())
+            time.sleep(self.POLL_S)

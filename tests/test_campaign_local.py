@@ -10,7 +10,7 @@ import pandas as pd
 import pyarrow.parquet as pq
 import pytest
 
-from helpers import stored_rows
+from helpers import CampaignGate, stored_rows
 from testbed.campaign import store
 from testbed.campaign.engines import execute as _EXECUTE  # the real one, before any patching
 from testbed.campaign.engines import GATE_ENV, run_campaign
@@ -148,31 +148,12 @@ def _gated_with_pid(spec):
     return _EXECUTE(spec)
 
 
-class _Gate:
-    """The test's side of $TESTBED_CAMPAIGN_GATE (testbed.campaign.engines): which runs are
-    computed and held, which are stored, the pid of a held run's worker; letting runs go."""
-
-    TIMEOUT_S = 120.0           # a generous limit on reaching a state, not a speed figure
+class _Gate(CampaignGate):
+    """The gate of an in-process campaign, with the runs it has and their workers' pids."""
 
     def __init__(self, gate, out, run_ids):
-        self.gate, self.out, self.run_ids = gate, out, run_ids
-
-    def held(self) -> set[str]:
-        return {p.name.removesuffix(".held") for p in self.gate.glob("*.held")}
-
-    def stored(self) -> set[str]:
-        return {p.stem for p in (self.out / "results").glob("*.parquet")}
-
-    def wait_until(self, cond, what):
-        import time
-        deadline = time.monotonic() + self.TIMEOUT_S
-        while not cond():
-            if time.monotonic() > deadline:
-                raise AssertionError(f"no {what} after {self.TIMEOUT_S} s")
-            time.sleep(0.02)
-
-    def release(self, run_id):
-        (self.gate / f"{run_id}.go").touch()
+        super().__init__(gate, out)
+        self.run_ids = run_ids
 
     def release_all(self):
         for r in self.run_ids:

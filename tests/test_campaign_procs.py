@@ -24,7 +24,7 @@ import pytest
 from testbed.campaign.engines import GATE_ENV, run_campaign
 from testbed.campaign.spec import load_campaign
 from testbed.procs import session_pids
-from helpers import stored_rows
+from helpers import CampaignGate, stored_rows
 
 pytestmark = pytest.mark.skipif(os.name != "posix", reason="POSIX signals and sessions")
 LINUX = Path("/proc/self/stat").exists()
@@ -60,11 +60,14 @@ def reference(camp4, tmp_path_factory):
     return stored_rows(out)
 
 
-class Campaign:
+class Campaign(CampaignGate):
     """`testbed campaign` in its own session, its runs held at a gate."""
 
+    TIMEOUT_S = TIMEOUT_S
+    POLL_S = 0.05
+
     def __init__(self, tmp_path: Path, c, *args):
-        self.gate, self.out = tmp_path / "gate", tmp_path / "out"
+        super().__init__(tmp_path / "gate", tmp_path / "out")
         self.gate.mkdir()
         self.log = tmp_path / "stderr.txt"
         self.stdout = tmp_path / "stdout.txt"
@@ -74,26 +77,16 @@ class Campaign:
                 [sys.executable, "-m", "testbed.cli", "campaign", c.path, "--out", str(self.out), *args],
                 env=env, start_new_session=True, stdin=subprocess.DEVNULL, stdout=out, stderr=err)
 
-    def wait_until(self, cond, what: str):
-        deadline = time.monotonic() + TIMEOUT_S
-        while not cond():
-            assert self.proc.poll() is None, f"campaign ended ({self.proc.returncode}) before {what}:\n" \
-                                             + self.log.read_text()
-            assert time.monotonic() < deadline, f"no {what} after {TIMEOUT_S} s:\n" + self.log.read_text()
-            time.sleep(0.05)
+    def check(self, what: str) -> None:
+        assert self.proc.poll() is None, f"campaign ended ({self.proc.returncode}) before {what}:\n" \
+                                         + self.log.read_text()
 
-    def held(self) -> set[str]:
-        return {p.name.removesuffix(".held") for p in self.gate.glob("*.held")}
+    def details(self) -> str:
+        return ":\n" + self.log.read_text()
 
     def wait_held(self, n: int) -> set[str]:
         self.wait_until(lambda: len(self.held()) >= n, f"{n} runs held")
         return self.held()
-
-    def release(self, run_id: str):
-        (self.gate / f"{run_id}.go").touch()
-
-    def stored(self) -> set[str]:
-        return {p.stem for p in (self.out / "results").glob("*.parquet")}
 
     def interrupt(self):
         os.killpg(self.proc.pid, signal.SIGINT)       # what a terminal's Ctrl-C does: the whole group

@@ -177,6 +177,8 @@ def sigma_honesty(run, errs, avail) -> dict:
         if sg is None:
             continue
         S = np.asarray(sg, float)[r0:][::HONESTY_STEP]
+        comps = [(name, np.asarray(get(e), float)[::HONESTY_STEP], col)
+                 for name, get, col in HONESTY_COMPONENTS]
         per = {}
         for ci, cname in enumerate(CLASSES):
             for ok in (True, False):
@@ -184,8 +186,8 @@ def sigma_honesty(run, errs, avail) -> dict:
                 if not rows.any():
                     continue
                 cell = {}
-                for name, get, col in HONESTY_COMPONENTS:
-                    x = np.asarray(get(e), float)[::HONESTY_STEP][rows]
+                for name, xs, col in comps:
+                    x = xs[rows]
                     sv = S[rows, col]
                     good = np.isfinite(x) & np.isfinite(sv) & (sv > 0)
                     if good.any():

@@ -517,6 +517,13 @@ class EkfPlatform(Platform):
         self.sd.corr[3:6] = self.u[K.I_V:K.I_V + 3]
         dth, dv = self._own_increments(blk)
         self.sd.run(blk.t_s, dth, dv, out=self.sol, out_offset=blk.a, validated=True)
+        self._propagate(blk, dth, dv)
+        self._m2_end = self._second_moment()
+        self.end_block(blk)
+
+    def _propagate(self, blk: Block, dth, dv) -> None:
+        """The mean and covariance over the block's rows (:func:`testbed.kernels.ekf.propagate`
+        on the solution the strapdown just wrote); a subclass with more states swaps the kernel."""
         sl = slice(blk.a, blk.b + 1)
         s = self.sol
         K.propagate(np.ascontiguousarray(blk.t_s), np.ascontiguousarray(dth),
@@ -524,8 +531,6 @@ class EkfPlatform(Platform):
                     s.v_n_mps[sl], self.x, self.P, self.Qc, self.tau, self.k_man, self.u,
                     self.dt_sub_s, self.sd.gravity, self.i_sg, self.n_sg, self.i_sa,
                     max(self._yaw_coupling, self._ins_coupling(blk)))
-        self._m2_end = self._second_moment()
-        self.end_block(blk)
 
     def aid(self, fixes: list, blk: Block) -> None:
         self._observability_gate(fixes)

@@ -246,21 +246,9 @@ class EkfTcPlatform(EkfPlatform):
                         blk.baro_alt_m, blk.tas_mps, blk.mag_uT)
         return super()._own_increments(blk)
 
-    def advance(self, blk: Block) -> None:
-        """The EKF's block (strapdown, mean and covariance over the rows: its
-        :meth:`~testbed.nav.platforms.ekf.EkfPlatform.advance` with
-        :func:`testbed.kernels.ekf_tc.propagate`, which carries the clock, iono and bias states
-        as the diagonal block they are), then the clock's transition and noise."""
-        T = blk.dt_s
-        self.u[:] = 0.0
-        if self.spread and T > 0.0:
-            Ts = max(T, self.spread_s)
-            self.u[K.I_V:K.I_V + 3] = -self.x[K.I_V:K.I_V + 3] / Ts
-            self.u[K.I_E:K.I_E + 3] = -self.x[K.I_E:K.I_E + 3] / Ts
-        self.sd.corr[0:3] = self.u[K.I_E:K.I_E + 3]
-        self.sd.corr[3:6] = self.u[K.I_V:K.I_V + 3]
-        dth, dv = self._own_increments(blk)
-        self.sd.run(blk.t_s, dth, dv, out=self.sol, out_offset=blk.a, validated=True)
+    def _propagate(self, blk: Block, dth, dv) -> None:
+        """The EKF's propagation with :func:`testbed.kernels.ekf_tc.propagate`, which carries
+        the clock, iono and bias states as the diagonal block they are."""
         sl = slice(blk.a, blk.b + 1)
         s = self.sol
         KT.propagate(np.ascontiguousarray(blk.t_s), np.ascontiguousarray(dth),
@@ -268,8 +256,12 @@ class EkfTcPlatform(EkfPlatform):
                      s.v_n_mps[sl], self.x, self.P, self.Qc, self.tau, self.k_man, self.u,
                      self.dt_sub_s, self.sd.gravity, self.i_sg, self.n_sg, self.i_sa,
                      max(self._yaw_coupling, self._ins_coupling(blk)), self.i_c)
-        self._m2_end = self._second_moment()
-        self.end_block(blk)
+
+    def advance(self, blk: Block) -> None:
+        """The EKF's block (:meth:`~testbed.nav.platforms.ekf.EkfPlatform.advance`, through
+        :meth:`_propagate`), then the clock's transition and noise."""
+        super().advance(blk)
+        T = blk.dt_s
         if T <= 0.0:
             return
         i = self.i_c
