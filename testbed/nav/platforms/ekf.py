@@ -102,6 +102,7 @@ for NEES against INS - truth.
 
 from __future__ import annotations
 
+import functools
 import math
 from collections import deque
 
@@ -144,6 +145,14 @@ def _sigma9(M, yaw):
     d = np.diag(M)
     return np.sqrt(np.maximum(np.array([Ph[0, 0], Ph[1, 1], d[8], d[3], d[4], d[5],
                                         d[0], d[1], d[2]]), 0.0))
+
+
+@functools.lru_cache(maxsize=None)
+def chi2_monitor_bound(dof: int) -> float:
+    """The divergence monitor's bound: the chi-square 99.9 % point for ``dof`` (cached: the
+    monitor asks at every tick, and scipy's isf costs ~0.5 ms)."""
+    from scipy.stats import chi2
+    return float(chi2.isf(1e-3, int(dof)))
 
 
 def chi2_gate(gate_sigma: float, dof: int) -> float:
@@ -938,20 +947,24 @@ class EkfPlatform(Platform):
         self._yaw_bad_since = None
         self._reset_next = True
 
-    def _monitor(self, t_tick: float) -> None:
-        """The divergence monitor: windowed NIS of the GNSS groups against chi-square."""
-        from scipy.stats import chi2
+    def _window_nis(self, t_tick: float) -> tuple[bool, int, float]:
+        """(enough to judge: at least 10 group updates, dof, sum of NIS) of the GNSS groups
+        over the last ``nis_window_s``."""
         q = self._nis
         while q and q[0][0] < t_tick - self.nis_window_s:
             q.popleft()
         vals = [(v, d) for _, v, d in q if math.isfinite(v)]
-        if len(vals) < 10:
+        return len(vals) >= 10, sum(d for _, d in vals), sum(v for v, _ in vals)
+
+    def _monitor(self, t_tick: float) -> None:
+        """The divergence monitor: windowed NIS of the GNSS groups (:meth:`_window_nis`)
+        against its chi-square 99.9 % bound; when above, the navigation covariance is inflated
+        by the excess (at most once per window)."""
+        enough, dof, tot = self._window_nis(t_tick)
+        if not enough:
             self._inconsistent = False
             return
-        tot = sum(v for v, _ in vals)
-        dof = sum(d for _, d in vals)
-        hi = float(chi2.isf(1e-3, dof))
-        self._inconsistent = tot > hi
+        self._inconsistent = tot > chi2_monitor_bound(dof)
         if self._inconsistent and t_tick - self._last_inflate_t >= self.nis_window_s:
             k = min(tot / dof, 10.0)
             nav = slice(0, 9)

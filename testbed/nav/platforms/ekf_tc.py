@@ -200,7 +200,6 @@ class EkfTcPlatform(EkfPlatform):
         self._nis_t = np.empty(cap)
         self._nis_v = np.empty(cap)
         self._nis_a = self._nis_b = 0
-        self._chi2_hi: dict[int, float] = {}
         # row scratch of apply_rows
         m = o.tracked.shape[1]
         self._row_nis = np.zeros(2 * m)
@@ -502,29 +501,14 @@ class EkfTcPlatform(EkfPlatform):
         self._nis_v[b:b + nr] = nis[:nr]
         self._nis_b = b + nr
 
-    def _monitor(self, t_tick: float) -> None:
-        """The EKF's divergence monitor on this filter's rows (windowed NIS against its
-        chi-square 99.9 % bound, the covariance inflated by the excess), the window summed
-        by :func:`testbed.kernels.ekf_tc.window_nis` and the bound kept per dof."""
+    def _window_nis(self, t_tick: float) -> tuple[bool, int, float]:
+        """(enough to judge: at least 10 dof, dof, sum of NIS) over the window on this
+        filter's rows, summed by :func:`testbed.kernels.ekf_tc.window_nis`."""
         a, b = self._nis_a, self._nis_b
         a += int(np.searchsorted(self._nis_t[a:b], t_tick - self.nis_window_s, side="left"))
         self._nis_a = a
         dof, tot = KT.window_nis(self._nis_v, a, b)
-        if dof < 10:
-            self._inconsistent = False
-            return
-        hi = self._chi2_hi.get(dof)
-        if hi is None:
-            from scipy.stats import chi2
-            hi = self._chi2_hi[dof] = float(chi2.isf(1e-3, dof))
-        self._inconsistent = tot > hi
-        if self._inconsistent and t_tick - self._last_inflate_t >= self.nis_window_s:
-            k = min(tot / dof, 10.0)
-            nav = slice(0, 9)
-            self.P[nav, :] *= math.sqrt(k)
-            self.P[:, nav] *= math.sqrt(k)
-            self._last_inflate_t = t_tick
-            self.info["inflations"] += 1
+        return dof >= 10, dof, tot
 
     def _close_loop(self, t_s: float) -> None:
         if self.clk is not None:
