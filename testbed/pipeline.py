@@ -267,7 +267,7 @@ def run_mission(mission_path, aircraft: str | None = None, imu: str = "book-mems
                 gnss: str = "single", outages=(), seed: int = 1, cache_dir=None,
                 progress=None, flight_seed: int | None = None, calibration=None,
                 unit_seed: int | None = None, before_flight=None, mag: bool = False,
-                air_data: bool = True) -> RunResult:
+                air_data: bool = True, faults=()) -> RunResult:
     """Fly (from the truth cache when there), sense, navigate and score one mission.
 
     mission_path : mission TOML or a shipped mission's name (``"maneuvering"``); aircraft : airframe override; imu : IMU grade name or
@@ -285,8 +285,11 @@ def run_mission(mission_path, aircraft: str | None = None, imu: str = "book-mems
     callable run once every input is checked, before the flight (the CLI checks its output
     directory there).  mag : the aircraft carries a magnetometer (the sensor model's default
     :class:`~testbed.sensors.mag.MagSpec`; the ``ekf`` takes heading from it); air_data
-    False: the navigator leaves the (still sensed) airspeed stream unused.  The outages are checked against the flight once it is known (before
-    the sensors): each must start within it, and none may cover all of it.
+    False: the navigator leaves the (still sensed) airspeed stream unused.  faults : injected
+    faults (:mod:`testbed.sensors.faults`: tables or ``KIND,key=value,...`` strings, added to
+    the mission's ``[[faults]]``).  The outages and faults are checked against the flight
+    once it is known (before the sensors): each must start within it, and no outage may
+    cover all of it.
 
     Every platform whose module exists runs, and the master when ``testbed.nav.master``
     exists (:func:`available_platforms`).  Raises :class:`testbed.errors.InputError` on bad
@@ -307,8 +310,10 @@ def run_mission(mission_path, aircraft: str | None = None, imu: str = "book-mems
     from testbed.sensors.grades import load_grade
     from testbed.sensors.sense import SensorSuite, gnss_spec, sense
 
+    from testbed.sensors.faults import check_faults, parse_faults
     wall = {}
     extra = parse_outages(list(outages), source="outages")
+    fault_list = parse_faults(list(faults), source="faults")
     grade = load_grade(imu)          # bad input fails before the flight
     spec = gnss_spec(gnss)
     cal, part = factory_calibration(calibration, grade, int(seed), unit_seed)
@@ -326,11 +331,13 @@ def run_mission(mission_path, aircraft: str | None = None, imu: str = "book-mems
     span = (float(truth["t_s"].iloc[0]), float(truth["t_s"].iloc[-1]))
     check_outages(extra, *span, source="outages")
     check_outages(mission.gnss_outages, *span, source=f"{mission.path}: gnss_outages")
+    fault_list = tuple(mission.faults) + fault_list
+    check_faults(fault_list, *span, source="faults")
 
     t0 = time.perf_counter()
     from testbed.sensors.mag import MagSpec
     suite = SensorSuite(imu=grade, gnss=spec, imu_unit_seed=part, mag=MagSpec() if mag else None,
-                        **_gnss_context(spec, mission))
+                        faults=fault_list, **_gnss_context(spec, mission))
     streams, sensor_errors = sense(truth, suite, seed=int(seed),
                                    outages=list(extra) + list(mission.gnss_outages))
     applied = [(float(s), float(d)) for s, d in streams["gnss"].attrs.get("outages", [])]
@@ -343,7 +350,7 @@ def run_mission(mission_path, aircraft: str | None = None, imu: str = "book-mems
     cfg = NavConfig(prior=prior, grade=grade, calibration=cal,
                     gnss_lever_arm_b_m=_gnss_lever_arm(spec, streams["gnss"]),
                     platforms=names + tuple(tight), master=have_master, params=tight,
-                    air_data=bool(air_data))
+                    air_data=bool(air_data), faults=fault_list)
     t_end = float(truth["t_s"].iloc[-1])
     release = _truth_bytes(truth) > _RELEASE_TRUTH_B
     if release:             # a long flight: its truth is not in memory beside the navigator's

@@ -61,7 +61,8 @@ def execute(spec: dict):
         r = run_mission(spec["mission"], aircraft=spec["aircraft"], imu=spec["imu"],
                         gnss=spec["gnss"], outages=[tuple(o) for o in spec["outages"]],
                         seed=spec["seed"], flight_seed=spec["flight_seed"],
-                        calibration=spec.get("calibration", "none"))
+                        calibration=spec.get("calibration", "none"),
+                        faults=spec.get("faults") or ())
         df = store.score_rows(spec["run_id"], params, r.score, time.perf_counter() - t0)
         status = "ok"
     except Exception as e:            # recorded, not raised: the campaign goes on

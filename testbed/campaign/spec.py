@@ -36,6 +36,12 @@ A campaign file (TOML, in ``campaigns/``)::
     outages = ["300:60"]       # START:DURATION [s], as testbed run --outage (START >= 0,
                                # 0 < DURATION, both <= 86400; each run checks them against
                                # its flight)
+    [[outage_schedules]]
+    name = "gyro-fault"
+    outages = []
+    faults = ["gyro_step,axis=z,start_s=300"]   # optional: injected faults, as testbed run
+                               # --fault (testbed.sensors.faults); the schedule is the fault
+                               # axis: one cell per schedule
 
     [dispersions]
     outage_start_sigma_s = 20.0   # each outage start ~ N(start, sigma) per draw, >= 0
@@ -58,7 +64,7 @@ from __future__ import annotations
 
 import hashlib
 import json
-from dataclasses import asdict, dataclass
+from dataclasses import asdict, dataclass, field
 from pathlib import Path
 
 import numpy as np
@@ -89,13 +95,19 @@ class RunSpec:
     seed: int               # sensor seed
     flight_seed: int        # wind/turbulence seed (used by missions with turbulence)
     calibration: str = "none"   # "none" or the factory procedure the draw's part is calibrated with
+    faults: tuple = ()          # the schedule's injected faults (testbed.sensors.faults text form)
 
     def params(self) -> dict:
-        """The run's parameters (JSON-ready, ``run_id`` and ``index`` left out)."""
+        """The run's parameters (JSON-ready, ``run_id`` and ``index`` left out; ``faults``
+        only when the schedule has any, so runs without keep the ids they always had)."""
         d = asdict(self)
         d.pop("run_id")
         d.pop("index")
         d["outages"] = [list(o) for o in self.outages]
+        if self.faults:
+            d["faults"] = list(self.faults)
+        else:
+            d.pop("faults")
         return d
 
 
@@ -116,6 +128,8 @@ class Campaign:
     flight: str
     runs: tuple
     calibration: tuple = ("none",)
+    #: {schedule name: injected faults (text form)} of the schedules that have any
+    schedule_faults: dict = field(default_factory=dict)
 
     def manifest(self) -> dict:
         """JSON-ready description of the campaign (what a store records beside the runs)."""
@@ -124,6 +138,7 @@ class Campaign:
                 "missions": list(self.missions), "aircraft": list(self.aircraft),
                 "imu": list(self.imu), "gnss": list(self.gnss), "calibration": list(self.calibration),
                 "outage_schedules": {n: [list(o) for o in s] for n, s in self.schedules},
+                "schedule_faults": {n: list(f) for n, f in self.schedule_faults.items()},
                 "dispersions": {"outage_start_sigma_s": self.outage_start_sigma_s,
                                 "flight": self.flight},
                 "n_runs": len(self.runs),
@@ -292,7 +307,9 @@ def load_campaign(path, calibration: str | None = None) -> Campaign:
                     for line in lines:
                         m.add("aircraft" if ac else "missions", f"{Path(mp).name}"
                               + (f" on {ac}" if ac else "") + f": {line}")
+    from testbed.sensors.faults import parse_faults
     schedules = []
+    sched_faults = {}
     if scheds:
         seen = set()
         for st in scheds:
@@ -306,6 +323,13 @@ def load_campaign(path, calibration: str | None = None) -> Campaign:
             except InputError as e:
                 problems.extend(e.args[0] if isinstance(e.args[0], list) else [str(e)])
                 outs = None
+            st.known.add("faults")
+            try:
+                fl = parse_faults(st.raw.get("faults", []), source=f"{path}: {st.path}")
+                if fl and n is not None:
+                    sched_faults[n] = tuple(f.text() for f in fl)
+            except InputError as e:
+                problems.extend(e.problems)
             st.finish()
             if n is not None and n in seen:
                 st.add("name", f"duplicate schedule name {n!r}")
@@ -344,18 +368,21 @@ def load_campaign(path, calibration: str | None = None) -> Campaign:
                             p = {"mission": _rel(mp), "aircraft": ac, "imu": g, "gnss": gs,
                                  "schedule": n, "outages": [list(o) for o in outs], "draw": d,
                                  "seed": sensor, "flight_seed": fseed if flight == "per-draw" else 0}
+                            if sched_faults.get(n):    # runs without faults keep their ids
+                                p["faults"] = list(sched_faults[n])
                             if cal != "none":     # uncalibrated runs keep the ids they always had
                                 # a file by its content, so the id follows what compensates
                                 p["calibration"] = (f"file:{cal_files[cal][1]}" if cal in cal_files
                                                     else cal)
                             runs.append(RunSpec(run_id(p), len(runs), mp, ac, g, gs, n, outs, d,
-                                                sensor, p["flight_seed"], cal))
+                                                sensor, p["flight_seed"], cal,
+                                                tuple(sched_faults.get(n, ()))))
     ids = [r.run_id for r in runs]
     if len(set(ids)) != len(ids):      # identical cells (e.g. duplicate grade files)
         raise InputError(f"{path}: two runs have the same parameters; make the matrix entries distinct")
     return Campaign(str(path), name, description, draws, base_seed, tuple(missions),
                     tuple(aircraft), tuple(imus), tuple(gnsss), tuple(schedules), sigma, flight,
-                    tuple(runs), tuple(cals))
+                    tuple(runs), tuple(cals), sched_faults)
 
 
 def _cal_names() -> tuple:

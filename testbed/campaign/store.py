@@ -53,6 +53,10 @@ from testbed.io.rundir import atomic_output
 PARAM_COLS = ("mission", "aircraft", "imu", "calibration", "gnss", "schedule", "outages", "draw",
               "seed", "flight_seed")
 DRIFT_AFTER = ("10", "30", "60", "120")
+#: per platform, on the "all" rows (testbed.scoring.faults): seconds in the master while off
+#: by more than 3 sigma, the longest such stretch after an injected fault's onset (NaN: no
+#: fault), and the share of the run convicted while inside 3 sigma
+FAULT_COLS = ("exposed_s", "fault_longest_exposure_s", "healthy_convicted_share")
 RESULTS = "results"
 MANIFEST = "manifest.json"
 QUARANTINE = "quarantine"
@@ -61,7 +65,8 @@ TAG_RUN, TAG_CAMPAIGN, TAG_ROWS = "testbed.run_id", "testbed.campaign_id", "test
 
 def _metric_cols():
     from testbed.scoring import SCORE_KEYS
-    return list(SCORE_KEYS) + ["mode_accuracy", "nees"] + [f"drift_h_{a}_m" for a in DRIFT_AFTER]
+    return (list(SCORE_KEYS) + ["mode_accuracy", "nees"] + [f"drift_h_{a}_m" for a in DRIFT_AFTER]
+            + list(FAULT_COLS))
 
 
 def columns() -> list[str]:
@@ -91,8 +96,21 @@ def score_rows(run_id: str, params: dict, score: dict, wall_s: float) -> pd.Data
                      nees=(score.get("nees") or {}).get(p), wall_s=float(wall_s))
             for a in DRIFT_AFTER:
                 r[f"drift_h_{a}_m"] = (drift.get(p) or {}).get(a)
+            if mode == "all":
+                r.update(_fault_values(score.get("fault_detection"), p))
             rows.append(r)
     return _frame(rows)
+
+
+def _fault_values(fd: dict | None, platform: str) -> dict:
+    """The :data:`FAULT_COLS` of one platform from ``score["fault_detection"]``."""
+    if not fd or platform not in fd.get("platforms", {}):
+        return {}
+    d = fd["platforms"][platform]
+    longest = [f["platforms"][platform]["longest_exposure_s"] for f in fd.get("faults", [])
+               if platform in f.get("platforms", {})]
+    return {"exposed_s": d["exposed_s"], "healthy_convicted_share": d["healthy_convicted_share"],
+            "fault_longest_exposure_s": max(longest) if longest else None}
 
 
 def failure_row(run_id: str, params: dict, error: str, wall_s: float) -> pd.DataFrame:
@@ -298,6 +316,10 @@ def read_results(out_dir, report: Callable[[str], None] | None = None) -> pd.Dat
     # stores written before campaigns had a calibration axis: their runs were uncalibrated
     if "calibration" not in df.columns:
         df.insert(df.columns.get_loc("imu") + 1, "calibration", pd.Series("none", index=df.index, dtype="string"))
+    # and before the fault scores: none recorded
+    for c in FAULT_COLS:
+        if c not in df.columns:
+            df.insert(df.columns.get_loc("wall_s"), c, pd.Series(float("nan"), index=df.index, dtype="float64"))
     return df
 
 

@@ -50,6 +50,12 @@ def add_parser(sub) -> argparse.ArgumentParser:
     sp.add_argument("--no-air-data", action="store_true",
                     help="the navigator leaves the airspeed stream unused (default: the ekf's "
                          "true-airspeed updates, once the wind is known)")
+    sp.add_argument("--fault", metavar="KIND,key=value,...", action="append",
+                    help="inject a fault (repeatable; added to the mission's [[faults]]): "
+                         "gyro_step (axis x|y|z, size in bias instabilities, default 10; "
+                         "target imu or a platform name), airspeed_frozen, mag_disturbance "
+                         "(axis, size uT, default 20; needs --mag); each with start_s and "
+                         "optional duration_s, e.g. gyro_step,axis=z,start_s=300")
     return sp
 
 
@@ -73,12 +79,14 @@ def _nav_rate_arg(text, mission: str, aircraft, imu: str):
 
 def run_and_print(mission: str, aircraft, imu: str, gnss: str, outage, seed: int, out, as_json: bool,
                   calibration=None, unit_seed=None, nav_rate=None, plot_format: str = "png",
-                  all_platforms: bool = False, mag: bool = False, air_data: bool = True) -> int:
+                  all_platforms: bool = False, mag: bool = False, air_data: bool = True,
+                  faults=()) -> int:
     """Run ``mission`` (:func:`testbed.pipeline.run_mission`), write the run directory
     (``out``, default :func:`~testbed.cli.base.default_run_dir`) and print the per-mode table
     (``as_json``: score.json's object); the exit code."""
     from testbed.pipeline import run_mission, write_run
     from testbed.scoring import format_score
+    from testbed.sensors.faults import parse_faults
 
     outages = outage_args(outage or [])
     nav_rate_hz = _nav_rate_arg(nav_rate, mission, aircraft, imu)
@@ -86,6 +94,7 @@ def run_and_print(mission: str, aircraft, imu: str, gnss: str, outage, seed: int
     r = run_mission(mission, aircraft=aircraft, imu=imu, gnss=gnss, outages=outages, seed=seed,
                     progress=progress(True),
                     calibration=calibration, unit_seed=unit_seed, mag=mag, air_data=air_data,
+                    faults=parse_faults(list(faults or []), source="--fault"),
                     before_flight=lambda: out_dir(out, "--out"))
     paths = write_run(r, out, nav_rate_hz=nav_rate_hz, plot_format=plot_format, all_platforms=all_platforms)
     if as_json:
@@ -108,4 +117,5 @@ def cmd_run(a) -> int:
     """Fly (cached), sense, navigate, score; print the per-mode table or the JSON."""
     return run_and_print(a.mission, a.aircraft, a.imu, a.gnss, a.outage, a.seed, a.out, a.json,
                          a.calibration, a.unit_seed, a.nav_rate, a.plot_format, a.all_platforms,
-                         mag=getattr(a, "mag", False), air_data=not getattr(a, "no_air_data", False))
+                         mag=getattr(a, "mag", False), air_data=not getattr(a, "no_air_data", False),
+                         faults=getattr(a, "fault", None) or ())

@@ -18,7 +18,9 @@ fields: ``type``, ``name`` (default ``"<index>:<type>"``), ``airspeed_mps``
 (TAS; default the airframe's cruise, climb for takeoff, approach for landing;
 allowed 1.3 stall .. max).  Optional ``[[gnss_outages]]`` tables (``start_s`` >= 0,
 ``duration_s`` > 0, both <= 4 h) schedule GNSS outages for the sensor stage; they do not
-change the flown truth (nor its cache key).
+change the flown truth (nor its cache key).  Optional ``[[faults]]`` tables inject sensor
+faults (:mod:`testbed.sensors.faults`: ``kind``, ``start_s``, ``duration_s``, ``axis``,
+``size``, ``target``), for the sensors and the navigator, not the truth, likewise.
 
 Bounds on absurd values (:mod:`testbed.flight._segments`): every number finite; a mission
 plans at most ``MAX_MISSION_S`` = 4 h of flight (a lower bound from the segments' own
@@ -274,6 +276,8 @@ class Mission:
     segments: tuple[Segment, ...]
     #: GNSS outages scheduled by the mission, (start_s, duration_s); sensors, not truth
     gnss_outages: tuple[tuple[float, float], ...] = ()
+    #: injected faults (:class:`testbed.sensors.faults.Fault`) of ``[[faults]]``; sensors, not truth
+    faults: tuple = ()
 
     def content_hash(self) -> str:
         """sha256 hex of everything that changes the flown truth (not path/description)."""
@@ -354,6 +358,16 @@ def _load(top: Table, path: Path, aircraft: str | None) -> Mission:
         t.finish()
         if a is not None and d is not None:
             outages.append((a, d))
+    faults = []
+    for i, t in enumerate(top.tables("faults") or []):
+        if t is None:
+            continue
+        from testbed.sensors.faults import parse_fault
+        t.known.update(t.raw)           # parse_fault checks the keys itself
+        try:
+            faults.append(parse_fault(t.raw, source=str(path), field=f"faults[{i}]"))
+        except InputError as e:
+            problems.extend(e.problems)
     seg_tables = top.tables("segments", required=True)
     segments = None
     if seg_tables is not None:
@@ -374,7 +388,7 @@ def _load(top: Table, path: Path, aircraft: str | None) -> Mission:
         raise RuntimeError(f"internal: {path}: a segment was dropped without a problem")
     mission = Mission(name=name, description=description, path=path, aircraft=airframe,
                       imu_rate_hz=imu_rate_hz, start=start, wind=wind, segments=tuple(segments),
-                      gnss_outages=tuple(outages))
+                      gnss_outages=tuple(outages), faults=tuple(faults))
     _check_endurance(mission, problems)
     if problems:
         raise MissionError(problems.lines)

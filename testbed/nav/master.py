@@ -333,6 +333,9 @@ def run_master(run, cfg: MasterConfig | None = None) -> None:
                           "excluded_share": blend["excluded_share"],
                           "gnss_ok_share": float(np.mean(gnss_ok[r0:]))}
     run.master_features = feat
+    #: the blend on its own grid, for the fault scores (testbed.scoring.faults): per group
+    #: (GROUPS) the (platforms, rows) weights and the consensus convictions
+    run.master_blend = {"rows": rows_d, "t_s": t[rows_d], **blend["rows"]}
 
 
 def _offsets(sol: NavSolution, ref: NavSolution, R_N, R_E) -> np.ndarray:
@@ -444,7 +447,9 @@ def _blend(sols, sigs, health, code, gnss_ok, since_calm_break, t, ref_name, cfg
     """The blend on the rows given: {"tgt": (m, 9) offsets from the reference (Euler roll,
     pitch, yaw [rad], NED velocity [m/s], NED position [m]), "var": (m, 9) their variances,
     "weights": mean weights per
-    quantity and platform, "excluded_share": share of rows each platform was excluded}.
+    quantity and platform, "excluded_share": share of rows each platform was excluded,
+    "rows": {"platforms", "weights": {group: (P, m)}, "convicted": {group: (P, m) bool}}:
+    per row, each platform's weight and whether the fault detector convicted it}.
 
     Per component group (:data:`GROUPS`): eligible = the policy's platforms for the class
     and GNSS state, with a finite sigma, not reset in the last 30 s (health 2; an
@@ -492,6 +497,7 @@ def _blend(sols, sigs, health, code, gnss_ok, since_calm_break, t, ref_name, cfg
         # after a maneuver or an outage start, P1 waits (its loop is still settling)
         elig["level"][i, (since_calm_break < cfg.p1_recover_s) & gnss_ok] = False
     weights, tgt, var, excluded = {}, np.zeros((n, 9)), np.zeros((n, 9)), np.zeros((P, n), bool)
+    convicted = {}
     a = min(1.0, float(np.median(np.diff(t))) / cfg.weight_tau_s) if n > 1 else 1.0
     from scipy.signal import lfilter
     hat = {}
@@ -522,6 +528,7 @@ def _blend(sols, sigs, health, code, gnss_ok, since_calm_break, t, ref_name, cfg
         # scalar and schuler, 10-24 m/s off together, outvoted ekf_tc at 0.2 m/s on 2
         # satellites: tuning seed 101, book-mems, smooth-cruise)
         out &= ~(own[:, None] & ~np.asarray(gnss_ok, bool)[None, :])
+        convicted[g] = out & valid
         ok = elig[g] & valid & ~out
         # nobody left: the platform with the smallest sigma carries on, first among those the
         # fault detector did not exclude (the policy's all failed: the best of the rest),
@@ -564,6 +571,9 @@ def _blend(sols, sigs, health, code, gnss_ok, since_calm_break, t, ref_name, cfg
     names = {"level": "weights_level", "heading": "weights_heading", "velocity": "weights_velocity",
              "position": "weights_position"}
     return {"tgt": tgt, "var": var,
+            "rows": {"platforms": plats,
+                     "weights": {g: w.astype(np.float32) for g, w in weights.items()},
+                     "convicted": convicted},
             "weights": {names[g]: {p: float(np.mean(weights[g][i])) for i, p in enumerate(plats)}
                         for g in GROUPS},
             "excluded_share": {p: float(np.mean(excluded[i])) for i, p in enumerate(plats)}}

@@ -83,6 +83,10 @@ class NavConfig:
     platforms: tuple = PLATFORM_NAMES
     params: dict = field(default_factory=dict)
     master: bool = True
+    #: injected faults (:class:`testbed.sensors.faults.Fault`): the navigator applies those
+    #: whose ``target`` is one of its platforms (a gyro step in that platform's increments,
+    #: after the shared compensation); sensor faults are already in the streams
+    faults: tuple = ()
     grade: object = None            # testbed.sensors.grades.Grade, for the EKF's noise model
     #: factory calibration (testbed.calibration.calfile.Calibration) or None: the raw
     #: increments are compensated with it (book ch. 4) before alignment and the platforms
@@ -246,6 +250,40 @@ def earth_field_n_uT(declination_deg: float, inclination_deg: float, intensity_u
     return intensity_uT * np.array([math.cos(i) * math.cos(d), math.cos(i) * math.sin(d), math.sin(i)])
 
 
+def _platform_steps(cfg: NavConfig, plats: dict) -> dict:
+    """{platform: gyro steps [(axis, rate [rad/s], start_s, end_s)]} of the faults that
+    target one platform; a target the run does not have is an error."""
+    from testbed.sensors.faults import gyro_steps
+    out = {}
+    bi = cfg.prior.gyro_bias_instability_radps if cfg.grade is None else cfg.grade.gyro.bias_instability
+    for i, f in enumerate(cfg.faults):
+        if f.target == "imu":
+            continue
+        if f.target not in plats:
+            raise InputError(f"faults: faults[{i}]: target {f.target!r} is not a platform of this "
+                             f"run (allowed: imu, {', '.join(plats)})")
+    for name in plats:
+        steps = gyro_steps(cfg.faults, bi, target=name)
+        if steps:
+            out[name] = steps
+    return out
+
+
+def _faulted(blk: Block, steps, dts) -> Block:
+    """The block with a platform's injected gyro steps added to its increments (rows a+1..b:
+    rate x row interval, by each row's end time)."""
+    from dataclasses import replace as dc_replace
+
+    from testbed.sensors.faults import add_gyro_steps
+    rate = np.zeros((blk.b - blk.a, 3))
+    add_gyro_steps(blk.t_s[1:], rate, steps)
+    if not rate.any():
+        return blk
+    dth = blk.dtheta_rad.copy()
+    dth[1:] += rate * dts[blk.a + 1:blk.b + 1, None]
+    return dc_replace(blk, dtheta_rad=dth)
+
+
 def navigate(imu, gnss, baro=None, config: NavConfig | None = None, progress=None,
              airspeed=None, mag=None) -> NavRun:
     """Run alignment, every platform of ``config.platforms`` and the master over the streams.
@@ -322,6 +360,7 @@ def navigate(imu, gnss, baro=None, config: NavConfig | None = None, progress=Non
     hb = _baro_rows(t, baro, al.baro_offset_m)
     tas = _tas_rows(t, airspeed) if cfg.air_data else None
     dts = np.diff(t, prepend=t[0] - (t[1] - t[0]))
+    plat_steps = _platform_steps(cfg, plats)
     a = row0
     dth[a] = 0.0
     dv[a] = 0.0
@@ -344,8 +383,9 @@ def navigate(imu, gnss, baro=None, config: NavConfig | None = None, progress=Non
         gsf.advance(Block(a, b, t[a:b + 1], gdth, gdv, hb[a:b + 1]))
         if avail:
             gsf.aid(avail, blk)
-        for p in plats.values():
-            p.advance(blk)
+        for name, p in plats.items():
+            steps = plat_steps.get(name)
+            p.advance(_faulted(blk, steps, dts) if steps else blk)
             if avail:
                 p.aid(avail, blk)
             p.report(blk)
@@ -374,9 +414,13 @@ def navigate(imu, gnss, baro=None, config: NavConfig | None = None, progress=Non
                        "filters": {k: dict(p.info) for k, p in plats.items()
                                    if isinstance(getattr(p, "info", None), dict)},
                        "handovers_s": {k: list(p.reseeds) for k, p in plats.items()
-                                       if getattr(p, "reseeds", None)}})
+                                       if getattr(p, "reseeds", None)},
+                       "faults": [f.record() for f in cfg.faults]})
     run.yaw_ref = gsf
     run.health = {k: p.health for k, p in plats.items()}
+    #: when each filter's gates rejected what: {platform: {kind: tick times [s]}}
+    run.rejections = {k: {kind: np.asarray(v) for kind, v in p.rejected_t.items()}
+                      for k, p in plats.items() if getattr(p, "rejected_t", None)}
     run.gravity = cfg.gravity
     if cfg.master:
         from testbed.nav.master import run_master

@@ -165,7 +165,8 @@ def score_run(truth: pd.DataFrame, run, outages, mission: str, aircraft: str, im
                       "drift_h_m": {platform: {"10", "30", "60", "120": m or None}}}],
          "nees": {platform: mean NEES (dof 9)}                  # platforms with a covariance
          "consistency": {"inside_3sigma": {label or "all": {platform: {component: share}}},
-                         "nees": {platform: nees_stats + inside_3sigma per state}}}
+                         "nees": {platform: nees_stats + inside_3sigma per state}},
+         "fault_detection": testbed.scoring.faults.fault_scores (None without a master)}
 
     Statistics (:func:`per_mode_metrics`): roll/pitch/heading [deg] are signed component
     errors (RMS of the signed error, p95/max of |error|; roll and heading wrapped), vel the
@@ -233,4 +234,6 @@ def score_run(truth: pd.DataFrame, run, outages, mission: str, aircraft: str, im
         for m, d in _inside_shares(groups.modes, groups.code_of, *counts[p]).items():
             inside.setdefault(m, {})[p] = d
     score["consistency"] = {"inside_3sigma": inside, "nees": nees_detail}
+    from testbed.scoring.faults import fault_scores
+    score["fault_detection"] = fault_scores(truth, run)
     return json_ready(score)

@@ -102,7 +102,7 @@ def _quantize(x: np.ndarray, q: float) -> np.ndarray:
 
 def simulate_imu(truth, grade: Grade, seed: int = 0, unit_seed: int | None = None,
                  lever_arm_b_m=(0.0, 0.0, 0.0), output_rate_hz: float | None = None,
-                 jitter_s: float = 0.0, disabled=()) -> ImuRun:
+                 jitter_s: float = 0.0, disabled=(), gyro_steps=()) -> ImuRun:
     """Corrupt the truth increments with a grade's errors.
 
     Parameters
@@ -116,6 +116,9 @@ def simulate_imu(truth, grade: Grade, seed: int = 0, unit_seed: int | None = Non
         the truth rate; increments are summed over each output interval
     jitter_s : 1-sigma timestamp jitter of the reported sample times, s (<= 0.1 sample period)
     disabled : terms of :data:`TERMS` to switch off ("random_walk", "gyro.scale_factor", ...)
+    gyro_steps : injected gyro faults, [(axis, rate [rad/s], start_s, end_s)]
+        (:func:`testbed.sensors.faults.gyro_steps`): part of the bias over each increment
+        that ends in [start_s, end_s), so saturation and quantization apply to them
     """
     import pandas as pd
 
@@ -175,6 +178,9 @@ def simulate_imu(truth, grade: Grade, seed: int = 0, unit_seed: int | None = Non
         b_in = _inrun_bias(spec, n, dt, r["bias_instability"], r["rate_random_walk"],
                            off("bias_instability"), off("rate_random_walk"))
         bias = b_fixed + b_rtr + b_in                         # (n, 3), unit/s
+        if sensor == "gyro" and gyro_steps:
+            from testbed.sensors.faults import add_gyro_steps
+            add_gyro_steps(t_out[1:], bias, gyro_steps)
         meas = inc + bias * dt + inc @ M.T
         if sensor == "gyro":
             a_mean = dv / dt

@@ -51,6 +51,9 @@ class SensorSuite:
     gnss_antenna: object | None = None
     gps_week: int = 2400
     gps_sow_s: float = 302400.0
+    #: injected faults (:class:`testbed.sensors.faults.Fault`); those on a platform
+    #: (``target`` not ``imu``) are the navigator's to apply, not the sensors'
+    faults: tuple = ()
 
 
 def gnss_spec(name_or_path: str):
@@ -95,11 +98,15 @@ def sense(truth, suite: SensorSuite, seed: int = 0, outages=()) -> tuple[dict, d
     """Simulate every sensor of ``suite`` on ``truth``.
 
     Returns (streams: {"imu", "imu_bias", "gnss", "baro", "airspeed"[, "mag"]} DataFrames,
-    errors: JSON-ready dict of every realized error parameter).
+    errors: JSON-ready dict of every realized error parameter; ``errors["faults"]`` the
+    sensor faults injected, when any).  The faults never change a draw: a run with a fault
+    and one without share every other error's realization.
     """
+    from testbed.sensors.faults import apply_stream_faults, gyro_steps
     imu = simulate_imu(truth, suite.imu, seed=seed, unit_seed=suite.imu_unit_seed,
                        lever_arm_b_m=suite.imu_lever_arm_b_m, output_rate_hz=suite.imu_output_rate_hz,
-                       disabled=suite.imu_disabled)
+                       disabled=suite.imu_disabled,
+                       gyro_steps=gyro_steps(suite.faults, suite.imu.gyro.bias_instability))
     streams = {"imu": imu.imu, "imu_bias": imu.bias}
     if getattr(suite.gnss, "kind", None) == "satellites":
         from testbed.sensors.gnss_sat import simulate_satellite_gnss
@@ -118,6 +125,11 @@ def sense(truth, suite: SensorSuite, seed: int = 0, outages=()) -> tuple[dict, d
     if suite.mag is not None:
         streams["mag"] = simulate_mag(truth, suite.mag, _rng(seed, "mag"))
         errors["mag"] = {"spec": asdict(suite.mag), **dict(streams["mag"].attrs)}
+    sensor_faults = [f for f in suite.faults if f.target == "imu"]
+    if sensor_faults:
+        recs = apply_stream_faults(streams, sensor_faults)
+        steps = [f.record() for f in sensor_faults if f.kind == "gyro_step"]
+        errors["faults"] = steps + recs
     return streams, _jsonable(errors)
 
 

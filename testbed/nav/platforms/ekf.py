@@ -401,6 +401,8 @@ class EkfPlatform(Platform):
         self._inconsistent = False
         self.health = np.zeros(len(t_s), np.int8)
         self.events: list[tuple[float, str]] = []
+        #: tick times [s] of each rejected measurement, per kind (gnss_pos, airspeed, mag, ...)
+        self.rejected_t: dict[str, list] = {}
         self.info = {"updates": 0, "gnss_pos_rejected": 0, "gnss_vel_rejected": 0,
                      "baro_rejected": 0, "gnss_pos_used": 0, "gnss_vel_used": 0, "baro_used": 0,
                      "sideslip_used": 0, "sideslip_rejected": 0,
@@ -823,6 +825,7 @@ class EkfPlatform(Platform):
                 self._rej_since[kind] = None
             return
         self.info[rej_key] += 1
+        self.rejected_t.setdefault(kind, []).append(t_tick)
         if kind == "gnss_vel":
             self._last_vel_reject_t = t_tick
         if kind not in self._rej_since or not math.isfinite(nis):
