@@ -177,8 +177,10 @@ def export_ardupilot(run, out_dir: Path, undulation_m: float = 0.0, speed_accura
 
 
 def export_ulog(run, out_dir: Path, undulation_m: float = 0.0, ellipsoid: bool = True,
-                speed_accuracy_mps: float = 0.0) -> list[Path]:
-    """``run.ulg``: the run as a PX4 ULog (module docstring)."""
+                speed_accuracy_mps: float = 0.0, velocity_valid: bool = True) -> list[Path]:
+    """``run.ulg``: the run as a PX4 ULog (module docstring); ``velocity_valid`` False:
+    the fixes' velocity fields 0 with ``vel_ned_valid`` 0, as a receiver that measures none
+    writes them (PX4 v1.8's SITL GPS, for one)."""
     from testbed.io.ulog_writer import ULogWriter
     s, lever = _streams(run)
     imu = s["imu"]
@@ -216,10 +218,11 @@ def export_ulog(run, out_dir: Path, undulation_m: float = 0.0, ellipsoid: bool =
     w.add("vehicle_gps_position", timestamp=_us(t_av), timestamp_sample=_us(g["t_s"]), time_utc_usec=utc,
           latitude_deg=np.degrees(z("lat_rad")), longitude_deg=np.degrees(z("lon_rad")), altitude_msl_m=z("alt_m") - undulation_m,
           altitude_ellipsoid_m=z("alt_m") if ellipsoid else 0.0 * z("alt_m"), eph=hacc, epv=vacc, hdop=np.nan_to_num(z("hdop")) if "hdop" in g else 0.0,
-          vdop=np.nan_to_num(z("vdop")) if "vdop" in g else 0.0, vel_n_m_s=z("vn_mps"), vel_e_m_s=z("ve_mps"),
-          vel_d_m_s=z("vd_mps"), fix_type=np.where(fix, g["fix_type"].to_numpy(), 1),
+          vdop=np.nan_to_num(z("vdop")) if "vdop" in g else 0.0, fix_type=np.where(fix, g["fix_type"].to_numpy(), 1),
           s_variance_m_s=float(speed_accuracy_mps),
-          satellites_used=g["num_sats"].to_numpy() if "num_sats" in g else 10, vel_ned_valid=fix.astype(np.uint8))
+          satellites_used=g["num_sats"].to_numpy() if "num_sats" in g else 10,
+          vel_ned_valid=(fix & velocity_valid).astype(np.uint8),
+          **{f"vel_{a}_m_s": z(f"v{a}_mps") if velocity_valid else 0.0 * z(f"v{a}_mps") for a in "ned"})
     if "baro" in s:
         b = s["baro"]
         w.topic("vehicle_air_data", [(U64, "timestamp", 1), (U64, "timestamp_sample", 1), (F, "baro_alt_meter", 1),

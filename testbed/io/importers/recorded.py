@@ -35,6 +35,7 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 
+from testbed.earth import radii
 from testbed.errors import InputError, format_problem
 from testbed.io.schema import DTHETA_COLS, DV_COLS, GNSS_COLS, GNSS_SIGMA_COLS, IMU_COLS
 
@@ -302,6 +303,63 @@ def vel_sigma_from_speed_accuracy(s_acc_mps, record: dict) -> tuple | None:
     rec["vel_sigma"] = {"source": "receiver speed accuracy (median)", "sigma_mps": m,
                         "p5_p95_mps": [float(np.percentile(s, 5)), float(np.percentile(s, 95))]}
     return (m, m, m)
+
+
+def velocity_from_positions(gnss: pd.DataFrame, invalid, record: dict, vel_sigma: tuple | None):
+    """(gnss with the velocity of the rows ``invalid`` replaced, the velocity 1-sigma per NED
+    axis [m/s]) where the receiver flags its velocity as not measured (PX4
+    ``vel_ned_valid = 0``: the fields then hold placeholders, zeros, that a filter would take
+    for a vehicle at rest whatever it does).
+
+    The velocity of those rows is the time derivative of the fixes' positions
+    (:func:`numpy.gradient` over the fixes with a position: central differences, one-sided
+    at the ends), dlat/dt (R_N + h), dlon/dt (R_E + h) cos(lat), -dh/dt.  Its 1-sigma, with
+    independent position errors sigma_p on fixes dt apart, is sigma_p / (sqrt(2) dt) per
+    axis (the receiver's median position sigma, the median fix interval); the velocity
+    sigma of the whole stream becomes the larger of that and ``vel_sigma`` (the receiver's,
+    or None), so no differenced velocity is trusted beyond what its positions allow.
+    Without a finite position sigma: :data:`DEFAULT_GNSS_VEL_SIGMA_MPS`.  Recorded in
+    ``record["gnss"]["velocity"]`` and ``["vel_sigma"]``."""
+    invalid = np.asarray(invalid, bool)
+    rec = record.setdefault("gnss", {})
+    pos = ["lat_rad", "lon_rad", "alt_m"]
+    have = np.isfinite(gnss[pos].to_numpy(np.float64)).all(axis=1)
+    bad = invalid & have
+    if not bad.any():
+        return gnss, vel_sigma
+    out = gnss.copy()
+    rows = np.flatnonzero(have)
+    t = out["t_s"].to_numpy(np.float64)[rows]
+    lat, lon, h = (out[c].to_numpy(np.float64)[rows] for c in pos)
+    v = np.full((len(rows), 3), np.nan)
+    if len(rows) >= 2:
+        rn, re = radii(lat)
+        v = np.column_stack([np.gradient(lat, t) * (rn + h),
+                             np.gradient(np.unwrap(lon), t) * (re + h) * np.cos(lat), -np.gradient(h, t)])
+    put = bad[rows]
+    for j, c in enumerate(("vn_mps", "ve_mps", "vd_mps")):
+        col = out[c].to_numpy(np.float64).copy()
+        col[rows[put]] = v[put, j]
+        out[c] = col
+    sig = out[["sigma_n_m", "sigma_e_m", "sigma_d_m"]].to_numpy(np.float64)[rows] if all(
+        c in out for c in ("sigma_n_m", "sigma_e_m", "sigma_d_m")) else np.full((len(rows), 3), np.nan)
+    dt = nominal_dt(t)
+    if np.isfinite(sig).all(axis=1).any() and np.isfinite(dt) and dt > 0:
+        s_p = np.median(sig[np.isfinite(sig).all(axis=1)], axis=0)
+        derived = tuple(float(x) for x in s_p / (math.sqrt(2.0) * dt))
+        how = (f"the fixes' median position sigma / (sqrt(2) x the median fix interval {dt:.3g} s): "
+               "central differences of independent position errors")
+    else:
+        derived = (DEFAULT_GNSS_VEL_SIGMA_MPS,) * 3
+        how = f"default {DEFAULT_GNSS_VEL_SIGMA_MPS} m/s (no position sigma to derive it from)"
+    sigma = derived if vel_sigma is None else tuple(max(a, b) for a, b in zip(derived, vel_sigma))
+    rec["velocity"] = {"from_positions": int(bad.sum()),
+                       "why": "the receiver flags its velocity as not measured (vel_ned_valid = 0): "
+                              "the time derivative of the fixes' positions instead"}
+    rec["vel_sigma"] = {"source": "the velocity differenced from the positions: " + how
+                        + ("" if vel_sigma is None else "; the larger of that and the receiver's"),
+                        "sigma_mps": list(sigma)}
+    return out, sigma
 
 
 def finish_gnss_record(path, gnss: pd.DataFrame, record: dict, source: str) -> None:

@@ -13,7 +13,9 @@ topic                       use
 ``sensor_gps`` (multi)      instance 0.  latitude_deg / longitude_deg / altitude_ellipsoid_m
                             (newer) or lat / lon [1e-7 deg] / alt_ellipsoid [mm]; vel_n/e/d_m_s
                             (NED); eph, epv [m] -> position 1-sigma; s_variance_m_s [m/s] ->
-                            velocity 1-sigma; fix_type, satellites_used, hdop, vdop
+                            velocity 1-sigma; vel_ned_valid = 0: the velocity is not measured
+                            (placeholders), differenced from the positions instead;
+                            fix_type, satellites_used, hdop, vdop
 ``vehicle_air_data``        baro_alt_meter [m], baro_pressure_pa [Pa]
 ``airspeed``                true_airspeed_m_s [m/s]
 ``vehicle_magnetometer``    magnetometer_ga[3] [gauss] -> uT (x 100), body FRD
@@ -44,7 +46,8 @@ import numpy as np
 from testbed.io.importers.recorded import (lever_arm, MIN_IMU_RATE_HZ, Recording, bad_log, check_imu, clean_rows,
                                            clean_table, clip_flags, empty_gnss, finish_gnss_record,
                                            gnss_frame, imu_from_log, nominal_dt, reference_frame,
-                                           resample, sigma_from_accuracy, vel_sigma_from_speed_accuracy)
+                                           resample, sigma_from_accuracy, vel_sigma_from_speed_accuracy,
+                                           velocity_from_positions)
 
 ULOG_MAGIC = b"ULog\x01\x12\x35"
 #: GPS - UTC [s] since 2017-01-01
@@ -179,6 +182,9 @@ def read_ulog(path: str | os.PathLike, imu_instance: int | None = None) -> Recor
             gnss.loc[nofix, k] = np.nan
         vel_sigma = vel_sigma_from_speed_accuracy(np.asarray(g.get("s_variance_m_s"))[idx]
                                                   if "s_variance_m_s" in g else None, record)
+        if "vel_ned_valid" in g:
+            gnss, vel_sigma = velocity_from_positions(gnss, np.asarray(g["vel_ned_valid"])[idx] == 0, record,
+                                                      vel_sigma)
         if "time_utc_usec" in g:
             utc = np.asarray(g["time_utc_usec"], np.float64)[idx]
             ok = (utc > 1e15) & ~nofix
