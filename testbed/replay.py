@@ -39,8 +39,11 @@ Configuration (recorded in ``replay.json``, with where each value came from):
   ``mag_declination_deg``
   replaces the model's declination (the autopilot's own parameter, say).  ``on`` without a
   magnetometer stream or a place is an error; ``auto`` then runs without it and says why;
-  ``off`` never uses it.  A hovering copter's GNSS track says nothing about its heading:
-  the magnetometer is what gives it one.
+  ``off`` never uses it.  A field whose median magnitude is more than
+  :data:`MAG_MAX_RATIO` off the model's is not the Earth's as read (a simulator's, an
+  uncalibrated part): ``auto`` runs without it and says why, ``on`` scales it to the
+  model's intensity and uses its direction (recorded).  A hovering copter's GNSS track
+  says nothing about its heading: the magnetometer is what gives it one.
 """
 
 from __future__ import annotations
@@ -70,6 +73,10 @@ ALIGN_CHOICES = ("auto", "ground", "air", "in-motion")
 MAG_CHOICES = ("auto", "on", "off")
 #: the field's epoch for a log without GPS time: the newest model edition's
 MAG_YEAR_WITHOUT_DATE = 2025.0
+#: a log's magnetometer whose median field is more than this factor off the model's
+#: intensity is not reading the Earth's field (the Earth's spans 22-67 uT; a model at the
+#: place is good to a few %)
+MAG_MAX_RATIO = 2.0
 #: the GPS time scale's origin (UTC and GPS coincided then)
 GPS_EPOCH_UTC = "1980-01-06T00:00:00"
 #: ``--align-threshold NAME=VALUE``: the navigator's alignment limits a user may change, with
@@ -426,9 +433,26 @@ def _mag_config(cfg, rec, mag: str, declination_deg, initial_position):
                "inclination_deg": fld["inclination_deg"], "intensity_uT": fld["intensity_uT"],
                "model": fld["model"], "model_year": fld["year"], "year_source": year_src,
                "place": {"lat_deg": place[0], "lon_deg": place[1], "alt_m": place[2], "source": place_src}}
+    stream = rec.mag
+    cols = ["mx_uT", "my_uT", "mz_uT"]
+    norm = float(np.nanmedian(np.linalg.norm(stream[cols].to_numpy(float), axis=1)))
+    ratio = norm / fld["intensity_uT"]
+    rec_mag["log_median_uT"] = norm
+    if not (1.0 / MAG_MAX_RATIO <= ratio <= MAG_MAX_RATIO):
+        what = (f"the log's field, median {norm:.4g} uT, is {ratio:.3g} x the model's {fld['intensity_uT']:.4g} uT "
+                f"at the place (allowed: within a factor {MAG_MAX_RATIO:g}): not the Earth's field as read "
+                "(a simulator's, or an uncalibrated magnetometer; the units are the log format's)")
+        if mag == "auto":
+            return cfg, None, {"used": False, "why": what + "; --mag on scales it to the model's intensity "
+                               "and uses its direction", "log_median_uT": norm,
+                               "intensity_uT": fld["intensity_uT"], "model": fld["model"]}
+        # --mag on: the user insists: its direction, at the model's magnitude
+        stream = stream.assign(**{c: stream[c] / ratio for c in cols})
+        rec_mag["scaled"] = {"by": 1.0 / ratio, "why": what + "; --mag on: scaled to the model's intensity, "
+                             "its direction used"}
     cfg = replace(cfg, mag_declination_deg=decl, mag_inclination_deg=fld["inclination_deg"],
                   mag_intensity_uT=fld["intensity_uT"])
-    return cfg, rec.mag, rec_mag
+    return cfg, stream, rec_mag
 
 
 def _navigate(imu, gnss, baro, cfg, progress, airspeed=None, mag=None):

@@ -56,8 +56,9 @@ def add_parser(sub) -> argparse.ArgumentParser:
                          "test), gyro_std_radps, accel_std_mps2, gyro_step_radps, accel_step_mps2")
     sp.add_argument("--mag", choices=("auto", "on", "off"), default="auto",
                     help="the log's magnetometer for the ekf's heading, with the World Magnetic Model's field at "
-                         "the first fix and the log's date (auto, the default: when the log has one; on: "
-                         "insist; off: never)")
+                         "the first fix and the log's date (auto, the default: when the log has one and it reads "
+                         "the Earth's field within a factor 2; on: insist, a field off by more scaled to the "
+                         "model's; off: never)")
     sp.add_argument("--mag-declination-deg", metavar="DEG", dest="mag_declination",
                     type=number_arg("DEG", -180, 180, unit=" deg"),
                     help="magnetic declination (deg, east positive) instead of the model's, e.g. the "
