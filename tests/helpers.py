@@ -111,11 +111,13 @@ def synthetic_sensed_run(d: Path, duration_s: float = 20.0, rate_hz: float = 100
     c_nb = dcm_from_quat(m[["qw", "qx", "qy", "qz"]].to_numpy())          # body -> NED
     b = np.einsum("kji,j->ki", c_nb, np.array([20.0, 0.0, 44.0]))
     mag = pd.DataFrame({"t_s": m["t_s"].to_numpy(), "mx_uT": b[:, 0], "my_uT": b[:, 1], "mz_uT": b[:, 2]})
-    im = imu(im) if imu else im
-    g = gnss(g) if gnss else g
-    im.to_parquet(d / "imu.parquet", index=False)
-    g.to_parquet(d / "gnss.parquet", index=False)
-    mag.to_parquet(d / "mag.parquet", index=False)
+    return _write_streams(d, imu(im) if imu else im, gnss(g) if gnss else g, mag)
+
+
+def _write_streams(d: Path, im: pd.DataFrame, g: pd.DataFrame, mag: pd.DataFrame) -> Path:
+    """The sensed streams of a synthetic run directory: imu, gnss and mag.parquet."""
+    for name, df in (("imu", im), ("gnss", g), ("mag", mag)):
+        df.to_parquet(d / f"{name}.parquet", index=False)
     return d
 
 
@@ -209,3 +211,48 @@ class CampaignGate:
             if time.monotonic() > deadline:
                 raise AssertionError(f"no {what} after {self.TIMEOUT_S} s" + self.details())
             time.sleep(self.POLL_S)
+
+
+def standing_sensed_run(d: Path, duration_s: float = 20.0, rate_hz: float = 100.0, pitch_deg: float = 4.4,
+                        yaw_deg: float = -19.3, accel_bias_b_mps2=(0.0, 0.0, 0.0), gnss=None, mag=None) -> Path:
+    """A run directory of a vehicle standing still (a copter on the ground, disarmed) at a
+    pitch of ``pitch_deg`` and a heading of ``yaw_deg``: the truth of :func:`synthetic_truth`'s
+    columns held at rest, a perfect IMU (:func:`stationary_increments`) whose accelerometers
+    read ``accel_bias_b_mps2`` [m/s^2, body] more, 10 Hz fixes at rest (sigma 0.21 / 0.21 /
+    0.4 m, as PX4's SITL reports) and a 50 uT field (20 north, 46 down) at 50 Hz.  ``gnss`` /
+    ``mag``: callables changing those tables before they are written."""
+    from testbed.io.rundir import write_truth
+    from testbed.io.schema import DTHETA_COLS, DV_COLS, FORCE_COLS, QUAT_COLS, RATE_COLS, RPY_COLS
+    from testbed.rotations import dcm_from_quat, quat_from_euler
+    truth, meta = synthetic_truth(duration_s, rate_hz)
+    n, dt = len(truth), 1.0 / rate_hz
+    lat, lon, h = float(truth["lat_rad"].iloc[0]), float(truth["lon_rad"].iloc[0]), float(truth["alt_m"].iloc[0])
+    q = np.asarray(quat_from_euler(0.0, np.radians(pitch_deg), np.radians(yaw_deg)), float).ravel()
+    dth, dv = stationary_increments(lat, h, q, n, dt)
+    truth["lat_rad"], truth["lon_rad"], truth["alt_m"] = lat, lon, h
+    truth[["vn_mps", "ve_mps", "vd_mps", "tas_mps"]] = 0.0
+    truth[QUAT_COLS] = q
+    truth[RPY_COLS] = (0.0, np.radians(pitch_deg), np.radians(yaw_deg))
+    truth[RATE_COLS] = dth[1] / dt
+    truth[FORCE_COLS] = dv[1] / dt
+    truth[DTHETA_COLS], truth[DV_COLS] = dth, dv
+    truth["segment"], truth["mode"] = 0, "cruise"
+    meta = {**meta, "mission": "standing", "segments": [{"index": 0, "name": "standing", "type": "cruise",
+                                                         "t_start_s": 0.0, "t_end_s": float(truth["t_s"].iloc[-1])}],
+            "tracking": []}
+    d.mkdir(parents=True, exist_ok=True)
+    write_truth(d, truth, meta)
+    im = truth[["t_s", *DTHETA_COLS]].copy()
+    bias = np.asarray(accel_bias_b_mps2, float)
+    for j, c in enumerate(DV_COLS):
+        im[c] = dv[:, j] + np.r_[0.0, np.full(n - 1, bias[j] * dt)]
+    im["sat_flags"] = np.zeros(n, np.uint8)
+    step = int(round(rate_hz / 10.0))
+    g = truth.iloc[::step][["t_s", "lat_rad", "lon_rad", "alt_m", "vn_mps", "ve_mps", "vd_mps"]].reset_index(drop=True)
+    g.insert(1, "t_avail_s", g["t_s"])
+    g["fix_type"], g["num_sats"], g["hdop"], g["vdop"] = 3, 10, 0.9, 1.4
+    g["sigma_n_m"], g["sigma_e_m"], g["sigma_d_m"] = 0.3 / np.sqrt(2.0), 0.3 / np.sqrt(2.0), 0.4
+    m = truth.iloc[::max(1, int(round(rate_hz / 50.0)))]
+    b = dcm_from_quat(q).T @ np.array([20.0, 0.0, 46.0])
+    mg = pd.DataFrame({"t_s": m["t_s"].to_numpy(), "mx_uT": b[0], "my_uT": b[1], "mz_uT": b[2]})
+    return _write_streams(d, im, gnss(g) if gnss else g, mag(mg) if mag else mg)

@@ -24,7 +24,7 @@ import numpy as np
 import pandas as pd
 import pytest
 
-from helpers import LOG_NAMES, bin_without, synthetic_log, synthetic_sensed_run
+from helpers import LOG_NAMES, bin_without, standing_sensed_run, synthetic_log, synthetic_sensed_run
 from testbed import cli
 from testbed.errors import InputError
 from testbed.io.export import export_run
@@ -286,6 +286,94 @@ def test_reader_converts_heights_vertical_speed_clocks_and_accuracies(tmp_path, 
     np.testing.assert_allclose(fixes[["sigma_n_m", "sigma_e_m", "sigma_d_m"]].to_numpy(),
                                np.tile([1.5, 1.5, 3.0], (len(g), 1)), atol=0.01)
     assert rec.gnss_vel_sigma_mps == pytest.approx((0.35,) * 3, abs=1e-6)
+
+
+def test_velocity_flagged_invalid_is_differenced_from_the_positions(tmp_path):
+    """A ULog whose receiver flags its velocity as not measured (vel_ned_valid = 0, the
+    fields 0: PX4 v1.8's SITL GPS, the px4_sitl_quad_gps.ulg of tests/real_logs.py) is not
+    read as a vehicle at rest: the fixes' velocity is the derivative of their positions (the
+    analytic flight at 60 m/s through a 30 deg bank turn, 1 Hz fixes: median error 0.07
+    m/s, the 2 s chord across the instant roll-in and roll-out 1.4 m/s), with the 1-sigma the positions allow (sigma_p / (sqrt(2)
+    dt): 1.06 m/s horizontal, 2.12 m/s vertical), recorded.  Before, the zeros went in as
+    measurements: the stream's noise estimate of an all-zero velocity is 0, floored to
+    0.01 m/s, and the ekf took the standing SITL quad's 1.7 deg tilt mismatch for a
+    2.9 deg/s gyro bias (13.7 deg RMS pitch against EKF2)."""
+    from testbed.io import log_export
+    from testbed.io.export import Run
+    from testbed.io.rundir import read_truth
+    run = synthetic_sensed_run(tmp_path / "run")
+    truth, meta = read_truth(run)
+    (tmp_path / "log").mkdir()
+    kw = dict(speed_accuracy_mps=0.35)
+    valid = read_log(log_export.export_ulog(Run(run, truth, meta), tmp_path / "log", **kw)[0])
+    log = log_export.export_ulog(Run(run, truth, meta), tmp_path / "log", velocity_valid=False, **kw)[0]
+    rec = read_log(log)
+    g = pd.read_parquet(run / "gnss.parquet")
+    v = rec.gnss[["vn_mps", "ve_mps", "vd_mps"]].to_numpy()
+    err = np.abs(v - g[["vn_mps", "ve_mps", "vd_mps"]].to_numpy())
+    assert np.median(err) < 0.1 and err.max() < 1.5, err.max(axis=0)
+    assert np.hypot(v[:, 0], v[:, 1]).min() > 59.0
+    assert rec.gnss_vel_sigma_mps == pytest.approx((1.5 / np.sqrt(2), 1.5 / np.sqrt(2), 3.0 / np.sqrt(2)), rel=1e-6)
+    r = rec.record["gnss"]
+    assert r["velocity"]["from_positions"] == len(g) and "vel_ned_valid = 0" in r["velocity"]["why"]
+    assert r["vel_sigma"]["sigma_mps"] == pytest.approx(list(rec.gnss_vel_sigma_mps))
+    # a valid velocity is read as logged, with the receiver's speed accuracy
+    assert "velocity" not in valid.record["gnss"] and valid.gnss_vel_sigma_mps == pytest.approx((0.35,) * 3)
+    np.testing.assert_allclose(valid.gnss[["vn_mps", "ve_mps"]], g[["vn_mps", "ve_mps"]], atol=1e-5)
+
+
+def test_magnetometer_not_reading_the_earths_field(tmp_path):
+    """A ULog's magnetometer is in gauss (PX4's vehicle_magnetometer), read as uT x 100; a
+    field 4 x the model's (px4_sitl_quad_gps.ulg: 2.00 G = 200 uT against the WMM's 51.0 uT
+    at 40.74 N 74.18 W, no power of ten: the simulator's) is not the Earth's: --mag auto runs
+    without it and says why (before, it went to the ekf, which rejected every epoch), --mag
+    on uses its direction at the model's intensity, recorded; a field within a factor 2 is
+    used as read."""
+    from testbed.nav.navigator import NavConfig
+    from testbed.replay import MAG_MAX_RATIO, _mag_config
+    for k, factor in ((0, 1.0), (1, 4.0)):
+        run = standing_sensed_run(tmp_path / f"run{k}", mag=lambda m: m.assign(
+            **{c: m[c] * factor for c in ("mx_uT", "my_uT", "mz_uT")}))
+        export_run(run, "ulog", tmp_path / f"log{k}")
+    rec = read_log(tmp_path / "log1" / "run.ulg")
+    norm = np.linalg.norm(rec.mag[["mx_uT", "my_uT", "mz_uT"]].to_numpy(), axis=1)
+    np.testing.assert_allclose(norm, 4.0 * np.hypot(20.0, 46.0), rtol=1e-6)     # gauss -> uT
+    _, stream, m = _mag_config(NavConfig(), rec, "auto", None, None)
+    assert stream is None and not m["used"] and f"within a factor {MAG_MAX_RATIO:g}" in m["why"]
+    assert m["log_median_uT"] == pytest.approx(4.0 * np.hypot(20.0, 46.0), rel=1e-6)
+    cfg, stream, m = _mag_config(NavConfig(), rec, "on", None, None)
+    assert m["used"] and m["scaled"]["by"] == pytest.approx(m["intensity_uT"] / m["log_median_uT"])
+    np.testing.assert_allclose(np.linalg.norm(stream[["mx_uT", "my_uT", "mz_uT"]].to_numpy(), axis=1),
+                               cfg.mag_intensity_uT, rtol=1e-6)
+    ok = read_log(tmp_path / "log0" / "run.ulg")
+    _, stream, m = _mag_config(NavConfig(), ok, "auto", None, None)
+    assert m["used"] and "scaled" not in m and stream is ok.mag
+
+
+@pytest.mark.xfail(strict=True, raises=AssertionError, reason=(
+    "issue 14, in the ekf (testbed/nav/platforms/ekf.py, EkfPlatform._level_bias_correlation): the "
+    "initial covariance makes the tilt error the accelerometer bias seen from the horizontal (g eps + b "
+    "known to 1e-3 deg), true when the alignment levelled with these accelerometers, false for an "
+    "in-motion alignment on a given attitude (the log's own); the mismatch then goes into the gyro "
+    "bias.  Remove this mark when the ekf is fixed."))
+def test_standing_vehicle_on_the_logs_attitude_keeps_its_gyro_bias(tmp_path):
+    """The mechanism of px4_sitl_quad_gps.ulg on a log of our own: a copter standing 20 s at
+    4.4 deg pitch (too short for the ground alignment: the in-motion one on the log's
+    attitude), whose accelerometers read 0.29 m/s^2 less on x (level from them: 2.7 deg; the
+    autopilot's EKF2 had that bias).  The ekf must hold the pitch the log started it on and
+    put the mismatch into the accelerometer bias or the tilt, not the gyros.  Measured: 13.5
+    deg RMS pitch, +2.5 deg/s into the y gyro bias (the shared compensation: every platform
+    pitches down; 159 velocity rejections, 3 resets; the real quad: 13.7 deg, 2.9 deg/s);
+    without the correlation 0.54 deg and no gyro bias."""
+    from testbed.replay import replay_log
+    run = standing_sensed_run(tmp_path / "run", accel_bias_b_mps2=(-0.29, 0.0, 0.0))
+    export_run(run, "ulog", tmp_path / "log")
+    r = replay_log(tmp_path / "log" / "run.ulg", vehicle="multirotor")
+    assert r.replay["config"]["alignment"]["attitude"] == "the log's own (autopilot's) attitude at the epoch"
+    o = r.score["overall"]
+    assert np.degrees(np.abs(r.run.compensation.b_g)).max() < 0.1, np.degrees(r.run.compensation.b_g)
+    for p in ("ekf", "master"):
+        assert o[p]["pitch_rms_deg"] < 1.0, (p, o[p])
 
 
 class _Stop(BaseException):       # past the CLI's internal-error net (Exception)
@@ -753,13 +841,21 @@ def test_real_hardware_log_without_gnss_replays_attitude_only(tmp_path):
 @pytest.mark.slow
 def test_px4_sitl_quad_with_gps_replays(tmp_path):
     """A PX4 v1.8 SITL quadrotor on the ground for 28.6 s with GPS (MIT, from px4-ulog-rs):
-    end to end against EKF2.  Measured (all 24 s after alignment): master roll/pitch/heading
-    0.105 / 2.30 / 0.131 deg, horizontal position 0.095 m; ekf 0.458 / 4.97 / 21.2 deg,
-    0.49 m: the ekf's heading and pitch do not hold on a stationary vehicle here (the issue's
-    goal is 1 / 5 deg); bounds 1.5x the measured, a regression check."""
+    end to end against EKF2.  Its receiver flags its velocity as not measured
+    (vel_ned_valid = 0, zeros): differenced from the positions (sigma 1.49 m/s); its
+    magnetometer reads 2.00 G, 3.9 x the WMM's 51.0 uT: not used.  Measured (all 24 s after
+    alignment): master and ekf roll/pitch/heading 2.16 / 2.29 / 23.3 deg, horizontal position
+    0.27 / 0.28 m.  Neither holds on the stationary vehicle (the issue's goal is 1 / 5 deg):
+    the ekf's initial level-bias correlation, false on the log's attitude, puts the 1.7 deg
+    tilt mismatch into the y gyro bias (test_standing_vehicle_on_the_logs_attitude_keeps_its
+    _gyro_bias), and without a magnetometer the heading of a standing vehicle is held by
+    nothing; bounds 1.5x the measured, a regression check (before the velocity was
+    differenced: ekf 0.66 / 13.7 / 3.38 deg, 2.9 deg/s in the y gyro bias)."""
     s, rp = _replay_json(_real("px4_sitl_quad_gps.ulg"), tmp_path / "out")
     assert s["reference"]["kind"] == "autopilot-ekf" and rp["streams"]["gnss"]["fixes"] > 200
-    for p, b in {"master": (0.105, 2.30, 0.131, 0.095), "ekf": (0.458, 4.97, 21.2, 0.49)}.items():
+    assert rp["streams"]["gnss"]["velocity"]["from_positions"] == 260
+    assert rp["config"]["magnetometer"]["used"] is False and "3.92 x" in rp["config"]["magnetometer"]["why"]
+    for p, b in {"master": (2.16, 2.29, 23.3, 0.27), "ekf": (2.16, 2.29, 23.3, 0.28)}.items():
         o = s["overall"][p]
         got = (o["roll_rms_deg"], o["pitch_rms_deg"], o["heading_rms_deg"], o["pos_h_rms_m"])
         assert all(g < 1.5 * x for g, x in zip(got, b)), (p, got)
