@@ -350,12 +350,6 @@ def test_magnetometer_not_reading_the_earths_field(tmp_path):
     assert m["used"] and "scaled" not in m and stream is ok.mag
 
 
-@pytest.mark.xfail(strict=True, raises=AssertionError, reason=(
-    "issue 14, in the ekf (testbed/nav/platforms/ekf.py, EkfPlatform._level_bias_correlation): the "
-    "initial covariance makes the tilt error the accelerometer bias seen from the horizontal (g eps + b "
-    "known to 1e-3 deg), true when the alignment levelled with these accelerometers, false for an "
-    "in-motion alignment on a given attitude (the log's own); the mismatch then goes into the gyro "
-    "bias.  Remove this mark when the ekf is fixed."))
 def test_standing_vehicle_on_the_logs_attitude_keeps_its_gyro_bias(tmp_path):
     """The mechanism of px4_sitl_quad_gps.ulg on a log of our own: a copter standing 20 s at
     4.4 deg pitch (too short for the ground alignment: the in-motion one on the log's
@@ -363,8 +357,10 @@ def test_standing_vehicle_on_the_logs_attitude_keeps_its_gyro_bias(tmp_path):
     autopilot's EKF2 had that bias).  The ekf must hold the pitch the log started it on and
     put the mismatch into the accelerometer bias or the tilt, not the gyros.  Measured: 13.5
     deg RMS pitch, +2.5 deg/s into the y gyro bias (the shared compensation: every platform
-    pitches down; 159 velocity rejections, 3 resets; the real quad: 13.7 deg, 2.9 deg/s);
-    without the correlation 0.54 deg and no gyro bias."""
+    pitches down; 159 velocity rejections, 3 resets; the real quad: 13.7 deg, 2.9 deg/s)
+    while the ekf tied the given tilt to the accelerometer bias
+    (``EkfPlatform._level_bias_correlation``); without that tie, for a given attitude only:
+    0.54 deg and no gyro bias."""
     from testbed.replay import replay_log
     run = standing_sensed_run(tmp_path / "run", accel_bias_b_mps2=(-0.29, 0.0, 0.0))
     export_run(run, "ulog", tmp_path / "log")

@@ -566,6 +566,9 @@ class Alignment:
     baro_offset_m: float | None = None
     sigma_breakdown: dict = field(default_factory=dict)
     info: dict = field(default_factory=dict)
+    #: the level came from this IMU's accelerometers (so its tilt error is their bias seen
+    #: from the horizontal); False when the attitude was given (a log's own solution)
+    level_from_accelerometers: bool = True
 
     @property
     def euler_rad(self):
@@ -1123,4 +1126,5 @@ def _align_in_motion(t, dth, dv, g, t_min, window_s, min_speed, q_given, heading
                                                                "no GNSS: position unknown, velocity 0"),
         level_window_s=(float(t[ia]), float(t[ie])), heading_window_s=(float(t[ie]), float(t[ie])),
         gyro_bias_b_radps=None, baro_offset_m=b_off,
-        info={"f_mean_b_mps2": f_e, "mean_accel_n_mps2": a_n, "speed_mps": speed, "gnss": has_fix})
+        info={"f_mean_b_mps2": f_e, "mean_accel_n_mps2": a_n, "speed_mps": speed, "gnss": has_fix},
+        level_from_accelerometers=q_given is None)

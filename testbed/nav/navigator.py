@@ -339,7 +339,8 @@ def navigate(imu, gnss, baro=None, config: NavConfig | None = None, progress=Non
                                               cfg.mag_intensity_uT)
     init = InitState(row0, al.lat_rad, al.lon_rad, al.alt_m, np.asarray(al.v_n_mps, float),
                      np.asarray(al.q_nb, float), np.asarray(al.sigma_rpy_rad, float),
-                     np.asarray(al.sigma_v_n_mps, float), np.asarray(al.sigma_pos_ned_m, float))
+                     np.asarray(al.sigma_v_n_mps, float), np.asarray(al.sigma_pos_ned_m, float),
+                     level_from_accelerometers=bool(getattr(al, "level_from_accelerometers", True)))
     from testbed.nav.yaw_gsf import YawGsf
     # the heading reference runs on its own compensation (the static alignment's gyro bias
     # only, never a filter's feedback), so a filter that has lost itself cannot take it along

@@ -98,6 +98,8 @@ class InitState:
     sigma_rpy_rad: np.ndarray
     sigma_v_n_mps: np.ndarray
     sigma_pos_ned_m: np.ndarray
+    #: the alignment levelled with the accelerometers (False: the attitude was given)
+    level_from_accelerometers: bool = True
 
 
 class Platform:

@@ -470,7 +470,7 @@ class EkfPlatform(Platform):
                 "mis_a": mis_a}
 
     def _level_bias_correlation(self, init, p0) -> None:
-        """The alignment levelled with the biased accelerometers, so its tilt error *is* the
+        """When the alignment levelled with the biased accelerometers, its tilt error *is* the
         bias seen from the horizontal: C_c (f + b) = (0, 0, -g) gives eps_N = -(C b)_E / g,
         eps_E = (C b)_N / g.  Without that correlation the filter takes the velocity-aided
         sum g eps + b ~ 0 for knowledge of each, and believes a bias it never separated
@@ -485,6 +485,13 @@ class EkfPlatform(Platform):
                         sb + (0.0 if self.i_sa >= 0 else (p0["sf_a"] * g) ** 2)])
         ba = slice(K.I_BA, K.I_BA + 3)
         P[ba, ba] = np.diag(var)
+        if not getattr(init, "level_from_accelerometers", True):
+            # an attitude given (a log's own solution) owes nothing to these accelerometers:
+            # tying its tilt to their bias made the filter sure that the two cancel, and the
+            # velocity then wrote the mismatch into a gyro bias (a standing SITL quad started
+            # on EKF2's 4.4 deg pitch with 2.7 deg in its accelerometers: +4.5 deg/s in the y
+            # gyro in half a second, 13.7 deg of pitch against EKF2)
+            return
         q = np.asarray(init.q_nb, float)
         C = np.empty((3, 3))
         K.dcm_into(q[0], q[1], q[2], q[3], C)
@@ -569,14 +576,21 @@ class EkfPlatform(Platform):
         INS's own horizontal specific force is its tilt error times g (0.2 deg: 0.03 m/s^2),
         and a filter that took it for the true force would gain heading information that is
         not there (an air start in a 17 m/s wind held its 16 deg crab at a 2 deg sigma
-        within 20 s).  The scalar platform's gate, by another name."""
+        within 20 s).  The scalar platform's gate, by another name.  a^2 is the squared
+        velocity change less what the two fixes' velocity noise puts into it on its own
+        (2 (sigma_N^2 + sigma_E^2)): differenced noise is not an acceleration (a standing
+        copter's 10 Hz fixes at 0.11 m/s read as 1.5 m/s^2, and the filter learned a 1.9 deg/s
+        z gyro bias from a heading that was not observable)."""
         for f in fixes:
             v = np.asarray(f.v_n_mps, float)
             if self._last_vel is not None and np.all(np.isfinite(v[:2])):
                 dt = f.t_s - self._last_vel[0]
                 if dt > 0:
-                    a = float(np.hypot(*(v[:2] - self._last_vel[1][:2]))) / dt
-                    self._yaw_coupling = a * a / (a * a + self.yaw_a0 ** 2)
+                    sv = np.asarray(f.sigma_vel_ned_mps, float)[:2]
+                    noise = 2.0 * float(np.sum(sv * sv)) if np.all(np.isfinite(sv)) else 0.0
+                    dv2 = float(np.sum((v[:2] - self._last_vel[1][:2]) ** 2))
+                    a2 = max(dv2 - noise, 0.0) / (dt * dt)
+                    self._yaw_coupling = a2 / (a2 + self.yaw_a0 ** 2)
             if np.all(np.isfinite(v[:2])):
                 self._last_vel = (f.t_s, v)
 
