@@ -25,6 +25,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 #: (case name, faults, extra outages, magnetometer); START is replaced by --start-s
 CASES = (
     ("none", [], [], False),
+    ("outage", [], ["START:120"], False),
     ("gyro-z-imu", ["gyro_step,axis=z,start_s=START"], [], False),
     ("gyro-z-ekf", ["gyro_step,axis=z,start_s=START,target=ekf"], [], False),
     ("gyro-x-ekf", ["gyro_step,axis=x,start_s=START,target=ekf"], [], False),

@@ -323,6 +323,16 @@ def test_rate_limited_matches_numpy():
     np.testing.assert_array_equal(KM.rate_limited(target, limit, start), want)
 
 
+def test_capped_cusum_is_the_recursion():
+    rng = _rng(15)
+    inc = rng.normal(0.0, 3.0, 2000)
+    want, S = np.empty_like(inc), 0.0
+    for j, x in enumerate(inc):
+        S = min(max(S + x, 0.0), 20.0)
+        want[j] = S
+    np.testing.assert_array_equal(KM.capped_cusum(inc, 20.0), want)
+
+
 def test_interp_rows_is_numpys_interp():
     rng = _rng(14)
     n = 300

@@ -176,6 +176,35 @@ def test_fault_exclusion_needs_accusers_that_know_better():
     assert convicts(*precise, precision_ratio=2.0, sure_gate=8.0).tolist() == [True, False, False, False]
 
 
+
+def test_drift_detector_sums_a_persistent_disagreement():
+    """The CUSUM of the squared normalized disagreement (k = 2, h = 25 s sigma^2, cap 2h) on
+    four platforms at 20 Hz, sigma 1 deg each: one sits 3 combined sigma off the others from
+    t = 10 s to 40 s, then 1 combined sigma.  Analytic: convicted from 10 + h / (9 - k^2) =
+    15 s, readmitted (2h - h) / (k^2 - 1) = 8.33 s after it comes back within k (at once when
+    within the floor); the others (z well under k) never; one 1.9 combined sigma off for
+    ever, never."""
+    from testbed.nav.master import _drift_exclusion
+    t = np.arange(0.0, 60.0, 0.05)
+    m = len(t)
+    s = np.radians(np.ones((4, m)))
+    # combined sigma of one against the other three: hypot(1, 1/sqrt(3)) deg
+    sc = np.hypot(1.0, 1.0 / np.sqrt(3.0))
+    x = np.zeros((4, m, 1))
+    on = (t >= 10.0) & (t < 40.0)
+    x[0, on, 0] = np.radians(3.0 * sc)
+    x[0, t >= 40.0, 0] = np.radians(1.0 * sc)
+    out = _drift_exclusion(x, s, np.ones((4, m), bool), t, 2.0, 25.0, 0.0)
+    first = t[np.argmax(out[0])]
+    last = t[np.flatnonzero(out[0])[-1]]
+    assert first == pytest.approx(15.0, abs=0.1)
+    assert last == pytest.approx(40.0 + 25.0 / 3.0, abs=0.1)       # to a row of the grid
+    assert not out[1:].any()
+    # back within the floor: readmitted at once, whatever the sum
+    assert not _drift_exclusion(x, s, np.ones((4, m), bool), t, 2.0, 25.0, np.radians(2.0 * sc))[0, t >= 40.0].any()
+    x[0, :, 0] = np.radians(1.9 * sc)
+    assert not _drift_exclusion(x, s, np.ones((4, m), bool), t, 2.0, 25.0, 0.0).any()
+
 @pytest.mark.parametrize("vehicle", ["multirotor", "fixed-wing"])
 def test_a_hovering_multirotor_is_hover_not_ground(vehicle):
     """issue 14 point 6: the master called a hovering copter ``ground`` for 90 % of a flight.

@@ -1,5 +1,5 @@
-"""Numba kernels of the master filter: hysteresis of the mode decision, rate-limited
-tracking of the blend target."""
+"""Numba kernels of the master filter: hysteresis of the mode decision, the drift detector's
+capped CUSUM, rate-limited tracking of the blend target."""
 
 from __future__ import annotations
 
@@ -35,6 +35,19 @@ def hysteresis(raw, t, enter_s, exit_s, start):
             if t[k] - t_cand >= hold:
                 cur = r
         out[k] = cur
+    return out
+
+
+@njit(cache=True)
+def capped_cusum(inc, cap):
+    """S_k = min(max(S_{k-1} + inc_k, 0), cap) from S = 0: the drift detector's evidence sum
+    (testbed.nav.master._drift_exclusion).  inc (m,) finite; returns (m,)."""
+    m = inc.shape[0]
+    out = np.empty(m)
+    S = 0.0
+    for j in range(m):
+        S = min(max(S + inc[j], 0.0), cap)
+        out[j] = S
     return out
 
 

@@ -149,6 +149,11 @@ class MasterConfig:
     consensus_gate: float = 4.0          # sigmas of disagreement that make a platform an outlier
     consensus_precision: float = 2.0     # accusers' combined sigma at most this x the accused's,
     consensus_sure: float = 8.0          # or a disagreement beyond this many combined sigmas
+    #: the drift detector (:func:`_drift_exclusion`) per group: a CUSUM of the squared
+    #: normalized disagreement above drift_k^2, convicting past drift_h_s [s x sigma^2]
+    drift_groups: tuple = ("heading",)
+    drift_k: float = 2.5
+    drift_h_s: float = 25.0
     equal_share_ratio: float = 2.0       # EQUAL_WEIGHTS share among sigmas within this x the best
     weight_tau_s: float = 2.0            # the weights' smoothing time constant
     weight_power: float = 4.0            # weights ~ sigma^-weight_power (see the module)
@@ -427,6 +432,43 @@ def _fault_exclusion(x, s, valid, gate, floor, precision_ratio=math.inf, sure_ga
     return out
 
 
+def _drift_exclusion(x, s, valid, t, k, h, floor, precision_ratio=math.inf):
+    """The platforms whose disagreement with the rest has *persisted*: a fault that grows (a
+    gyro step in one platform turns its heading at a constant rate) is outvoted by the
+    instantaneous test (:func:`_fault_exclusion`) only once it is gross, while its own sigma
+    grows along and the others' stays; this one sums the evidence.
+
+    x (P, m, c), s (P, m), valid (P, m), t (m,) [s].  Per platform and row: the rest's
+    inverse-variance mean and combined sigma s_r, z = |x_p - mean| / (sqrt(c) hypot(s_p, s_r)),
+    and the CUSUM S = max(0, S + (z^2 - k^2) dt), capped at 2 h (so a platform that agrees
+    again within k sigma is readmitted within h / k^2 s or so).  Convicted while S > h, it
+    lies more than ``floor`` from the rest (back within it: readmitted at once) and the rest
+    know better (s_r at most ``precision_ratio`` x s_p, as :func:`_fault_exclusion`'s
+    accusers).  Returns (P, m) bool."""
+    P, m, c = x.shape
+    out = np.zeros((P, m), dtype=bool)
+    if P < 3 or m < 2:
+        return out
+    w = np.where(valid, 1.0 / np.where(s > 0, s, np.inf) ** 2, 0.0)
+    xz = np.where(valid[..., None], x, 0.0)
+    tot = w.sum(axis=0)
+    wx = np.einsum("pm,pmc->mc", w, xz)
+    dt = np.diff(t, prepend=t[0])
+    for p in range(P):
+        w_r = tot - w[p]
+        ok = valid[p] & (w_r > 0) & ((valid.sum(axis=0) - 1) >= 2)
+        if not ok.any():
+            continue
+        mean = (wx - w[p][:, None] * xz[p]) / np.where(w_r > 0, w_r, 1.0)[:, None]
+        s_r = 1.0 / np.sqrt(np.where(w_r > 0, w_r, np.nan))
+        dist = np.linalg.norm(x[p] - mean, axis=1)
+        z2 = dist ** 2 / (c * (s[p] ** 2 + s_r ** 2))
+        inc = np.where(ok & np.isfinite(z2), (np.minimum(z2, 100.0) - k * k) * dt, -k * k * dt)
+        Sv = K.capped_cusum(np.ascontiguousarray(inc, dtype=np.float64), 2.0 * h)
+        out[p] = ok & (Sv > h) & (dist > floor) & ~(s_r > precision_ratio * s[p])
+    return out
+
+
 def _outage_sigma_hold(S, gnss_ok):
     """(P, m, 9) sigmas that only grow through each GNSS outage: a running maximum from the
     outage's first row.  A coasting platform gets no new fix, so a sigma that falls there
@@ -523,6 +565,14 @@ def _blend(sols, sigs, health, code, gnss_ok, since_calm_break, t, ref_name, cfg
             vw = np.concatenate([valid, (np.isfinite(yw) & np.isfinite(witness[1]))[None]], axis=0)
         out = _fault_exclusion(xw, sw, vw, cfg.consensus_gate, CONSENSUS_FLOOR[g],
                                cfg.consensus_precision, cfg.consensus_sure)[:P]
+        if g in cfg.drift_groups:
+            # the platforms only: the GNSS-velocity heading witness can sit 100-145 deg off
+            # at a 12 deg sigma for minutes (a generated mission's book-mems cruise, tuning
+            # seed 101), and a sum of evidence would convict whoever disagrees with it; nor
+            # those the instantaneous test convicted (an ekf 30 deg off at a fine sigma made
+            # scalar, carrying the heading without it, the odd one out)
+            out |= _drift_exclusion(x, sg, valid & ~out, t, cfg.drift_k, cfg.drift_h_s,
+                                    CONSENSUS_FLOOR[g], cfg.consensus_precision)
         # in an outage the coasting platforms share the IMU's drift and agree with each
         # other: no witnesses against one that still has its own aiding (the coasting ekf,
         # scalar and schuler, 10-24 m/s off together, outvoted ekf_tc at 0.2 m/s on 2

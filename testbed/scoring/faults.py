@@ -14,9 +14,11 @@ platform had and whether the fault detector convicted it), against the truth:
 Per run (``score["fault_detection"]``): each platform's share of the scored time with a
 healthy conviction (the claim: at most 1 % in a run without faults) and its exposed seconds.
 Per injected fault: from its onset to ``AFTER_S`` past its end, each platform's exposed
-seconds and longest exposure (the claim: every fault's longest exposure at most 10 s), when
-the detector first convicted it, and for the ``ekf``'s own aiding sources (airspeed,
-magnetometer) when its gate first rejected them.
+seconds and longest exposure, when the detector first convicted it, and for the ``ekf``'s
+own aiding sources (airspeed, magnetometer) when its gate first rejected them; the fault's
+``longest_exposure_s`` is over the platforms it reaches (``affected``: its target, the
+filters that use the faulted source, or all for a gyro step in the sensor).  The claim:
+at most 10 s.
 """
 
 from __future__ import annotations
@@ -33,6 +35,17 @@ AFTER_S = 60.0
 SOURCE_KIND = {"airspeed_frozen": "airspeed", "mag_disturbance": "mag"}
 _GROUPS = {"level": slice(0, 2), "heading": slice(2, 3), "velocity": slice(3, 6),
            "position": slice(6, 9)}
+
+
+def _affected(fault: dict, names) -> list:
+    """The platforms a fault reaches: its target; the ekf and ekf_tc for an airspeed or
+    magnetometer fault (the sources only they use); every platform for a gyro step in the
+    sensor."""
+    if fault.get("target", "imu") != "imu":
+        return [fault["target"]] if fault["target"] in names else []
+    if fault["kind"] in SOURCE_KIND:
+        return [p for p in ("ekf", "ekf_tc") if p in names]
+    return list(names)
 
 
 def _bad(truth, run, rows, t_s, names):
@@ -106,7 +119,9 @@ def fault_scores(truth, run) -> dict | None:
             hit = np.flatnonzero(convicted[p] & win)
             rec["platforms"][p] = {"exposed_s": total, "longest_exposure_s": longest,
                                    "convicted_after_s": float(t[hit[0]] - t0) if hit.size else None}
-        rec["longest_exposure_s"] = max((r["longest_exposure_s"] for r in rec["platforms"].values()),
+        hit_by = _affected(f, names)
+        rec["affected"] = hit_by
+        rec["longest_exposure_s"] = max((rec["platforms"][p]["longest_exposure_s"] for p in hit_by),
                                         default=0.0)
         kind = SOURCE_KIND.get(f["kind"])
         if kind is not None:
