@@ -32,6 +32,14 @@ OMEGA_IE_RADPS = 7.292115e-5         # Earth rotation rate [rad/s]
 C_MPS = 299792458.0
 OMEGA_E_RADPS = 7.2921151467e-5
 
+# --- Units at the edges: the one definition of each (degrees: testbed.rotations.DEG) -----
+#: standard gravity [m/s^2] (exact, CGPM 1901): the "g" of datasheets (mg, g ranges), of load
+#: factors and of the ISA atmosphere's geopotential -- not the local gravity, which is
+#: gravity_j2_n / normal_gravity_n
+G0_MPS2 = 9.80665
+FT_M = 0.3048                        # international foot [m] (exact)
+KT_MPS = 1852.0 / 3600.0             # knot [m/s] (one international nautical mile per hour)
+
 # --- Gravitation constants: JSBSim FGInertial's, converted at 0.3048 m/ft ---
 # FGInertial hard-codes GM = 14.0764417572e15 ft^3/s^2, J2 = 1.08262982e-3,
 # a = 20925646.32546 ft, b = 20855486.5951 ft, rotation 7.292115e-5 rad/s.
@@ -51,7 +59,6 @@ OMEGA_E_RADPS = 7.2921151467e-5
 # 1.082629821313e-3 = -sqrt(5) * C20 with C20 = -0.484166774985e-3, rounded
 # (effect 4e-11 m/s^2).  It is not EGM96's actual-Earth 1.0826267e-3, which
 # sits 3e-9 lower (~5e-8 m/s^2 of gravity).
-FT_M = 0.3048
 GM_M3PS2 = 14.0764417572e15 * FT_M**3
 J2 = 1.08262982e-3
 JSBSIM_A_M = 20925646.32546 * FT_M

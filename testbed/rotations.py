@@ -15,7 +15,13 @@ instead of silently scaling vectors.
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
+
+#: one degree [rad]: the one definition of the degree-to-radian factor (SI inside, degrees at
+#: the edges)
+DEG = math.pi / 180.0
 
 #: Largest | |q| - 1 | accepted where a quaternion is interpreted as a rotation.
 QUAT_NORM_TOL = 1e-6

@@ -62,6 +62,7 @@ from scipy.linalg import cho_factor, solve_triangular
 from testbed.calibration import coefficients as co
 from testbed.calibration.table import (DEFAULT_ALT_M, DEFAULT_LAT_RAD, PROCEDURES, schedule,
                                        table_rate_radps, table_truth)
+from testbed.earth import G0_MPS2
 from testbed.errors import InputError
 from testbed.io.schema import DTHETA_COLS, DV_COLS
 
@@ -382,7 +383,7 @@ def _fit_sensor(sensor: str, truth_inc: dict, meas_inc: dict, flags: np.ndarray,
     where = f"{grade.path or grade.name}: {sensor}"
     if not groups:          # a range below the table's rates and 1 g, or noise beyond the range
         key, shown = (("range_dps", math.degrees(spec.range)) if sensor == "gyro"
-                      else ("range_g", spec.range / 9.80665))
+                      else ("range_g", spec.range / G0_MPS2))
         raise InputError(f"{where}.{key}: every {procedure} observation saturates ({key} {shown:g}) "
                          f"(allowed: a range above the procedure's rates and gravity, the noise "
                          f"well inside it)")

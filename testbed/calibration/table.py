@@ -40,10 +40,9 @@ import numpy as np
 
 from testbed import earth
 from testbed.io.schema import DTHETA_COLS, DV_COLS, FORCE_COLS, RATE_COLS
-from testbed.rotations import dcm_to_rotvec, quat_from_dcm, skew
+from testbed.rotations import DEG, dcm_to_rotvec, quat_from_dcm, skew
 
 PROCEDURES = ("six-position", "twelve-position", "rate-table", "full")
-DEG = math.pi / 180.0
 DWELL_S = 60.0                 # multi-position dwell per orientation
 TABLE_DWELL_S = 30.0           # static dwell before each rate-table run
 TABLE_TURNS = 8                # turns per rate-table run and direction

@@ -14,14 +14,15 @@ import math
 
 from testbed.calibration.table import PROCEDURES
 from testbed.cli.base import EXIT_OK, out_file
+from testbed.earth import G0_MPS2
 from testbed.errors import InputError
-from testbed.sensors.grades import G0, load_grade
+from testbed.sensors.grades import load_grade
 from testbed.tomlcheck import MAX_SEED
 
 #: Printed units per coefficient kind: (label, factor from SI).
-_SHOW = {"accel bias": ("mg", 1e3 / G0), "gyro bias": ("deg/h", 180.0 / math.pi * 3600.0),
+_SHOW = {"accel bias": ("mg", 1e3 / G0_MPS2), "gyro bias": ("deg/h", 180.0 / math.pi * 3600.0),
          "scale_factor": ("ppm", 1e6), "misalignment": ("mrad", 1e3),
-         "g_sensitivity": ("mrad/g", 1e3 * G0)}
+         "g_sensitivity": ("mrad/g", 1e3 * G0_MPS2)}
 _STATUS = {"not separable": "not separable", "too weak": "too weak", "held at 0": "held at 0"}
 
 

@@ -13,6 +13,7 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass, field
 
+from testbed.earth import G0_MPS2
 from testbed.tomlcheck import Table, fmt, is_finite, show
 from testbed.flight.airframes import Airframe, AirframeError, list_airframes, load_airframe
 
@@ -34,7 +35,6 @@ MAX_MISSION_S = 4 * 3600.0
 MAX_REPEATS = 100
 MAX_WAYPOINTS = 200
 MAX_SEGMENTS = 500
-G0 = 9.80665
 
 _LR = ("left", "right")
 
@@ -376,7 +376,7 @@ def planned_s(seg, airframe: Airframe) -> float:
     typ, tas = seg.type, max(seg.airspeed_mps, 1.0)
 
     def turn_s(angle_deg: float) -> float:
-        rate = G0 * math.tan(math.radians(seg.bank_deg)) / tas
+        rate = G0_MPS2 * math.tan(math.radians(seg.bank_deg)) / tas
         return math.radians(angle_deg) / rate
     if typ in ("hold", "straight"):
         return seg.duration_s

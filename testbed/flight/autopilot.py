@@ -19,7 +19,8 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass, field
 
-G0 = 9.80665
+from testbed.earth import G0_MPS2
+
 AP_RATE_HZ = 50.0
 
 
@@ -84,7 +85,7 @@ def heading_gain(g: "Gains", tas_mps: float) -> float:
     A coordinated turn changes heading at g tan(bank) / V, so a fixed gain would make
     the loop faster (and less damped) as the aircraft slows down.
     """
-    return g.k_psi * max(tas_mps, 5.0) / G0
+    return g.k_psi * max(tas_mps, 5.0) / G0_MPS2
 
 
 def _clamp(x: float, lo: float, hi: float) -> float:
@@ -119,8 +120,8 @@ class Autopilot:
         sched = _clamp(g.q_ref_pa / max(s["qbar_pa"], 0.1 * g.q_ref_pa), 0.4, 4.0)
         phi, theta = s["roll_rad"], s["pitch_rad"]
         mass = s["mass_kg"]
-        nz = -s["fbz_n"] / (mass * G0)
-        ny = s["fby_n"] / (mass * G0)
+        nz = -s["fbz_n"] / (mass * G0_MPS2)
+        ny = s["fby_n"] / (mass * G0_MPS2)
 
         # ---- lateral
         if sp.lateral == "runway":

@@ -18,7 +18,8 @@ import numpy as np
 import pandas as pd
 
 from testbed.flight import truth as T
-from testbed.flight.autopilot import AP_RATE_HZ, G0, GAINS, Autopilot, Gains
+from testbed.earth import G0_MPS2
+from testbed.flight.autopilot import AP_RATE_HZ, GAINS, Autopilot, Gains
 from testbed.flight.guidance import Context, FlightError, TrackingStats, make_guidance
 from testbed.flight.jsbsim_fdm import (SAMPLE_FACTORS, SAMPLE_INDEX, STEP_FACTORS,
                                       STEP_INDEX, JSBSimFDM)
@@ -203,7 +204,7 @@ def _check_safety(s: dict, af, guid, on_ground_ok: bool, guid_alt_m: float) -> s
             return f"loss of control (bank {math.degrees(s['roll_rad']):.0f} deg)"
         if abs(s["pitch_rad"]) > math.radians(60.0):
             return f"loss of control (pitch {math.degrees(s['pitch_rad']):.0f} deg)"
-    nz = -s["fbz_n"] / (s["mass_kg"] * G0)
+    nz = -s["fbz_n"] / (s["mass_kg"] * G0_MPS2)
     if s["wow"] < 0.5 and (nz > 1.3 * af.max_load_factor or nz < 1.3 * min(af.min_load_factor, -0.5)):
         return f"overstress (load factor {nz:.2f})"
     return None
@@ -294,7 +295,7 @@ def fly(mission, imu_rate_hz: float | None = None, seed: int = 0, progress=None,
         t = j / sim_rate
         s["t_s"] = t
         sp, tracked, done = guid.update(s, ctx)
-        nz = -s["fbz_n"] / (s["mass_kg"] * G0)
+        nz = -s["fbz_n"] / (s["mass_kg"] * G0_MPS2)
         stats[-1].add(s, tracked, nz)
         ground_ok = guid.kind == "hold" or (guid.kind in ("takeoff", "landing")
                                             and guid.phase in ("roll", "rotate", "flare", "rollout"))

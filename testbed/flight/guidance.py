@@ -14,7 +14,8 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
-from testbed.flight.autopilot import G0, Setpoint, heading_gain, wrap_pi
+from testbed.earth import G0_MPS2
+from testbed.flight.autopilot import Setpoint, heading_gain, wrap_pi
 
 SETTLE_S = 8.0      # tracking starts this long after a new hold phase (transient excluded)
 TAS_CAPTURE_MPS = 1.0   # airspeed is tracked once it first comes this close to the command
@@ -62,7 +63,7 @@ def _dir_sign(direction: str, delta_rad: float) -> float:
 
 def turn_rate_radps(bank_rad: float, tas_mps: float) -> float:
     """Coordinated level-turn rate, rad/s."""
-    return G0 * math.tan(abs(bank_rad)) / max(tas_mps, 1.0)
+    return G0_MPS2 * math.tan(abs(bank_rad)) / max(tas_mps, 1.0)
 
 
 class SegmentGuidance:

@@ -18,11 +18,11 @@ from pathlib import Path
 
 import numpy as np
 
-FT_M = 0.3048
+from testbed.earth import FT_M
+
 SLUG_KG = 14.593902937
 LBF_N = 4.4482216152605
 PSF_PA = 47.880258980336
-KT_MPS = 1852.0 / 3600.0
 LB_KG = 0.45359237
 
 # (column name, JSBSim property, factor to SI).  Order is the row layout.

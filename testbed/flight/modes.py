@@ -21,6 +21,7 @@ from __future__ import annotations
 
 import numpy as np
 
+from testbed.earth import G0_MPS2
 from testbed.io.schema import MODES
 
 TAKEOFF_AGL_M = 150.0
@@ -32,7 +33,6 @@ TURN_BANK_DEG = 10.0
 TURN_RATE_DPS = 3.0
 VERTICAL_MPS = 1.5
 MIN_RUN_S = 1.0
-G0 = 9.80665
 
 
 def label_modes(df, wow: np.ndarray, segment_types: list[str]) -> np.ndarray:
@@ -52,7 +52,7 @@ def label_mode_codes(df, wow: np.ndarray, segment_types: list[str]) -> np.ndarra
     dt = np.gradient(t) if len(t) > 1 else np.ones_like(t)
     turn_rate = np.gradient(np.unwrap(df["yaw_rad"].to_numpy())) / dt
     hdot = -df["vd_mps"].to_numpy()
-    nz = -df["fz_mps2"].to_numpy() / G0
+    nz = -df["fz_mps2"].to_numpy() / G0_MPS2
     agl = df["agl_m"].to_numpy()
     gs = np.hypot(df["vn_mps"].to_numpy(), df["ve_mps"].to_numpy())
 

@@ -4,9 +4,8 @@ from __future__ import annotations
 
 import numpy as np
 
+from testbed.earth import G0_MPS2
 from testbed.io.schema import MODES, RATE_COLS
-
-G0 = 9.80665
 
 
 def flight_summary(truth, meta: dict) -> dict:
@@ -16,7 +15,7 @@ def flight_summary(truth, meta: dict) -> dict:
     mode = truth["mode"].astype(str).to_numpy()
     durations = {m: float(dt[mode == m].sum()) for m in MODES if np.any(mode == m)}
     rate = np.linalg.norm(truth[RATE_COLS].to_numpy(), axis=1)
-    nz = -truth["fz_mps2"].to_numpy() / G0
+    nz = -truth["fz_mps2"].to_numpy() / G0_MPS2
     return {
         "mission": meta["mission"],
         "aircraft": meta["aircraft"],

@@ -173,7 +173,7 @@ def level_from_accel(dv_mps, dt_s):
     return roll, pitch, _level_sigma(roll, pitch, sig, g)
 
 
-def level_error_from_bias(bias_b_mps2, roll_rad, pitch_rad, g_mps2=9.80665):
+def level_error_from_bias(bias_b_mps2, roll_rad, pitch_rad, g_mps2=earth.G0_MPS2):
     """First-order (d_roll, d_pitch) [rad] caused by an accelerometer bias in the leveling.
 
     From the derivatives of the leveling formulas at ``f_b = -C_bn g``::
@@ -471,9 +471,9 @@ def stationary_detector(imu, window_s=1.0, thresholds: DetectorThresholds = STAT
     imu : IMU stream (t_s, dth*_rad, dv*_mps); row k holds the increments over (t_{k-1}, t_k]
     window_s : window length [s]
     thresholds : :class:`DetectorThresholds`
-    g_mps2 : local gravity magnitude [m/s^2]; None: 9.80665 (the latitude spread, 9.78-9.83,
-        then uses up to 0.026 of ``accel_norm_mps2``; :func:`align` passes the J2 value at
-        the GNSS position)
+    g_mps2 : local gravity magnitude [m/s^2]; None: standard gravity, earth.G0_MPS2 (the
+        latitude spread, 9.78-9.83, then uses up to 0.026 of ``accel_norm_mps2``;
+        :func:`align` passes the J2 value at the GNSS position)
     min_duration_s : shorter intervals are dropped
     t_start_s : rows before this time are ignored
 
@@ -485,7 +485,7 @@ def stationary_detector(imu, window_s=1.0, thresholds: DetectorThresholds = STAT
     t, dth, dv = _imu_arrays(imu)
     first = 1 if t_start_s is None else int(np.searchsorted(t, t_start_s, side="left")) + 1
     return _quiet_intervals(t, dth, dv, first, window_s, thresholds,
-                            9.80665 if g_mps2 is None else float(g_mps2), min_duration_s)
+                            earth.G0_MPS2 if g_mps2 is None else float(g_mps2), min_duration_s)
 
 
 # ---------------------------------------------------------------------------
@@ -1062,7 +1062,7 @@ def _align_in_motion(t, dth, dv, g, t_min, window_s, min_speed, q_given, heading
     half = rotvec_to_dcm(-0.5 * inc)                                     # mid-interval -> b_k
     dvr = np.einsum("ij,kjl,klm,km->ki", c_k[-1].T, c_k, half, dv[rows])
     f_e = dvr.sum(axis=0) / T_w
-    g_mag = float(np.linalg.norm(f_e)) or 9.80665
+    g_mag = float(np.linalg.norm(f_e)) or earth.G0_MPS2
     sig_f = (dvr / dts[:, None]).std(axis=0, ddof=1) / math.sqrt(len(rows))
     if has_fix:
         lat0, alt0 = float(g["lat_rad"][je]), float(g["alt_m"][je])

@@ -50,6 +50,9 @@ from collections.abc import Mapping, Sequence
 
 import numpy as np
 
+from testbed.earth import G0_MPS2
+from testbed.rotations import DEG
+
 __all__ = [
     "GM_PEAK", "GM_PEAK_TAU", "BI_FACTOR", "QUANT_FACTOR",
     "overlapping_adev", "adev_rel_error", "default_cluster_sizes",
@@ -499,14 +502,12 @@ def rrw_from_adev(taus, adev, tol: float = 0.1) -> float:
 # plot
 # --------------------------------------------------------------------------------------
 
-_DEG = math.pi / 180.0
-_G0 = 9.80665
 #: display units: (ADEV scale from SI, ADEV label, N scale/label, B scale/label, K scale/label)
 _UNITS = {
-    "gyro": dict(adev=(3600.0 / _DEG, "deg/h"), N=(60.0 / _DEG, "deg/√h"), N_name="ARW",
-                 B=(3600.0 / _DEG, "deg/h"), K=(3600.0 * 60.0 / _DEG, "deg/h/√h"),
+    "gyro": dict(adev=(3600.0 / DEG, "deg/h"), N=(60.0 / DEG, "deg/√h"), N_name="ARW",
+                 B=(3600.0 / DEG, "deg/h"), K=(3600.0 * 60.0 / DEG, "deg/h/√h"),
                  title="gyro"),
-    "accel": dict(adev=(1e6 / _G0, "µg"), N=(60.0, "m/s/√h"), N_name="VRW", B=(1e6 / _G0, "µg"),
+    "accel": dict(adev=(1e6 / G0_MPS2, "µg"), N=(60.0, "m/s/√h"), N_name="VRW", B=(1e6 / G0_MPS2, "µg"),
                   K=(3600.0 * 60.0, "m/s/h/√h"), title="accelerometer"),
 }
 _AXIS_COLORS = {"x": "tab:blue", "y": "tab:orange", "z": "tab:green"}

@@ -10,19 +10,18 @@ rate random walk, quantization): :func:`testbed.sensors.allan.fit_noise_terms`.
 
 from __future__ import annotations
 
-import math
-
 import numpy as np
 
+from testbed.earth import G0_MPS2
 from testbed.errors import InputError
 from testbed.io.schema import DTHETA_COLS, DV_COLS
+from testbed.rotations import DEG
 from testbed.sensors import allan
-from testbed.sensors.grades import G0, Grade
+from testbed.sensors.grades import Grade
 from testbed.sensors.imu import simulate_imu
 from testbed.sensors.static import static_truth
 
 RATE_HZ = 100.0
-DEG = math.pi / 180.0
 
 # term -> (sensor, fitted key, factor from SI to the reported unit, unit, spec attribute)
 TERMS = {
@@ -30,7 +29,7 @@ TERMS = {
     "gyro_bias_instability": ("gyro", "B", 3600.0 / DEG, "deg/h", "bias_instability"),
     "gyro_rrw": ("gyro", "K", 3600.0 * 60.0 / DEG, "deg/h/sqrt(h)", "rate_random_walk"),
     "accel_vrw": ("accel", "N", 60.0, "m/s/sqrt(h)", "random_walk"),
-    "accel_bias_instability": ("accel", "B", 1e6 / G0, "ug", "bias_instability"),
+    "accel_bias_instability": ("accel", "B", 1e6 / G0_MPS2, "ug", "bias_instability"),
     "accel_rrw": ("accel", "K", 3600.0 * 60.0, "m/s/h/sqrt(h)", "rate_random_walk"),
 }
 

@@ -39,6 +39,7 @@ from dataclasses import dataclass
 import numpy as np
 import pandas as pd
 
+from testbed.earth import G0_MPS2
 from testbed.sensors._common import child_rngs, epochs_s, gauss_markov
 from testbed.tomlcheck import spec_done, spec_from_table
 
@@ -50,7 +51,6 @@ _STREAMS = ("bias", "drift", "noise")
 P0_PA = 101325.0                 # sea-level pressure
 T0_K = 288.15                    # sea-level temperature
 LAPSE_KPM = 0.0065               # troposphere lapse rate, K per geopotential m
-G0_MPS2 = 9.80665                # standard gravity
 RSTAR_JPMOLK = 8.31432           # universal gas constant as in the 1976 standard
 M_AIR_KGPMOL = 0.0289644         # molar mass of air
 R_AIR = RSTAR_JPMOLK / M_AIR_KGPMOL

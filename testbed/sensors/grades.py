@@ -27,12 +27,12 @@ import math
 from dataclasses import dataclass, field
 from pathlib import Path
 
+from testbed.earth import G0_MPS2
 from testbed.errors import InputError
+from testbed.rotations import DEG
 from testbed.tomlcheck import Table, read_top
 
 GRADES_DIR = Path(__file__).resolve().parent / "grades"
-G0 = 9.80665
-DEG = math.pi / 180.0
 #: ADEV peak of a first-order Gauss-Markov process is GM_PEAK x its sigma (at tau = 1.89 T):
 #: a spec bias instability B (flat-region ADEV / 0.664) is realized with sigma = 0.664 B / GM_PEAK.
 GM_PEAK = 0.6174
@@ -110,16 +110,16 @@ def _sensor(t: Table | None, gyro: bool) -> SensorSpec:
             bias_instability=num("bias_instability_dph", DEG / 3600, default=0.0, lo=0),
             random_walk=num("arw_dpsh", DEG / 60, default=0.0, lo=0),
             rate_random_walk=num("rrw_dphsh", DEG / 3600 / 60, default=0.0, lo=0),
-            g_misalignment=num("g_misalignment_mrad_per_g", 1e-3 / G0, default=0.0, lo=0),
+            g_misalignment=num("g_misalignment_mrad_per_g", 1e-3 / G0_MPS2, default=0.0, lo=0),
         )
     else:
         rng = num("range_g", lo=0, lo_open=True)
         kw = dict(
-            range=rng * G0 if rng else math.inf,
+            range=rng * G0_MPS2 if rng else math.inf,
             lsb=num("lsb_mps", default=0.0, lo=0),
-            bias_fixed=num("bias_fixed_mg", 1e-3 * G0, default=0.0, lo=0),
-            bias_rtr=num("bias_rtr_mg", 1e-3 * G0, default=0.0, lo=0),
-            bias_instability=num("bias_instability_ug", 1e-6 * G0, default=0.0, lo=0),
+            bias_fixed=num("bias_fixed_mg", 1e-3 * G0_MPS2, default=0.0, lo=0),
+            bias_rtr=num("bias_rtr_mg", 1e-3 * G0_MPS2, default=0.0, lo=0),
+            bias_instability=num("bias_instability_ug", 1e-6 * G0_MPS2, default=0.0, lo=0),
             random_walk=num("vrw_mpsh", 1 / 60, default=0.0, lo=0),
             rate_random_walk=num("rrw_mpshsh", 1 / 3600 / 60, default=0.0, lo=0),
         )

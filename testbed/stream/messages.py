@@ -34,7 +34,8 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from testbed.sensors.baro import G0_MPS2, H_TROPO_M, LAPSE_KPM, P0_PA, R_AIR, T0_K, isa_pressure_altitude_m
+from testbed.earth import G0_MPS2
+from testbed.sensors.baro import H_TROPO_M, LAPSE_KPM, P0_PA, R_AIR, T0_K, isa_pressure_altitude_m
 
 INT8 = (-(2 ** 7), 2 ** 7 - 1)
 UINT8 = (0, 2 ** 8 - 1)

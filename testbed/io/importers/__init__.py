@@ -217,7 +217,7 @@ trapezoid adds a half-sample smoothing.  ``sat_flags_k = sat_flags_{k-1} | sat_f
 from testbed.io.importers._checks import DT_RANGE_S, GAP_FACTOR
 from testbed.io.importers._formats import FORMATS
 from testbed.io.importers._stream import RepairWarning
-from testbed.io.importers._units import G0_MPS2  # noqa: F401  (public name of the former module)
+from testbed.earth import G0_MPS2  # noqa: F401  (public name of the former module)
 from testbed.io.importers._units import (ACCEL_MEDIAN_BAND_MPS2, GROUND_SPEED_MAX_MPS, GYRO_BLOCK_S,
                                          GYRO_SUSTAINED_MAX_RADPS, UNITS)
 from testbed.io.importers.gnss import load_gnss

@@ -12,27 +12,24 @@ from collections.abc import Iterable, Mapping
 import numpy as np
 
 from testbed import earth
+from testbed.earth import FT_M, G0_MPS2, KT_MPS
 from testbed.errors import InputError, did_you_mean, format_problem
 from testbed.io.importers._stream import _Stream
 from testbed.io.schema import QUAT_COLS, RPY_COLS
-from testbed.rotations import quat_from_euler
+from testbed.rotations import DEG, quat_from_euler
 
-G0_MPS2 = 9.80665
-_DEG = math.pi / 180.0
-_FT = 0.3048
-_KT = 1852.0 / 3600.0
 
 #: quantity -> {unit name: factor into SI}.  For increments a rate unit names the same scale.
 UNITS: dict[str, dict[str, float]] = {
     "time": {"s": 1.0, "ms": 1e-3, "us": 1e-6, "ns": 1e-9},
-    "gyro": {"rad/s": 1.0, "deg/s": _DEG, "rad": 1.0, "deg": _DEG},
-    "accel": {"m/s^2": 1.0, "g": G0_MPS2, "mg": G0_MPS2 * 1e-3, "ft/s^2": _FT,
-              "m/s": 1.0, "g*s": G0_MPS2, "ft/s": _FT},
-    "latlon": {"rad": 1.0, "deg": _DEG},
-    "alt": {"m": 1.0, "ft": _FT},
-    "vel": {"m/s": 1.0, "knots": _KT, "km/h": 1.0 / 3.6, "ft/s": _FT, "mph": 0.44704},
-    "sigma": {"m": 1.0, "ft": _FT},
-    "angles": {"rad": 1.0, "deg": _DEG},
+    "gyro": {"rad/s": 1.0, "deg/s": DEG, "rad": 1.0, "deg": DEG},
+    "accel": {"m/s^2": 1.0, "g": G0_MPS2, "mg": G0_MPS2 * 1e-3, "ft/s^2": FT_M,
+              "m/s": 1.0, "g*s": G0_MPS2, "ft/s": FT_M},
+    "latlon": {"rad": 1.0, "deg": DEG},
+    "alt": {"m": 1.0, "ft": FT_M},
+    "vel": {"m/s": 1.0, "knots": KT_MPS, "km/h": 1.0 / 3.6, "ft/s": FT_M, "mph": 0.44704},
+    "sigma": {"m": 1.0, "ft": FT_M},
+    "angles": {"rad": 1.0, "deg": DEG},
     "pressure": {"Pa": 1.0, "hPa": 100.0, "kPa": 1000.0},
 }
 
@@ -179,16 +176,16 @@ def _check_gyro(s: _Stream, cols: list[str], kind: str, unit: str, repair: set[s
     peak = float(meds.max())
     decl = UNITS["gyro"][unit]
     is_rad = decl == 1.0
-    deg_fits = is_rad and peak * _DEG <= thr
+    deg_fits = is_rad and peak * DEG <= thr
     if deg_fits and "gyro_deg" in repair:
-        s.df[cols] = v * _DEG
+        s.df[cols] = v * DEG
         s.repair(f"gyro_deg: {', '.join(cols)} converted from degrees to radians (x pi/180): the "
                  f"angular rate stayed above {thr:g} rad/s (block median up to {peak:.3g} rad/s)")
         return
     how = "|dtheta|/dt" if kind == "increments" else "|w|"
     found = (f"angular rate norm ({how}) stays above {thr:g} rad/s for more than half of "
              f"{GYRO_BLOCK_S:g} s (block median up to {_num(peak)} rad/s), "
-             f"expected sustained rates below {thr:g} rad/s ({thr / _DEG:.0f} deg/s; aerobatic rolls "
+             f"expected sustained rates below {thr:g} rad/s ({thr / DEG:.0f} deg/s; aerobatic rolls "
              "reach ~7 rad/s = 400 deg/s)")
     if deg_fits:
         hint = "the gyro looks like it is in deg/s (pass units={'gyro': 'deg/s'} or repair={'gyro_deg'})"
@@ -227,7 +224,7 @@ def _check_latlon(s: _Stream, unit: str, repair: set[str]) -> None:
         deg_ok = (UNITS["latlon"][unit] == 1.0 and np.all(np.abs(lat[ok]) <= 90.0)
                   and np.all((lon[ok] >= -180.0) & (lon[ok] <= 360.0)))
         if deg_ok and "latlon_deg" in repair:
-            s.df["lat_rad"], s.df["lon_rad"] = lat * _DEG, lon * _DEG
+            s.df["lat_rad"], s.df["lon_rad"] = lat * DEG, lon * DEG
             s.repair(f"latlon_deg: lat_rad, lon_rad converted from degrees to radians (x pi/180): "
                      f"{c[:3]} {x:g} at {s.where(k)} is outside {rng} rad")
             return
@@ -250,9 +247,9 @@ def _check_latlon(s: _Stream, unit: str, repair: set[str]) -> None:
         return
     rows = np.flatnonzero(use)
     k = int(rows[i0[int(np.argmax(spd > GROUND_SPEED_MAX_MPS))]])
-    deg_ok = UNITS["latlon"][unit] == 1.0 and med * _DEG <= GROUND_SPEED_MAX_MPS
+    deg_ok = UNITS["latlon"][unit] == 1.0 and med * DEG <= GROUND_SPEED_MAX_MPS
     if deg_ok and "latlon_deg" in repair:
-        s.df["lat_rad"], s.df["lon_rad"] = lat * _DEG, lon * _DEG
+        s.df["lat_rad"], s.df["lon_rad"] = lat * DEG, lon * DEG
         s.repair(f"latlon_deg: lat_rad, lon_rad converted from degrees to radians (x pi/180): the "
                  f"positions implied a median ground speed of {med:.4g} m/s")
         return
@@ -312,14 +309,14 @@ def _check_velocity(s: _Stream, vel_unit: str, latlon_unit: str, repair: set[str
         if f != decl:
             cands.append((f / decl, f"the velocity looks like it is in {u} (pass units={{'vel': '{u}'}})"))
     if UNITS["latlon"][latlon_unit] == 1.0:
-        cands.append((1.0 / _DEG, "lat/lon look like degrees (pass units={'latlon': 'deg'} or "
+        cands.append((1.0 / DEG, "lat/lon look like degrees (pass units={'latlon': 'deg'} or "
                                   "repair={'latlon_deg'})"))
     else:
-        cands.append((_DEG, "lat/lon look like radians, not degrees (drop units['latlon'])"))
+        cands.append((DEG, "lat/lon look like radians, not degrees (drop units['latlon'])"))
     best = min(cands, key=lambda c: abs(math.log(r / c[0])))
     fits = abs(math.log(r / best[0])) < math.log(1.1)
-    if fits and best[0] == 1.0 / _DEG and "latlon_deg" in repair:
-        s.df["lat_rad"], s.df["lon_rad"] = s.col("lat_rad") * _DEG, s.col("lon_rad") * _DEG
+    if fits and best[0] == 1.0 / DEG and "latlon_deg" in repair:
+        s.df["lat_rad"], s.df["lon_rad"] = s.col("lat_rad") * DEG, s.col("lon_rad") * DEG
         s.repair(f"latlon_deg: lat_rad, lon_rad converted from degrees to radians (x pi/180): the "
                  f"lat/lon track was {r:.1f} x faster than vn/ve")
         return
@@ -351,7 +348,7 @@ def _check_vertical(s: _Stream, alt_unit: str) -> None:
     k = int(np.flatnonzero(use)[i0[sel]][0])
     found = (f"height rate from alt_m is {r:.3f} x the climb rate -vd (median over {int(sel.sum())} "
              "baselines of ~5 s), expected ~1")
-    if UNITS["alt"][alt_unit] == 1.0 and r > 0 and abs(math.log(r / (1.0 / _FT))) < math.log(1.2):
+    if UNITS["alt"][alt_unit] == 1.0 and r > 0 and abs(math.log(r / (1.0 / FT_M))) < math.log(1.2):
         raise s.error("alt_m", k, f"{found}: heights look like they are in feet "
                       "(pass units={'alt': 'ft'})")
     if abs(r + 1.0) < 0.3:

@@ -35,6 +35,7 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 
+from testbed.earth import G0_MPS2
 from testbed.errors import InputError, format_problem
 from testbed.io.schema import DTHETA_COLS, DV_COLS, GNSS_COLS, GNSS_SIGMA_COLS, IMU_COLS
 
@@ -235,7 +236,7 @@ def check_imu(path, imu: pd.DataFrame, record: dict, source: str) -> None:
     dv = imu[DV_COLS].to_numpy(np.float64)
     f = dv[1:] / np.diff(t)[:, None]
     fz = float(np.median(f[:, 2]))
-    if fz > -0.5 * 9.80665:
+    if fz > -0.5 * G0_MPS2:
         raise bad_log(path, f"{source}: the median specific force on the IMU z axis is {fz:+.2f} m/s^2: "
                       "not a body forward-right-down IMU (a z-up or unscaled sensor)",
                       "body FRD axes: about -9.8 m/s^2 on z when level")

@@ -107,20 +107,21 @@ from collections import deque
 
 import numpy as np
 
+from testbed.earth import G0_MPS2
 from testbed.kernels import ekf as K
 from testbed.nav.platforms.base import Block, Platform
+from testbed.rotations import DEG
 
-DEG = math.pi / 180.0
 #: defaults without a grade: industrial-MEMS-like noise densities
 DEFAULT_ARW_RAD_SQRTS = 0.3 * DEG / 60.0          # 0.3 deg/sqrt(h)
 DEFAULT_VRW_MPS_SQRTS = 0.05 / 60.0               # 0.05 m/s/sqrt(h)
 DEFAULT_ACCEL_INRUN_MPS2 = 2e-4                   # ~20 ug
 DEFAULT_ACCEL_TAU_S = 300.0
 DEFAULT_GYRO_BIAS_RADPS = 0.5 * DEG               # initial sigmas where ctx gives none
-DEFAULT_ACCEL_BIAS_MPS2 = 10e-3 * 9.80665         # 10 mg
+DEFAULT_ACCEL_BIAS_MPS2 = 10e-3 * G0_MPS2         # 10 mg
 #: the smallest bias 1-sigmas a grade may claim (a perfect IMU still has a filter)
 BIAS_FLOOR_RADPS = 0.001 * DEG / 3600.0           # 0.001 deg/h
-BIAS_FLOOR_MPS2 = 1e-6 * 9.80665                  # 1 ug
+BIAS_FLOOR_MPS2 = 1e-6 * G0_MPS2                  # 1 ug
 
 GYRO_ERRORS = ("bias", "scale", "matrix")
 #: health codes per row (:attr:`EkfPlatform.health`)
@@ -468,7 +469,7 @@ class EkfPlatform(Platform):
         misalignment times g (and the z scale factor times g when no state holds it) acts
         as a bias in level flight: in the bias variance too."""
         P = self.P
-        g = 9.80665
+        g = G0_MPS2
         sb = P[K.I_BA, K.I_BA]
         var = np.array([sb + (p0["mis_a"] * g) ** 2, sb + (p0["mis_a"] * g) ** 2,
                         sb + (0.0 if self.i_sa >= 0 else (p0["sf_a"] * g) ** 2)])

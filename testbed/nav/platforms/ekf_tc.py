@@ -87,7 +87,8 @@ import numpy as np
 from testbed.kernels import ekf as K
 from testbed.kernels import ekf_tc as KT
 from testbed.nav.platforms.base import Block
-from testbed.nav.platforms.ekf import DEG, EkfPlatform
+from testbed.nav.platforms.ekf import EkfPlatform
+from testbed.rotations import DEG
 from testbed.sensors.gnss_sat.interface import ObsArrays, clock_q_m, obs_arrays, predict
 
 

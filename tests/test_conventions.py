@@ -1,0 +1,87 @@
+"""One home per convention (issue 16, point 3): each unit constant is written once, in
+:mod:`testbed.earth` (standard gravity, foot, knot) or :mod:`testbed.rotations` (the degree),
+and imported everywhere else.
+
+Read from the source with :mod:`tokenize`: a number in code counts, the same digits in a
+docstring or a comment do not."""
+
+from __future__ import annotations
+
+import io
+import math
+import sys
+import tokenize
+from pathlib import Path
+
+import pytest
+
+from testbed import earth, rotations
+
+PACKAGE = Path(__file__).resolve().parents[1] / "testbed"
+
+
+def _code_tokens(path: Path) -> list[tokenize.TokenInfo]:
+    """The tokens of a module that are code (no comments, strings, layout)."""
+    skip = {tokenize.COMMENT, tokenize.STRING, tokenize.NL, tokenize.NEWLINE, tokenize.INDENT,
+            tokenize.DEDENT, tokenize.ENCODING, tokenize.ENDMARKER}
+    text = path.read_text(encoding="utf-8")
+    return [t for t in tokenize.generate_tokens(io.StringIO(text).readline) if t.type not in skip]
+
+
+def _literal_uses(value: float, home: Path) -> list[str]:
+    """``file:line`` of every numeric literal equal to ``value`` in the package's code outside
+    ``home``."""
+    out = []
+    for f in sorted(PACKAGE.rglob("*.py")):
+        if f == home:
+            continue
+        for t in _code_tokens(f):
+            if t.type == tokenize.NUMBER and not t.string.endswith(("j", "J")):
+                if float(eval(t.string)) == value:          # noqa: S307 (a number token)
+                    out.append(f"{f.relative_to(PACKAGE.parent)}:{t.start[0]}")
+    return out
+
+
+def _degree_factors(home: Path) -> list[str]:
+    """``file:line`` of every ``pi / 180`` (math.pi, np.pi) in the package's code outside
+    ``home`` and the kernels (which import only earth and write their compiled twins)."""
+    out = []
+    for f in sorted(PACKAGE.rglob("*.py")):
+        if f == home or f.parent.name == "kernels":
+            continue
+        s = [t.string for t in _code_tokens(f)]
+        lines = [t.start[0] for t in _code_tokens(f)]
+        for i in range(len(s) - 2):
+            if s[i] == "pi" and s[i + 1] == "/" and s[i + 2] in ("180", "180.0"):
+                out.append(f"{f.relative_to(PACKAGE.parent)}:{lines[i]}")
+    return out
+
+
+@pytest.mark.parametrize("name, value", [("G0_MPS2", 9.80665), ("FT_M", 0.3048)])
+def test_unit_constant_written_once_in_earth(name, value):
+    """Standard gravity and the foot: earth's value, no other literal in the package."""
+    assert getattr(earth, name) == value
+    assert _literal_uses(value, Path(earth.__file__)) == []
+
+
+def test_knot_written_once_in_earth():
+    """The knot: 1852 m per hour, in earth only."""
+    assert earth.KT_MPS == 1852.0 / 3600.0
+    assert _literal_uses(1852.0, Path(earth.__file__)) == []
+
+
+def test_degree_written_once_in_rotations():
+    assert rotations.DEG == math.pi / 180.0
+    assert math.radians(1.0) == rotations.DEG
+    assert _degree_factors(Path(rotations.__file__)) == []
+
+
+def test_the_checks_find_a_planted_definition(tmp_path, monkeypatch):
+    """The scanners see a definition in code and not the same digits in a docstring."""
+    pkg = tmp_path / "testbed"
+    pkg.mkdir()
+    (pkg / "a.py").write_text('"""g = 9.80665 in a docstring"""\n# 9.80665 in a comment\n'
+                              "G = 9.80665\nDEG = math.pi / 180.0\n")
+    monkeypatch.setattr(sys.modules[__name__], "PACKAGE", pkg)
+    assert _literal_uses(9.80665, tmp_path / "none.py") == ["testbed/a.py:3"]
+    assert _degree_factors(tmp_path / "none.py") == ["testbed/a.py:4"]
