@@ -59,6 +59,51 @@ def check_quat_norm(q, tol: float = QUAT_NORM_TOL):
     return q
 
 
+# ---------------------------------------------------------------------------
+# Angle wrapping.  Four forms, each keeping the arithmetic (and so the bits) of the code it
+# replaced: they differ in where +-pi lands and in rounding -- the modulo forms round a to
+# (a + pi) - pi (up to an ulp of pi, 4.4e-16 rad, off a), the remainder and floor forms
+# return |a| < pi untouched.  New code: wrap_pi (arrays) or wrap_pi_remainder (exact).
+# ---------------------------------------------------------------------------
+
+def wrap_pi(a):
+    """Angle(s) [rad] wrapped to [-pi, pi): ``(a + pi) mod 2 pi - pi`` (numpy's and Python's
+    float remainder), any shape: a float ndarray (np.float64 for a scalar).
+
+    ``wrap_pi(pi) == wrap_pi(-pi) == -pi``.  The remainder rounds: the float just below -pi
+    gives +pi (the remainder of a hair below zero rounds up to 2 pi), and values off the
+    boundary move by up to an ulp of pi.  NaN stays NaN.  The compiled twin of one value
+    is ``testbed.kernels.scoring._wrap``."""
+    return (np.asarray(a, dtype=float) + np.pi) % (2.0 * np.pi) - np.pi
+
+
+def wrap_pi_upper(a):
+    """Angle(s) [rad] wrapped to (-pi, pi]: ``pi - (pi - a) mod 2 pi``, any shape: a float
+    ndarray (np.float64 for a scalar).
+
+    ``wrap_pi_upper(pi) == wrap_pi_upper(-pi) == pi``.  Rounding as :func:`wrap_pi`'s,
+    mirrored: the float just above pi gives -pi."""
+    return np.pi - np.mod(np.pi - np.asarray(a, dtype=float), 2.0 * np.pi)
+
+
+def wrap_pi_remainder(a: float) -> float:
+    """One angle [rad] wrapped to [-pi, pi], exactly: the IEEE remainder of a by 2 pi
+    (``math.remainder``), the nearest equivalent angle, no rounding.
+
+    A tie keeps its sign (the quotient rounds to even): ``wrap_pi_remainder(pi) == pi``,
+    ``wrap_pi_remainder(-pi) == -pi``; |a| <= pi is returned unchanged."""
+    return math.remainder(a, 2.0 * math.pi)
+
+
+def wrap_pi_floor(a: float) -> float:
+    """One angle [rad] wrapped to [-pi, pi): ``a - 2 pi floor((a + pi) / (2 pi))``.
+
+    ``wrap_pi_floor(pi) == wrap_pi_floor(-pi) == -pi``; -pi <= a < pi is returned unchanged
+    except the float just below pi, which gives the float just below -pi (a + pi rounds to
+    2 pi)."""
+    return a - 2.0 * math.pi * math.floor((a + math.pi) / (2.0 * math.pi))
+
+
 def dcm_orthonormality_error(C):
     """Largest element of ``|C^T C - I|`` per matrix, shape (...) [-]."""
     C = _mat(C)

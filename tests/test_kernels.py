@@ -25,7 +25,7 @@ from testbed.kernels import master as KM
 from testbed.kernels import scoring as KS
 from testbed.kernels.strapdown import GRAVITY_J2, GRAVITY_NORMAL
 from testbed.rotations import (dcm_from_quat, euler_from_quat, quat_conj, quat_mult, quat_rotate,
-                               quat_to_rotvec, rotvec_to_quat)
+                               quat_to_rotvec, rotvec_to_quat, wrap_pi)
 
 LAT0, LON0, ALT0 = math.radians(47.4), math.radians(8.5), 900.0
 
@@ -153,11 +153,14 @@ def test_position_error_ned_matches_ecef_numpy():
 
 
 def test_wrap_is_pythons_remainder():
+    """The compiled wrap is testbed.rotations.wrap_pi, Python's float remainder, bit for bit."""
     vals = [0.0, -0.0, math.pi, -math.pi, 2 * math.pi, -2 * math.pi, 3 * math.pi, 1e-300,
-            math.nextafter(math.pi, 0.0), math.nextafter(-math.pi, 0.0), 7.5, -7.5, 1e6, -1e6]
+            math.nextafter(math.pi, 0.0), math.nextafter(-math.pi, 0.0),
+            math.nextafter(-math.pi, -4.0), 7.5, -7.5, 1e6, -1e6]
     vals += list(_rng(5).uniform(-20.0, 20.0, 200))
     for a in vals:
         want = (a + math.pi) % (2.0 * math.pi) - math.pi
+        assert float(wrap_pi(a)) == want
         got = KS._wrap(a)
         assert got == want and math.copysign(1.0, got) == math.copysign(1.0, want), a
     assert math.isnan(KS._wrap(math.nan))

@@ -287,3 +287,56 @@ def test_near_pi_rotvec(delta):
     rv_long = (np.pi + 1e-6) * axis
     np.testing.assert_allclose(R.quat_to_rotvec(R.rotvec_to_quat(rv_long)),
                                -(np.pi - 1e-6) * axis, atol=1e-14)
+
+
+# --- angle wrapping: each form's convention at +-pi exactly, its docstring's edge cases ---
+
+_PI = np.pi
+_BELOW_PI = np.nextafter(np.pi, 0.0)
+_ABOVE_PI = np.nextafter(np.pi, 4.0)
+
+
+@pytest.mark.parametrize("f, at_pi, at_minus_pi", [
+    (R.wrap_pi, -_PI, -_PI),               # [-pi, pi)
+    (R.wrap_pi_floor, -_PI, -_PI),         # [-pi, pi)
+    (R.wrap_pi_upper, _PI, _PI),           # (-pi, pi]
+    (R.wrap_pi_remainder, _PI, -_PI),      # [-pi, pi], a tie keeps its sign
+])
+def test_wrap_at_plus_minus_pi(f, at_pi, at_minus_pi):
+    assert float(f(_PI)) == at_pi
+    assert float(f(-_PI)) == at_minus_pi
+    # odd multiples of pi land where pi does (3 pi is not a tie for the remainder's quotient
+    # rounding: 3 pi / 2 pi = 1.5 rounds to 2, so it gives -pi)
+    assert float(f(3 * _PI)) == (-_PI if f is R.wrap_pi_remainder else at_pi)
+
+
+def test_wrap_edge_ulps_as_documented():
+    """The rounding corners the docstrings name."""
+    assert float(R.wrap_pi(np.nextafter(-_PI, -4.0))) == _PI
+    assert float(R.wrap_pi(_BELOW_PI)) == -_PI
+    assert float(R.wrap_pi_upper(_ABOVE_PI)) == -_PI
+    assert R.wrap_pi_floor(_BELOW_PI) == np.nextafter(-_PI, -4.0)
+    assert R.wrap_pi_remainder(_BELOW_PI) == _BELOW_PI
+
+
+def test_wrap_inside_and_outside():
+    rng = np.random.default_rng(3)
+    a = rng.uniform(-20.0, 20.0, 2000)
+    for f in (R.wrap_pi, R.wrap_pi_upper):
+        w = f(a)
+        assert w.shape == a.shape and w.dtype == float
+        k = (a - w) / (2 * np.pi)
+        np.testing.assert_allclose(k, np.round(k), atol=1e-14)       # a multiple of 2 pi off
+        assert np.all(np.abs(w) <= np.pi)
+    assert np.all(R.wrap_pi(a) < np.pi) and np.all(R.wrap_pi_upper(a) > -np.pi)
+    for x in a[:200]:
+        for f in (R.wrap_pi_floor, R.wrap_pi_remainder):
+            w = f(float(x))
+            assert -np.pi <= w <= np.pi
+            assert abs((x - w) / (2 * np.pi) - round((x - w) / (2 * np.pi))) < 1e-14
+    # the exact forms leave |a| < pi untouched; the modulo forms move it by at most an ulp of pi
+    inside = a[np.abs(a) < 3.0]
+    assert all(R.wrap_pi_floor(float(x)) == x and R.wrap_pi_remainder(float(x)) == x for x in inside)
+    assert np.max(np.abs(R.wrap_pi(inside) - inside)) <= np.spacing(np.pi)
+    assert np.max(np.abs(R.wrap_pi_upper(inside) - inside)) <= np.spacing(np.pi)
+    assert np.isnan(R.wrap_pi(np.nan)) and np.isnan(R.wrap_pi_upper(np.nan))

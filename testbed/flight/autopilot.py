@@ -20,6 +20,7 @@ import math
 from dataclasses import dataclass, field
 
 from testbed.earth import G0_MPS2
+from testbed.rotations import wrap_pi_floor
 
 AP_RATE_HZ = 50.0
 
@@ -74,11 +75,6 @@ GAINS = {
 }
 
 
-def wrap_pi(a: float) -> float:
-    """Angle wrapped to (-pi, pi]."""
-    return a - 2.0 * math.pi * math.floor((a + math.pi) / (2.0 * math.pi))
-
-
 def heading_gain(g: "Gains", tas_mps: float) -> float:
     """Bank command per heading error (rad/rad) giving the heading loop bandwidth g.k_psi.
 
@@ -125,7 +121,7 @@ class Autopilot:
 
         # ---- lateral
         if sp.lateral == "runway":
-            err = wrap_pi(sp.heading_rad - s["yaw_rad"])
+            err = wrap_pi_floor(sp.heading_rad - s["yaw_rad"])
             aileron = self.aileron_trim - 0.5 * phi
             rudder_steer = -(g.k_steer * err - g.k_steer_r * s["r_radps"])
             steer = _clamp(g.k_brake * (err - g.k_steer_r * s["r_radps"]), -1.0, 1.0)
@@ -134,11 +130,11 @@ class Autopilot:
                 p_cmd = sp.roll_rate_radps
             else:
                 if sp.lateral == "heading":
-                    err = wrap_pi(sp.heading_rad - s["yaw_rad"])
+                    err = wrap_pi_floor(sp.heading_rad - s["yaw_rad"])
                     phi_cmd = _clamp(heading_gain(g, s["tas_mps"]) * err, -sp.bank_rad, sp.bank_rad)
                 else:
                     phi_cmd = sp.bank_rad
-                p_cmd = _clamp(g.k_phi * wrap_pi(phi_cmd - phi), -g.p_max_radps, g.p_max_radps)
+                p_cmd = _clamp(g.k_phi * wrap_pi_floor(phi_cmd - phi), -g.p_max_radps, g.p_max_radps)
             e_p = p_cmd - s["p_radps"]
             self._i_p = _clamp(self._i_p + g.ki_p * e_p * dt * sched, -0.5, 0.5)
             aileron = self.aileron_trim + g.k_p * sched * e_p + self._i_p
@@ -171,7 +167,7 @@ class Autopilot:
             elif sp.longitudinal == "load_factor":
                 n_cmd = sp.load_factor
             else:  # pitch
-                n_cmd = math.cos(theta) / cphi + g.k_theta * wrap_pi(sp.pitch_rad - theta)
+                n_cmd = math.cos(theta) / cphi + g.k_theta * wrap_pi_floor(sp.pitch_rad - theta)
             e_n = n_cmd - nz
             self._i_n = _clamp(self._i_n + g.ki_n * e_n * dt * sched, -1.0, 1.0)
             elevator = self.elevator_trim - (g.k_n * sched * e_n + self._i_n) + g.k_q * sched * s["q_radps"]

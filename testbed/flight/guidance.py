@@ -15,7 +15,8 @@ import math
 from dataclasses import dataclass
 
 from testbed.earth import G0_MPS2
-from testbed.flight.autopilot import Setpoint, heading_gain, wrap_pi
+from testbed.flight.autopilot import Setpoint, heading_gain
+from testbed.rotations import wrap_pi_floor
 
 SETTLE_S = 8.0      # tracking starts this long after a new hold phase (transient excluded)
 TAS_CAPTURE_MPS = 1.0   # airspeed is tracked once it first comes this close to the command
@@ -58,7 +59,7 @@ def _dir_sign(direction: str, delta_rad: float) -> float:
         return -1.0
     if direction == "right":
         return 1.0
-    return 1.0 if wrap_pi(delta_rad) >= 0.0 else -1.0
+    return 1.0 if wrap_pi_floor(delta_rad) >= 0.0 else -1.0
 
 
 def turn_rate_radps(bank_rad: float, tas_mps: float) -> float:
@@ -154,7 +155,7 @@ class HeadingChange(SegmentGuidance):
         seg = self.seg
         bank = math.radians(seg.bank_deg)
         target = math.radians(seg.to_heading_deg)
-        delta = wrap_pi(target - ctx.heading_rad)
+        delta = wrap_pi_floor(target - ctx.heading_rad)
         sign = _dir_sign(getattr(seg, "direction", "shortest"), delta)
         total = delta % (2 * math.pi) if sign > 0 else -((-delta) % (2 * math.pi))
         return [(total, bank)]
@@ -167,7 +168,7 @@ class HeadingChange(SegmentGuidance):
     def advance(self, ctx):
         total = sum(a for a, _ in self.plan(None, ctx))
         super().advance(ctx)
-        ctx.heading_rad = wrap_pi(ctx.heading_rad + total)
+        ctx.heading_rad = wrap_pi_floor(ctx.heading_rad + total)
 
     def vertical(self, ctx) -> tuple[float, float]:
         """(commanded altitude m, climb-rate limit m/s) while turning: level by default."""
@@ -183,14 +184,14 @@ class HeadingChange(SegmentGuidance):
         total, _ = self.legs[self.leg]
         self.turned = 0.0
         self.prev_yaw = s["yaw_rad"]
-        self.target = wrap_pi(ctx.heading_rad + total)
+        self.target = wrap_pi_floor(ctx.heading_rad + total)
         self.set_phase("turn" if abs(total) > 1e-6 else "capture", s)
 
     def update(self, s, ctx):
         tas = _speed(self.seg, ctx)
         ctx.tas_mps = tas
         total, bank = self.legs[self.leg]
-        self.turned += wrap_pi(s["yaw_rad"] - self.prev_yaw)
+        self.turned += wrap_pi_floor(s["yaw_rad"] - self.prev_yaw)
         self.prev_yaw = s["yaw_rad"]
         sign = 1.0 if total >= 0 else -1.0
         remaining = sign * (total - self.turned)
@@ -217,7 +218,7 @@ class HeadingChange(SegmentGuidance):
         sp = Setpoint(lateral="heading", heading_rad=self.target, bank_rad=bank,
                       longitudinal="altitude", alt_m=alt, vs_mps=vs,
                       speed="airspeed", tas_mps=tas)
-        err = wrap_pi(self.target - s["yaw_rad"])
+        err = wrap_pi_floor(self.target - s["yaw_rad"])
         captured = abs(err) < math.radians(CAPTURE_DEG) and abs(s["roll_rad"]) < math.radians(5)
         if captured or self.in_phase_s(s) > 30.0:
             ctx.heading_rad = self.target
@@ -444,7 +445,7 @@ class Roll(SegmentGuidance):
                 self.prev_roll = s["roll_rad"]
             return sp, Tracked(), False
         if self.phase == "roll":
-            self.rolled += wrap_pi(s["roll_rad"] - self.prev_roll)
+            self.rolled += wrap_pi_floor(s["roll_rad"] - self.prev_roll)
             self.prev_roll = s["roll_rad"]
             if sign * self.rolled >= total - math.radians(20):
                 self.set_phase("level", s)
@@ -678,7 +679,7 @@ class TrackingStats:
             self.max_alt_err_m = self._max(self.max_alt_err_m, abs(s["alt_m"] - tr.alt_m))
         if tr.heading_rad is not None:
             self.max_heading_err_rad = self._max(self.max_heading_err_rad,
-                                                 abs(wrap_pi(s["yaw_rad"] - tr.heading_rad)))
+                                                 abs(wrap_pi_floor(s["yaw_rad"] - tr.heading_rad)))
         if tr.bank_rad is not None:
             self.max_bank_err_rad = self._max(self.max_bank_err_rad, abs(s["roll_rad"] - tr.bank_rad))
         if tr.tas_mps is not None:

@@ -101,7 +101,7 @@ def attitude_errors(q, q_t):
 
 @njit(cache=True, inline="always")
 def _wrap(a):
-    """testbed.scoring.errors._wrap_rad of one value: (a + pi) % (2 pi) - pi, the float remainder
+    """testbed.rotations.wrap_pi of one value: (a + pi) % (2 pi) - pi, the float remainder
     of Python and numpy.  The remainder of a value already in [0, 2 pi) is that value (fmod
     is exact; a zero of either sign gives -pi after the subtraction), so only the others
     pay for fmod (a fifth of the fused kernel's time otherwise)."""

@@ -87,7 +87,8 @@ from testbed.errors import InputError
 from testbed.io.schema import DTHETA_COLS, DV_COLS
 from testbed.nav.strapdown import Strapdown
 from testbed.rotations import (dcm_from_quat, euler_from_quat, quat_from_euler, quat_mult,
-                               quat_normalize, quat_rotate, rotvec_to_dcm, rotvec_to_quat)
+                               quat_normalize, quat_rotate, rotvec_to_dcm, rotvec_to_quat,
+                               wrap_pi_upper)
 
 __all__ = ["Alignment", "AlignmentError", "DetectorThresholds", "ImuPrior", "STATIC",
            "STEADY_FLIGHT", "align", "crab_angle_rad", "gnss_velocity_noise",
@@ -97,11 +98,6 @@ __all__ = ["Alignment", "AlignmentError", "DetectorThresholds", "ImuPrior", "STA
 
 class AlignmentError(InputError):
     """The streams do not allow the requested alignment (no static window, no motion, ...)."""
-
-
-def _wrap(a):
-    """Angle(s) wrapped to (-pi, pi]."""
-    return np.pi - np.mod(np.pi - np.asarray(a, float), 2.0 * np.pi)
 
 
 # ---------------------------------------------------------------------------
@@ -842,13 +838,13 @@ def _align_ground(t, dth, dv, g, first_row, g_mag, window_s, min_static_s, max_s
         dth_c[1:] -= b * dtb[:, None]
         sol = Strapdown(lat0, lon0, alt0, np.zeros(3), q0, gravity=gravity).run(tb, dth_c, dv[iL:iA + 1])
         yaw = np.unwrap(euler_from_quat(sol.q_nb)[2])
-        d = _wrap(g["track"][jh] - np.interp(tg[jh], tb, yaw))
+        d = wrap_pi_upper(g["track"][jh] - np.interp(tg[jh], tb, yaw))
         dpsi = float(np.sum(wts * d) / np.sum(wts))
         if abs(dpsi) < 1e-10:
             break
-        psi0 = float(_wrap(psi0 + dpsi))
+        psi0 = float(wrap_pi_upper(psi0 + dpsi))
     q_A = sol.q_nb[-1] / np.linalg.norm(sol.q_nb[-1])
-    resid = _wrap(d - dpsi)
+    resid = wrap_pi_upper(d - dpsi)
 
     # --- 4. state at the last heading epoch, sigmas ------------------------------------------
     w_nb = (dth[iA] / (t[iA] - t[iA - 1])) - b
@@ -869,7 +865,7 @@ def _align_ground(t, dth, dv, g, first_row, g_mag, window_s, min_static_s, max_s
     s_prop = math.sqrt((s_bias * dt_prop) ** 2 + (s_inrun * dt_prop) ** 2 + arw ** 2 * dt_prop
                        + (pr.gyro_scale_misalignment * net_rot) ** 2)
     # level errors are fixed in the body: rotate roll/pitch parts with the heading change
-    alpha = float(_wrap(euler_from_quat(q_A)[2] - psi0))
+    alpha = float(wrap_pi_upper(euler_from_quat(q_A)[2] - psi0))
     ca, sa = math.cos(alpha) ** 2, math.sin(alpha) ** 2
     s_lvl = np.array([math.sqrt(ca * sig_level[0] ** 2 + sa * sig_level[1] ** 2),
                       math.sqrt(sa * sig_level[0] ** 2 + ca * sig_level[1] ** 2)])
@@ -926,7 +922,7 @@ def _align_air(t, dth, dv, g, first_row, g_mag, window_s, level_window_s, min_sp
             while s + level_window_s <= b + 1e-9 and win is None:
                 k = np.flatnonzero((tg >= s) & (tg <= s + level_window_s))
                 if (len(k) >= 3 and np.all(g["speed"][k] >= min_speed)
-                        and abs(float(_wrap(g["track"][k[-1]] - g["track"][k[0]]))) <= max_turn
+                        and abs(float(wrap_pi_upper(g["track"][k[-1]] - g["track"][k[0]]))) <= max_turn
                         and np.all(np.diff(tg[k]) < 1.5 * np.median(np.diff(tg)))):
                     win = k
                 s += window_s
@@ -970,10 +966,10 @@ def _align_air(t, dth, dv, g, first_row, g_mag, window_s, level_window_s, min_sp
     for _ in range(6):
         q = _tilt_to(quat_from_euler(roll, pitch, psi), f_e, f_n, psi)
         q_k = quat_mult(np.broadcast_to(q, (len(win), 4)), rotvec_to_quat(d_at))
-        dyaw = _wrap(euler_from_quat(q_k)[2] - psi)
-        d = _wrap(g["track"][win] - dyaw - psi)
+        dyaw = wrap_pi_upper(euler_from_quat(q_k)[2] - psi)
+        d = wrap_pi_upper(g["track"][win] - dyaw - psi)
         dpsi = float(np.sum(wts * d) / np.sum(wts))
-        psi = float(_wrap(psi + dpsi))
+        psi = float(wrap_pi_upper(psi + dpsi))
         roll, pitch, _ = euler_from_quat(q)
         if abs(dpsi) < 1e-12:
             break
@@ -1004,7 +1000,7 @@ def _align_air(t, dth, dv, g, first_row, g_mag, window_s, level_window_s, min_sp
                          "tilt_accel_compensation": s_acc, "yaw_track_noise": s_track,
                          "yaw_track_vs_heading": s_slip},
         info={"mean_accel_n_mps2": a_n, "mean_speed_mps": mean_speed,
-              "heading_residual_rms_rad": float(np.sqrt(np.mean(_wrap(d - dpsi) ** 2))),
+              "heading_residual_rms_rad": float(np.sqrt(np.mean(wrap_pi_upper(d - dpsi) ** 2))),
               "f_mean_b_mps2": f_e})
 
 

@@ -65,6 +65,7 @@ from testbed.kernels import master as K
 from testbed.nav.platforms.base import SIGMA_DTYPE
 from testbed.nav.strapdown import GRAVITY_MODELS, NavSolution
 from testbed.rotations import euler_from_quat, quat_from_euler
+from testbed.rotations import wrap_pi as _wrap
 
 CLASSES = ("smooth", "maneuver", "ground", "hover")
 SMOOTH, MANEUVER, GROUND, HOVER = 0, 1, 2, 3
@@ -623,10 +624,3 @@ def _nz(x):
         return x
     a = np.ascontiguousarray(x, dtype=float)
     return K.nan_to_num_flat(a.reshape(-1)).reshape(a.shape)
-
-
-def _wrap(a):
-    return (a + np.pi) % (2.0 * np.pi) - np.pi
-
-
-

@@ -29,6 +29,7 @@ import math
 import numpy as np
 
 from testbed.kernels import yaw_gsf as K
+from testbed.rotations import wrap_pi
 
 #: hypotheses: 12 spread 30 deg apart, each within +-15 deg of its linear range (a 3 s,
 #: 180 deg, 70 deg-bank turn with 1 Hz fixes leaves no time for a wider one to converge)
@@ -107,7 +108,7 @@ class YawGsf:
                   self.bias_max, self.g, self.speed, cum, ya)
         self.dv_a[a + 1:b + 1] = self.dv_a[a] + cum[1:]
         self.yaw_a[a + 1:b + 1] = ya[1:]
-        self.yaw[a + 1:b + 1] = _wrap(ya[1:] + self.mean)
+        self.yaw[a + 1:b + 1] = wrap_pi(ya[1:] + self.mean)
         self.sigma[a + 1:b + 1] = self.sig
 
     def aid(self, fixes, blk) -> None:
@@ -133,7 +134,7 @@ class YawGsf:
             self.fixes_used += 1
         if fixes:
             self.mean, self.sig = K.estimate(self.delta, self.P, self.logw)
-            self.yaw[b] = _wrap(self.yaw_a[b] + self.mean)
+            self.yaw[b] = wrap_pi(self.yaw_a[b] + self.mean)
             self.sigma[b] = self.sig
 
     def heading_at(self, row: int) -> tuple[float, float]:
@@ -148,7 +149,3 @@ class YawGsf:
 
 def _yaw(q):
     return math.atan2(2.0 * (q[0] * q[3] + q[1] * q[2]), 1.0 - 2.0 * (q[2] ** 2 + q[3] ** 2))
-
-
-def _wrap(a):
-    return (np.asarray(a) + np.pi) % (2.0 * np.pi) - np.pi

@@ -14,7 +14,7 @@ from dataclasses import dataclass
 import numpy as np
 import pandas as pd
 
-from testbed.rotations import euler_from_quat
+from testbed.rotations import euler_from_quat, wrap_pi
 
 
 @dataclass
@@ -69,9 +69,9 @@ def nav_errors(truth, lat_rad, lon_rad, alt_m, v_n_mps, q_nb) -> NavErrors:
     q_true = np.ascontiguousarray(truth[["qw", "qx", "qy", "qz"]].to_numpy(float))
     q_nb = np.ascontiguousarray(np.asarray(q_nb, dtype=float))
     att, rpy_nav = KS.attitude_errors(q_nb, q_true)
-    rpy = np.stack([_wrap_rad(rpy_nav[:, 0] - truth["roll_rad"].to_numpy()),
+    rpy = np.stack([wrap_pi(rpy_nav[:, 0] - truth["roll_rad"].to_numpy()),
                     rpy_nav[:, 1] - truth["pitch_rad"].to_numpy(),
-                    _wrap_rad(rpy_nav[:, 2] - truth["yaw_rad"].to_numpy())], axis=1)
+                    wrap_pi(rpy_nav[:, 2] - truth["yaw_rad"].to_numpy())], axis=1)
     return NavErrors(truth["t_s"].to_numpy(), pos, vel, att, rpy)
 
 
@@ -84,16 +84,11 @@ METRICS = {
 }
 
 
-def _wrap_rad(a):
-    """Angle wrapped to [-pi, pi) [rad]."""
-    return (np.asarray(a, dtype=float) + np.pi) % (2.0 * np.pi) - np.pi
-
-
 def error_series(errors: NavErrors) -> dict[str, np.ndarray]:
     """The metric time series of :data:`METRICS` (deg, m/s, m), roll and heading wrapped
     to ±180°."""
-    rpy = np.degrees(np.column_stack([_wrap_rad(errors.rpy_rad[:, 0]), errors.rpy_rad[:, 1],
-                                      _wrap_rad(errors.rpy_rad[:, 2])]))
+    rpy = np.degrees(np.column_stack([wrap_pi(errors.rpy_rad[:, 0]), errors.rpy_rad[:, 1],
+                                      wrap_pi(errors.rpy_rad[:, 2])]))
     v = errors.vel_ned_mps
     return {"roll_deg": rpy[:, 0], "pitch_deg": rpy[:, 1], "heading_deg": rpy[:, 2],
             "att_deg": errors.att_deg, "vel_n_mps": v[:, 0], "vel_e_mps": v[:, 1],
@@ -104,8 +99,8 @@ def error_series(errors: NavErrors) -> dict[str, np.ndarray]:
 def component_errors(errors: NavErrors) -> np.ndarray:
     """(n, 9) errors in the order of the sigma columns: roll, pitch, heading [rad] (wrapped),
     NED velocity [m/s], NED position [m]."""
-    rpy = np.column_stack([_wrap_rad(errors.rpy_rad[:, 0]), errors.rpy_rad[:, 1],
-                           _wrap_rad(errors.rpy_rad[:, 2])])
+    rpy = np.column_stack([wrap_pi(errors.rpy_rad[:, 0]), errors.rpy_rad[:, 1],
+                           wrap_pi(errors.rpy_rad[:, 2])])
     return np.column_stack([rpy, errors.vel_ned_mps, errors.pos_ned_m])
 
 

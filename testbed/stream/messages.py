@@ -29,7 +29,6 @@ is referenced to it; the baro tracks ``alt_m`` to centimetres, see
 
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -146,11 +145,6 @@ def dynamic_pressure_pa(tas_mps, p_pa) -> np.ndarray:
 def chars(text: str, size: int) -> bytes:
     """A char[size] field: UTF-8, cut to ``size`` bytes (MAVLink pads with NUL)."""
     return text.encode("utf-8")[:size]
-
-
-def wrap_pi(a) -> np.ndarray:
-    """Angle [rad] wrapped to [-pi, pi)."""
-    return (np.asarray(a, float) + math.pi) % (2.0 * math.pi) - math.pi
 
 
 # ---------------------------------------------------------------------------

@@ -110,7 +110,7 @@ import numpy as np
 from testbed.earth import G0_MPS2
 from testbed.kernels import ekf as K
 from testbed.nav.platforms.base import Block, Platform
-from testbed.rotations import DEG
+from testbed.rotations import DEG, wrap_pi_remainder
 
 #: defaults without a grade: industrial-MEMS-like noise densities
 DEFAULT_ARW_RAD_SQRTS = 0.3 * DEG / 60.0          # 0.3 deg/sqrt(h)
@@ -157,10 +157,6 @@ def chi2_gate(gate_sigma: float, dof: int) -> float:
 
 def _yaw_of(q):
     return math.atan2(2.0 * (q[0] * q[3] + q[1] * q[2]), 1.0 - 2.0 * (q[2] ** 2 + q[3] ** 2))
-
-
-def _wrap(a):
-    return math.remainder(a, 2.0 * math.pi)
 
 
 class EkfPlatform(Platform):
@@ -779,7 +775,7 @@ class EkfPlatform(Platform):
         e = K.I_E + 2
         if s_mag * 2.0 > math.sqrt(self.P[e, e]):
             return
-        psi = _wrap(math.atan2(m_n[1], m_n[0]) - math.atan2(B[1], B[0]))
+        psi = wrap_pi_remainder(math.atan2(m_n[1], m_n[0]) - math.atan2(B[1], B[0]))
         self._reset_heading(psi, psi, s_mag ** 2, t_tick, " (magnetometer)")
 
     def _reset_heading(self, turn_rad, err_rad, var, t_tick: float, why: str = "") -> None:
@@ -914,7 +910,7 @@ class EkfPlatform(Platform):
         q = self.sol.q_nb[blk.b]
         # the heading the filter stands for: the stored one less its pending correction
         yaw_f = _yaw_of(q) - float(self.x[K.I_E + 2])
-        d = _wrap(yaw_f - yaw_r)
+        d = wrap_pi_remainder(yaw_f - yaw_r)
         s_f = math.sqrt(max(self.P[K.I_E + 2, K.I_E + 2], 0.0))
         lim = max(3.0 * math.hypot(s_f, sig_r), self.yaw_reset_min)
         # and only when the filter shows it is in trouble (PX4 EKF2's "bad yaw": velocity
@@ -935,7 +931,7 @@ class EkfPlatform(Platform):
             return
         # reset: turn the strapdown about the vertical onto the reference's heading; the
         # pending heading correction is part of what the reset replaces
-        self._reset_heading(_wrap(_yaw_of(self.sd.state[6:10]) - yaw_r), d, sig_r ** 2, t_tick)
+        self._reset_heading(wrap_pi_remainder(_yaw_of(self.sd.state[6:10]) - yaw_r), d, sig_r ** 2, t_tick)
         self._yaw_bad_since = None
         self._reset_next = True
 
