@@ -1,4 +1,4 @@
-"""Helpers shared by the sensor models (GNSS, baro, airspeed, magnetometer).
+"""Helpers shared by the sensor models (IMU, GNSS, baro, airspeed, magnetometer).
 
 Epochs lie on the grid ``t_k = t0 + k / rate_hz`` from the first truth time
 (:func:`epochs_s`); truth is interpolated linearly in time (:func:`truth_at`; attitude by

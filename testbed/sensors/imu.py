@@ -29,6 +29,7 @@ import numpy as np
 
 from testbed.errors import InputError
 from testbed.io.schema import DTHETA_COLS, DV_COLS, IMU_COLS, RATE_COLS  # noqa: F401 (IMU_COLS re-exported)
+from testbed.sensors._common import gauss_markov
 from testbed.sensors.grades import Grade, SensorSpec
 
 #: Terms that can be switched off alone (prefix "gyro." or "accel." for one sensor).
@@ -72,22 +73,16 @@ def _error_matrix(spec: SensorSpec, rng_sf, rng_mis, off_sf: bool, off_mis: bool
 def _inrun_bias(spec: SensorSpec, n: int, dt: float, rng_bi, rng_rrw, off_bi: bool,
                 off_rrw: bool) -> np.ndarray:
     """(n, 3) in-run bias at the output samples: instability + rate random walk."""
-    w_bi = rng_bi.standard_normal((n + 1, 3))
-    w_rrw = rng_rrw.standard_normal((n, 3))
     b = np.zeros((n, 3))
-    if not off_bi and spec.bias_instability > 0:
-        if spec.bias_model == "gauss-markov":
-            phi = math.exp(-dt / spec.bias_tau_s)
-            s = spec.gm_sigma
-            # exact discretization, started in the stationary distribution
-            x0 = s * w_bi[0]
-            drive = s * math.sqrt(1.0 - phi * phi) * w_bi[1:]
-            zi = phi * x0[None, :]
-            from scipy.signal import lfilter          # here: scipy.signal loads most of scipy
-            b += lfilter([1.0], [1.0, -phi], drive, axis=0, zi=zi)[0]
-        else:
+    if not off_bi and spec.bias_instability > 0 and spec.bias_model == "gauss-markov":
+        # started in the stationary distribution one sample before the first output
+        b += gauss_markov(rng_bi, n + 1, dt, np.full(3, spec.gm_sigma), spec.bias_tau_s)[1:]
+    else:
+        w_bi = rng_bi.standard_normal((n + 1, 3))
+        if not off_bi and spec.bias_instability > 0:
             b += np.cumsum(spec.bias_instability / math.sqrt(spec.bias_tau_s) * math.sqrt(dt) * w_bi[1:],
                            axis=0)
+    w_rrw = rng_rrw.standard_normal((n, 3))
     if not off_rrw and spec.rate_random_walk > 0:
         b += np.cumsum(spec.rate_random_walk * math.sqrt(dt) * w_rrw, axis=0)
     return b
