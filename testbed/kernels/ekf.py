@@ -30,7 +30,7 @@ dw_ie/dr_N = [-W sin L, 0, -W cos L] / (R_N + h).  The Schuler pair checks out:
 dv_N' = -g eps_E, eps_E' = dv_N / R (platforms.base's sign convention).
 
 The kernels: :func:`propagate` (mean and covariance over one block of IMU rows at
-sub-steps) and :func:`update` (sequential scalar measurements, innovation gating, Joseph form).
+sub-steps: :func:`substep`, :func:`substep_model`, :func:`_step`) and :func:`update` (sequential scalar measurements, innovation gating, Joseph form).
 """
 
 from __future__ import annotations
@@ -234,11 +234,29 @@ def propagate(t, dth, dv, q, lat, h, v, x, P, Qc, tau, k_man, u, dt_sub, gravity
     f_n = np.zeros(3)
     w_b = np.zeros(3)
     f_b = np.zeros(3)
+    k = 1
+    while k < m:
+        k, T, th = substep(t, dth, dv, q, k, dt_sub, C, f_n, w_b, f_b)
+        substep_model(F, q_man, C, f_n, w_b, f_b, lat[k], h[k], v[k, 0], v[k, 1], v[k, 2], tau,
+                      gravity_model, i_sg, n_sg, i_sa, yaw_coupling, k_man, T, th)
+        _step(x, P, F, Phi, tmp, Qc, q_man, T, u)
+        k += 1
+
+
+@njit(cache=True)
+def substep(t, dth, dv, q, k, dt_sub, C, f_n, w_b, f_b):
+    """One propagation sub-step from row ``k`` of a block (t, dth, dv, q as in
+    :func:`propagate`): rows are accumulated until dt_sub has passed, the body has turned
+    THETA_SUB or the block ends.  Fills C (3, 3) with the DCM of the sub-step's last row and
+    f_n, w_b, f_b (3,) with its mean specific force in n [m/s^2], body rate [rad/s] and
+    specific force in b [m/s^2]; returns (its last row, its length [s], the angle turned
+    [rad]).  Shared by this propagation and the tightly coupled one (kernels.ekf_tc)."""
+    m = t.shape[0]
     acc_dt = 0.0
     sth0 = sth1 = sth2 = 0.0
     sv0 = sv1 = sv2 = 0.0
     sf0 = sf1 = sf2 = 0.0
-    for k in range(1, m):
+    while True:
         dt = t[k] - t[k - 1]
         dcm_into(q[k, 0], q[k, 1], q[k, 2], q[k, 3], C)
         a0, a1, a2 = dv[k, 0], dv[k, 1], dv[k, 2]
@@ -256,31 +274,35 @@ def propagate(t, dth, dv, q, lat, h, v, x, P, Qc, tau, k_man, u, dt_sub, gravity
         # holds one attitude per sub-step, and in a 155 deg/s roll 0.1 s is 15 deg
         if (acc_dt >= dt_sub * (1.0 - 1e-9) or k == m - 1
                 or sth0 * sth0 + sth1 * sth1 + sth2 * sth2 >= THETA_SUB * THETA_SUB):
-            T = acc_dt
-            f_n[0] = sf0 / T
-            f_n[1] = sf1 / T
-            f_n[2] = sf2 / T
-            w_b[0] = sth0 / T
-            w_b[1] = sth1 / T
-            w_b[2] = sth2 / T
-            f_b[0] = sv0 / T
-            f_b[1] = sv1 / T
-            f_b[2] = sv2 / T
-            build_F(F, f_n, C, w_b, f_b, lat[k], h[k], v[k, 0], v[k, 1], v[k, 2], tau,
-                    gravity_model, i_sg, n_sg, i_sa)
-            F[I_V + 0, I_E + 2] *= yaw_coupling
-            F[I_V + 1, I_E + 2] *= yaw_coupling
-            th = math.sqrt(sth0 * sth0 + sth1 * sth1 + sth2 * sth2)
-            gn, gd = gravity_ned(lat[k], h[k], gravity_model)
-            a2 = (f_n[0] + gn) ** 2 + f_n[1] ** 2 + (f_n[2] + gd) ** 2
-            for i in range(3):
-                q_man[I_E + i] = k_man[0] * k_man[0] * th * THETA_C
-                q_man[I_V + i] = k_man[1] * k_man[1] * a2 * TAU_A_S * T
-            _step(x, P, F, Phi, tmp, Qc, q_man, T, u)
-            acc_dt = 0.0
-            sth0 = sth1 = sth2 = 0.0
-            sv0 = sv1 = sv2 = 0.0
-            sf0 = sf1 = sf2 = 0.0
+            break
+        k += 1
+    T = acc_dt
+    f_n[0] = sf0 / T
+    f_n[1] = sf1 / T
+    f_n[2] = sf2 / T
+    w_b[0] = sth0 / T
+    w_b[1] = sth1 / T
+    w_b[2] = sth2 / T
+    f_b[0] = sv0 / T
+    f_b[1] = sv1 / T
+    f_b[2] = sv2 / T
+    return k, T, math.sqrt(sth0 * sth0 + sth1 * sth1 + sth2 * sth2)
+
+
+@njit(cache=True)
+def substep_model(F, q_man, C, f_n, w_b, f_b, lat, h, vn, ve, vd, tau, gravity_model, i_sg,
+                  n_sg, i_sa, yaw_coupling, k_man, T, th):
+    """F (the states :func:`build_F` knows) and the unmodeled-error noise q_man (see
+    :func:`propagate`) of one sub-step of :func:`substep` (its C, f_n, w_b, f_b, length T [s],
+    angle turned th [rad]) at the last row's lat [rad], h [m], vn, ve, vd [m/s]."""
+    build_F(F, f_n, C, w_b, f_b, lat, h, vn, ve, vd, tau, gravity_model, i_sg, n_sg, i_sa)
+    F[I_V + 0, I_E + 2] *= yaw_coupling
+    F[I_V + 1, I_E + 2] *= yaw_coupling
+    gn, gd = gravity_ned(lat, h, gravity_model)
+    a2 = (f_n[0] + gn) ** 2 + f_n[1] ** 2 + (f_n[2] + gd) ** 2
+    for i in range(3):
+        q_man[I_E + i] = k_man[0] * k_man[0] * th * THETA_C
+        q_man[I_V + i] = k_man[1] * k_man[1] * a2 * TAU_A_S * T
 
 
 @njit(cache=True)

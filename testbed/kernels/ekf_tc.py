@@ -28,8 +28,7 @@ from numba import njit
 
 from testbed.earth import A_M, C_MPS, E2, OMEGA_E_RADPS
 from testbed.kernels.aiding import _search_left
-from testbed.kernels.ekf import I_E, I_R, I_V, TAU_A_S, THETA_C, THETA_SUB, build_F, dcm_into
-from testbed.kernels.strapdown import gravity_ned
+from testbed.kernels.ekf import I_E, I_R, I_V, build_F, dcm_into, substep, substep_model
 
 #: row kinds of :func:`apply_rows`
 ROW_PR, ROW_PRR = 0, 1
@@ -169,7 +168,8 @@ def _step_split(x, P, F, Phi, PhiT, tmp, tT, FF, colsF, cntF, colsP, cntP, Qc, q
 @njit(cache=True)
 def propagate(t, dth, dv, q, lat, h, v, x, P, Qc, tau, k_man, u, dt_sub, gravity_model,
               i_sg, n_sg, i_sa, yaw_coupling, n1):
-    """:func:`testbed.kernels.ekf.propagate` (same arguments, same sub-steps, same noise) for a
+    """:func:`testbed.kernels.ekf.propagate` (same arguments, same sub-steps and noise: its
+    :func:`~testbed.kernels.ekf.substep` and :func:`~testbed.kernels.ekf.substep_model`) for a
     state whose states from ``n1`` on are coupled to nothing in F: constants or Gauss-Markov
     (``tau``; inf or <= 0: constant), with no motion-dependent noise.  The first n1 states are
     the EKF's layout (:func:`testbed.kernels.ekf.build_F` on them)."""
@@ -193,56 +193,17 @@ def propagate(t, dth, dv, q, lat, h, v, x, P, Qc, tau, k_man, u, dt_sub, gravity
     f_n = np.zeros(3)
     w_b = np.zeros(3)
     f_b = np.zeros(3)
-    acc_dt = 0.0
-    sth0 = sth1 = sth2 = 0.0
-    sv0 = sv1 = sv2 = 0.0
-    sf0 = sf1 = sf2 = 0.0
-    for k in range(1, m):
-        dt = t[k] - t[k - 1]
-        dcm_into(q[k, 0], q[k, 1], q[k, 2], q[k, 3], C)
-        a0, a1, a2 = dv[k, 0], dv[k, 1], dv[k, 2]
-        sf0 += C[0, 0] * a0 + C[0, 1] * a1 + C[0, 2] * a2
-        sf1 += C[1, 0] * a0 + C[1, 1] * a1 + C[1, 2] * a2
-        sf2 += C[2, 0] * a0 + C[2, 1] * a1 + C[2, 2] * a2
-        sth0 += dth[k, 0]
-        sth1 += dth[k, 1]
-        sth2 += dth[k, 2]
-        sv0 += a0
-        sv1 += a1
-        sv2 += a2
-        acc_dt += dt
-        if (acc_dt >= dt_sub * (1.0 - 1e-9) or k == m - 1
-                or sth0 * sth0 + sth1 * sth1 + sth2 * sth2 >= THETA_SUB * THETA_SUB):
-            T = acc_dt
-            f_n[0] = sf0 / T
-            f_n[1] = sf1 / T
-            f_n[2] = sf2 / T
-            w_b[0] = sth0 / T
-            w_b[1] = sth1 / T
-            w_b[2] = sth2 / T
-            f_b[0] = sv0 / T
-            f_b[1] = sv1 / T
-            f_b[2] = sv2 / T
-            build_F(F, f_n, C, w_b, f_b, lat[k], h[k], v[k, 0], v[k, 1], v[k, 2], tau1,
-                    gravity_model, i_sg, n_sg, i_sa)
-            F[I_V + 0, I_E + 2] *= yaw_coupling
-            F[I_V + 1, I_E + 2] *= yaw_coupling
-            for j in range(n - n1):
-                tj = tau[n1 + j]
-                f = -1.0 / tj if (tj > 0.0 and tj < 1e300) else 0.0
-                d[j] = f * T + 0.5 * (f * f) * T * T + 1.0
-            th = math.sqrt(sth0 * sth0 + sth1 * sth1 + sth2 * sth2)
-            gn, gd = gravity_ned(lat[k], h[k], gravity_model)
-            a2 = (f_n[0] + gn) ** 2 + f_n[1] ** 2 + (f_n[2] + gd) ** 2
-            for i in range(3):
-                q_man[I_E + i] = k_man[0] * k_man[0] * th * THETA_C
-                q_man[I_V + i] = k_man[1] * k_man[1] * a2 * TAU_A_S * T
-            _step_split(x, P, F, Phi, PhiT, tmp, tT, FF, colsF, cntF, colsP, cntP, Qc, q_man, T,
-                        u, d)
-            acc_dt = 0.0
-            sth0 = sth1 = sth2 = 0.0
-            sv0 = sv1 = sv2 = 0.0
-            sf0 = sf1 = sf2 = 0.0
+    k = 1
+    while k < m:
+        k, T, th = substep(t, dth, dv, q, k, dt_sub, C, f_n, w_b, f_b)
+        substep_model(F, q_man, C, f_n, w_b, f_b, lat[k], h[k], v[k, 0], v[k, 1], v[k, 2], tau1,
+                      gravity_model, i_sg, n_sg, i_sa, yaw_coupling, k_man, T, th)
+        for j in range(n - n1):
+            tj = tau[n1 + j]
+            f = -1.0 / tj if (tj > 0.0 and tj < 1e300) else 0.0
+            d[j] = f * T + 0.5 * (f * f) * T * T + 1.0
+        _step_split(x, P, F, Phi, PhiT, tmp, tT, FF, colsF, cntF, colsP, cntP, Qc, q_man, T, u, d)
+        k += 1
 
 
 @njit(cache=True)
