@@ -21,7 +21,9 @@ from testbed import earth
 from testbed.nav import damping as D
 from testbed.nav.alignment import ImuPrior
 from testbed.nav.navigator import Compensation, Context, NavConfig
-from testbed.nav.platforms import make_platform
+from testbed.errors import InputError
+from testbed.nav.navigator import navigate
+from testbed.nav.platforms import PLATFORM_NAMES, check_params, make_platform, platform_keywords
 from testbed.nav.platforms.base import Block, Fix, InitState
 from testbed.rotations import quat_conj, quat_mult, quat_to_rotvec
 from helpers import stationary_increments
@@ -175,3 +177,68 @@ def test_gnss_damped_recovers_gyro_drift():
     r = p.model.step("gyro_drift", 600.0, W)
     assert abs(peak - np.max(np.abs(r["tilt"]))) / np.max(np.abs(r["tilt"])) < 0.10
     assert abs(eps[-1, 1]) < 0.02 * peak
+
+
+# --- keyword overrides (NavConfig.params): an unknown one is refused, naming it ---
+
+def test_unknown_platform_keyword_is_refused_naming_it_and_the_allowed_ones():
+    with pytest.raises(InputError) as e:
+        drive("self_damped", 10.0, tau_secs=60.0)
+    msg = str(e.value)
+    assert msg.startswith("NavConfig.params: self_damped.tau_secs: unknown keyword")
+    assert "(did you mean 'tau_s'?)" in msg
+    assert "(allowed: tau_s, zeta, smoothing_tau_s, accel_floor_mps2, release_tau_s, " in msg
+    # a known keyword still overrides its default
+    drive("self_damped", 10.0, tau_s=90.0)
+
+
+def test_check_params_lists_every_problem():
+    with pytest.raises(InputError) as e:
+        check_params({"ekf": {"gate_sigma": 4.0, "gate_sigmaa": 4.0, "bogus": 1}, "ekff": {},
+                      "schuler": {"tau_s": 1.0}})
+    p = e.value.problems
+    assert len(p) == 4
+    assert p[0].startswith("NavConfig.params: ekf.gate_sigmaa: unknown keyword (did you mean 'gate_sigma'?)")
+    assert p[1].startswith("NavConfig.params: ekf.bogus: unknown keyword (allowed: gyro_errors, ")
+    assert p[2] == ("NavConfig.params: ekff: unknown platform (did you mean 'ekf'?) (allowed: "
+                    "schuler, self_damped, gnss_damped, ekf, scalar, ekf_tc)")
+    assert p[3] == ("NavConfig.params: schuler.tau_s: unknown keyword "
+                    "(allowed: none: it takes no keywords)")
+
+
+def test_platform_keywords_follow_the_constructors():
+    """Each platform's own keywords; ekf_tc passes the rest on to the EKF: both are allowed."""
+    import inspect
+    from testbed.nav.platforms import platform_class
+    for name in PLATFORM_NAMES:
+        sig = list(inspect.signature(platform_class(name).__init__).parameters)[4:]
+        assert platform_keywords(name) == tuple(sig)
+    tc = platform_keywords("ekf_tc")
+    assert "obs" in tc and "latency_s" in tc and "gate_sigma" in tc
+    assert set(platform_keywords("ekf")) < set(tc)
+    check_params({"ekf_tc": {"gate_sigma": 4.0, "latency_s": 0.1}})
+    with pytest.raises(InputError, match=r"ekf_tc\.latency: unknown keyword \(did you mean 'latency_s'\?\)"):
+        check_params({"ekf_tc": {"latency": 0.1}})
+
+
+def test_platform_keywords_see_through_a_wrapping_subclass(monkeypatch):
+    """A subclass that passes everything on (``__init__(self, *a, **k)``, as the tests'
+    recording EKF) takes its base's keywords, and its own keyword-only ones."""
+    from testbed.nav.platforms import ekf as ekf_mod
+    want = platform_keywords("ekf")
+
+    class Wrapped(ekf_mod.EkfPlatform):
+        def __init__(self, *a, note=None, **k):
+            super().__init__(*a, **k)
+
+    monkeypatch.setattr(ekf_mod, "EkfPlatform", Wrapped)
+    assert platform_keywords("ekf") == ("note",) + want
+    check_params({"ekf": {"gate_sigma": 4.0, "note": 1}})
+    with pytest.raises(InputError, match=r"ekf\.gate_sigmaa: unknown keyword"):
+        check_params({"ekf": {"gate_sigmaa": 4.0}})
+
+
+def test_navigate_refuses_a_misspelt_override_before_any_work():
+    """The check comes first: not even the streams are looked at."""
+    with pytest.raises(InputError, match=r"NavConfig.params: ekf.dt_sub: unknown keyword"):
+        navigate(None, None, config=NavConfig(params={"ekf": {"dt_sub": 0.1}}))

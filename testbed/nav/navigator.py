@@ -29,7 +29,7 @@ from testbed.io.schema import DTHETA_COLS, DV_COLS
 from testbed.kernels.compensation import compensate
 from testbed.nav.alignment import ImuPrior, align, gnss_sigma_ned
 from testbed.nav.calibration import apply_calibration
-from testbed.nav.platforms import PLATFORM_NAMES, make_platform
+from testbed.nav.platforms import PLATFORM_NAMES, check_params, make_platform
 from testbed.nav.platforms.base import Block, Fix, InitState
 
 
@@ -257,6 +257,7 @@ def navigate(imu, gnss, baro=None, config: NavConfig | None = None, progress=Non
     """
     from testbed.nav.alignment import gnss_velocity_noise
     cfg = config or NavConfig()
+    check_params(cfg.params)           # before any work: a misspelt override fails at once
     if cfg.calibration is not None:
         imu = apply_calibration(imu, cfg.calibration)
     t = imu["t_s"].to_numpy(float)
