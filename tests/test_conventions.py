@@ -7,6 +7,7 @@ docstring or a comment do not."""
 
 from __future__ import annotations
 
+import ast
 import io
 import math
 import sys
@@ -85,3 +86,20 @@ def test_the_checks_find_a_planted_definition(tmp_path, monkeypatch):
     monkeypatch.setattr(sys.modules[__name__], "PACKAGE", pkg)
     assert _literal_uses(9.80665, tmp_path / "none.py") == ["testbed/a.py:3"]
     assert _degree_factors(tmp_path / "none.py") == ["testbed/a.py:4"]
+
+
+_HOMES = {"G0_MPS2": "earth.py", "FT_M": "earth.py", "KT_MPS": "earth.py", "DEG": "rotations.py",
+          "GM_PEAK_TAU": "sensors/allan.py", "BI_FACTOR": "sensors/allan.py"}
+
+
+def test_each_constant_is_assigned_in_its_home_only():
+    """No module assigns one of these names (or a private copy, _NAME) but its home."""
+    where: dict[str, list[str]] = {}
+    for f in sorted(PACKAGE.rglob("*.py")):
+        for node in ast.parse(f.read_text(encoding="utf-8")).body:
+            targets = (node.targets if isinstance(node, ast.Assign)
+                       else [node.target] if isinstance(node, ast.AnnAssign) else [])
+            for t in targets:
+                if isinstance(t, ast.Name) and t.id.lstrip("_") in _HOMES:
+                    where.setdefault(t.id.lstrip("_"), []).append(str(f.relative_to(PACKAGE)))
+    assert where == {k: [v] for k, v in _HOMES.items()}
