@@ -74,6 +74,14 @@ def _cache_dir(path):
             os.environ["TESTBED_CACHE_DIR"] = old
 
 
+def mission_flight_seed(mission, flight_seed: int) -> int:
+    """The seed a run of ``mission`` flies with: ``flight_seed`` when the mission has
+    turbulence (its only random element), else 0, so that one cached truth serves every
+    sensor seed (the rule of :func:`run_mission` and of the campaigns' flight grouping)."""
+    turbulent = mission.wind is not None and mission.wind.turbulence != "none"
+    return int(flight_seed) if turbulent else 0
+
+
 def fly_truth(mission, imu_rate_hz: float | None = None, seed: int = 0, progress=None,
               use_cache: bool = True, cache_dir=None):
     """(truth, meta, from_cache) of a loaded mission: the truth cache, else a flight.
@@ -315,8 +323,7 @@ def run_mission(mission_path, aircraft: str | None = None, imu: str = "book-mems
     from testbed.resources import mission_file
     mission_path = mission_file(mission_path)       # a shipped mission's name: its file, recorded so
     mission = load_mission(mission_path, aircraft)
-    fs = int(seed) if flight_seed is None else int(flight_seed)
-    flight_seed = fs if mission.wind is not None and mission.wind.turbulence != "none" else 0
+    flight_seed = mission_flight_seed(mission, int(seed) if flight_seed is None else int(flight_seed))
     if before_flight is not None:
         before_flight()
 

@@ -103,3 +103,19 @@ def test_each_constant_is_assigned_in_its_home_only():
                 if isinstance(t, ast.Name) and t.id.lstrip("_") in _HOMES:
                     where.setdefault(t.id.lstrip("_"), []).append(str(f.relative_to(PACKAGE)))
     assert where == {k: [v] for k, v in _HOMES.items()}
+
+
+def test_flight_seed_rule_is_one_function(monkeypatch):
+    """A run flies with its flight seed only when the mission has turbulence; the campaign's
+    flight grouping uses the same function."""
+    from types import SimpleNamespace as NS
+
+    import testbed.flight.missions as missions
+    from testbed.campaign.engines import flight_key
+    from testbed.pipeline import mission_flight_seed
+    calm, windy = NS(wind=None), NS(wind=NS(turbulence="none"))
+    rough = NS(wind=NS(turbulence="moderate"))
+    assert [mission_flight_seed(m, 7) for m in (calm, windy, rough)] == [0, 0, 7]
+    for m, want in ((calm, 0), (rough, 7)):
+        monkeypatch.setattr(missions, "load_mission", lambda path, aircraft, m=m: m)
+        assert flight_key(NS(mission="m.toml", aircraft=None, flight_seed=7)) == ("m.toml", None, want)

@@ -98,11 +98,10 @@ def _spec_dict(r) -> dict:
 
 def flight_key(r) -> tuple:
     """(mission, aircraft, flight seed) a run flies: seed 0 unless the mission has turbulence
-    (the same rule as :func:`testbed.pipeline.run_mission`)."""
+    (:func:`testbed.pipeline.mission_flight_seed`, the rule of run_mission)."""
     from testbed.flight.missions import load_mission
-    m = load_mission(r.mission, r.aircraft)
-    turb = m.wind is not None and m.wind.turbulence != "none"
-    return (r.mission, r.aircraft, int(r.flight_seed) if turb else 0)
+    from testbed.pipeline import mission_flight_seed
+    return (r.mission, r.aircraft, mission_flight_seed(load_mission(r.mission, r.aircraft), r.flight_seed))
 
 
 def run_campaign(campaign, out_dir, engine: str = "local", workers: int | None = None,
