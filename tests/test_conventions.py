@@ -119,3 +119,15 @@ def test_flight_seed_rule_is_one_function(monkeypatch):
     for m, want in ((calm, 0), (rough, 7)):
         monkeypatch.setattr(missions, "load_mission", lambda path, aircraft, m=m: m)
         assert flight_key(NS(mission="m.toml", aircraft=None, flight_seed=7)) == ("m.toml", None, want)
+
+
+def test_gnss_timeout_has_one_default():
+    """The navigator, the master and P2 take their 'aiding lost' time from one constant."""
+    import inspect
+
+    from testbed.nav.master import MasterConfig
+    from testbed.nav.navigator import NavConfig
+    from testbed.nav.platforms.base import GNSS_TIMEOUT_S
+    from testbed.nav.platforms.gnss_damped import GnssDampedPlatform
+    p2 = inspect.signature(GnssDampedPlatform.__init__).parameters["outage_after_s"].default
+    assert NavConfig().gnss_timeout_s == MasterConfig().gnss_timeout_s == p2 == GNSS_TIMEOUT_S == 2.5

@@ -62,7 +62,7 @@ import pandas as pd
 
 from testbed import earth
 from testbed.kernels import master as K
-from testbed.nav.platforms.base import SIGMA_DTYPE
+from testbed.nav.platforms.base import GNSS_TIMEOUT_S, SIGMA_DTYPE
 from testbed.nav.strapdown import GRAVITY_MODELS, NavSolution
 from testbed.rotations import euler_from_quat, quat_from_euler
 from testbed.rotations import wrap_pi as _wrap
@@ -136,7 +136,7 @@ class MasterConfig:
     hover_height_m: float = 3.0        # slow and this far above the lowest height so far: hover
     enter_s: float = 0.2
     exit_s: float = 1.0
-    gnss_timeout_s: float = 2.5
+    gnss_timeout_s: float = GNSS_TIMEOUT_S
     p1_recover_s: float = 60.0
     p1_max_disagree_rad: float = math.radians(1.0)
     blend_step_s: float = 0.05

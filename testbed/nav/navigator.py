@@ -30,7 +30,7 @@ from testbed.kernels.compensation import compensate
 from testbed.nav.alignment import ImuPrior, align, gnss_sigma_ned
 from testbed.nav.calibration import apply_calibration
 from testbed.nav.platforms import PLATFORM_NAMES, check_params, make_platform
-from testbed.nav.platforms.base import Block, Fix, InitState
+from testbed.nav.platforms.base import GNSS_TIMEOUT_S, Block, Fix, InitState
 
 
 @dataclass
@@ -50,7 +50,7 @@ class NavConfig:
     #: "fixed-wing" (flies along its x axis: the filters may use the zero-sideslip constraint)
     #: or "multirotor"
     vehicle: str = "fixed-wing"
-    gnss_timeout_s: float = 2.5     # no fix for this long: aiding lost (Platform.aiding_lost)
+    gnss_timeout_s: float = GNSS_TIMEOUT_S  # no fix for this long: aiding lost (Platform.aiding_lost)
     #: air alignment window [s]: 15 s of steady straight flight (aerobatic and UAV missions
     #: have few straights of 30 s; the EKF refines the level within a minute anyway)
     air_level_window_s: float = 15.0

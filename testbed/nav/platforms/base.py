@@ -46,6 +46,12 @@ CHANNELS = ((0, 1, +1.0), (1, 0, -1.0))
 BARO_P_RADPS = 0.1
 BARO_GAINS = (3 * BARO_P_RADPS, 3 * BARO_P_RADPS ** 2, BARO_P_RADPS ** 3)
 
+#: No GNSS fix for this long [s] means the aiding is lost: the default of the navigator's
+#: outage call (NavConfig.gnss_timeout_s, Platform.aiding_lost), the master's GNSS
+#: availability (MasterConfig.gnss_timeout_s) and P2's outage (outage_after_s); 2.5 fix
+#: intervals of a 1 Hz receiver
+GNSS_TIMEOUT_S = 2.5
+
 SIGMA_COLS = ("roll_rad", "pitch_rad", "yaw_rad", "vn_mps", "ve_mps", "vd_mps",
               "n_m", "e_m", "d_m")
 #: the sigma rows' type: a claim of accuracy needs no more than 7 digits, and at 9 columns

@@ -34,7 +34,7 @@ from scipy.linalg import solve_continuous_lyapunov
 from testbed import earth
 from testbed.kernels import strapdown as K
 from testbed.nav import damping
-from testbed.nav.platforms.base import CHANNELS, Block, Platform
+from testbed.nav.platforms.base import CHANNELS, GNSS_TIMEOUT_S, Block, Platform
 from testbed.nav.platforms.schuler import ctx_bias_sigma, free_inertial_sigma
 
 
@@ -45,7 +45,7 @@ class GnssDampedPlatform(Platform):
     name = "gnss_damped"
 
     def __init__(self, init, t_s, ctx, omega_n=0.05, zeta=0.7, p=None, pos_tau_s=20.0,
-                 outage_after_s=2.5, heading_tau_s=20.0, heading_ref_trust_rad=math.radians(10.0),
+                 outage_after_s=GNSS_TIMEOUT_S, heading_tau_s=20.0, heading_ref_trust_rad=math.radians(10.0),
                  reset_radius_m=30.0, reset_after_s=5.0):
         super().__init__(init, t_s, ctx)
         lat = init.lat_rad
