@@ -131,3 +131,15 @@ def test_gnss_timeout_has_one_default():
     from testbed.nav.platforms.gnss_damped import GnssDampedPlatform
     p2 = inspect.signature(GnssDampedPlatform.__init__).parameters["outage_after_s"].default
     assert NavConfig().gnss_timeout_s == MasterConfig().gnss_timeout_s == p2 == GNSS_TIMEOUT_S == 2.5
+
+
+def test_platform_list_written_once():
+    """The platform order is nav.platforms.PLATFORM_NAMES; the score's and the stream's
+    follow it (the stream's system ids are a contract: unchanged)."""
+    from testbed.nav.platforms import PLATFORM_NAMES
+    from testbed.scoring import SCORE_PLATFORMS
+    from testbed.stream.schedule import PLATFORM_SYSIDS
+    assert PLATFORM_NAMES == ("schuler", "self_damped", "gnss_damped", "ekf", "scalar")
+    assert SCORE_PLATFORMS == PLATFORM_NAMES + ("master",)
+    assert PLATFORM_SYSIDS == {"schuler": 11, "self_damped": 12, "gnss_damped": 13, "ekf": 14,
+                               "scalar": 15}

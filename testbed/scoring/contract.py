@@ -6,9 +6,10 @@ from __future__ import annotations
 
 import numpy as np
 
+from testbed.nav.platforms import PLATFORM_NAMES
 
 #: Platforms in the order every score lists them (only those that ran appear).
-SCORE_PLATFORMS = ("schuler", "self_damped", "gnss_damped", "ekf", "scalar", "master")
+SCORE_PLATFORMS = PLATFORM_NAMES + ("master",)
 
 #: The metrics of a score (from :data:`METRICS`) and their statistics.
 SCORE_METRICS = ("roll_deg", "pitch_deg", "heading_deg", "vel_mps", "pos_h_m", "pos_v_m")

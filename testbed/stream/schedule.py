@@ -46,6 +46,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from testbed.errors import InputError
+from testbed.nav.platforms import PLATFORM_NAMES
 from testbed.stream import hil as H
 from testbed.stream import messages as M
 from testbed.io.rundir import rate_divisor as divisor  # noqa: F401 (re-exported)
@@ -56,8 +57,10 @@ from testbed.stream.rundata import RunData
 
 MASTER_SYSID = 1
 TRUTH_SYSID = 2
-#: System id of each single platform's vehicle (fixed, so an id always means one platform).
-PLATFORM_SYSIDS = {"schuler": 11, "self_damped": 12, "gnss_damped": 13, "ekf": 14, "scalar": 15}
+#: System id of each single platform's vehicle: 11, 12, ... in PLATFORM_NAMES order (fixed, so
+#: an id always means one platform: schuler 11, self_damped 12, gnss_damped 13, ekf 14,
+#: scalar 15); another platform streams as 16 + its place among the run's.
+PLATFORM_SYSIDS = {p: 11 + i for i, p in enumerate(PLATFORM_NAMES)}
 HEARTBEAT_RATE_HZ = 1.0
 DEFAULT_NAV_RATE_HZ = 10.0
 

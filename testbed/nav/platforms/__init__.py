@@ -13,9 +13,6 @@ import inspect
 
 from testbed.errors import InputError, did_you_mean, format_problem
 
-#: the platforms in the order every table and file lists them (the master comes after)
-PLATFORM_NAMES = ("schuler", "self_damped", "gnss_damped", "ekf", "scalar")
-
 _CLASSES = {"schuler": ("schuler", "SchulerPlatform"),
             "self_damped": ("self_damped", "SelfDampedPlatform"),
             "gnss_damped": ("gnss_damped", "GnssDampedPlatform"),
@@ -23,6 +20,11 @@ _CLASSES = {"schuler": ("schuler", "SchulerPlatform"),
             "scalar": ("scalar", "ScalarPlatform"),
             # tightly coupled: runs only where satellite observations are given (not a default)
             "ekf_tc": ("ekf_tc", "EkfTcPlatform")}
+
+#: the platforms a run has by default, in the order every table and file lists them (the
+#: master comes after: scoring.SCORE_PLATFORMS; a new one goes at the end, the stream's
+#: system ids follow this order)
+PLATFORM_NAMES = tuple(name for name in _CLASSES if name != "ekf_tc")
 
 
 def platform_class(name: str):
