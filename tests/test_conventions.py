@@ -143,3 +143,12 @@ def test_platform_list_written_once():
     assert SCORE_PLATFORMS == PLATFORM_NAMES + ("master",)
     assert PLATFORM_SYSIDS == {"schuler": 11, "self_damped": 12, "gnss_damped": 13, "ekf": 14,
                                "scalar": 15}
+
+
+def test_isa_atmosphere_lives_in_baro():
+    """The stream's air-data conversions are sensors.baro's functions, not copies."""
+    from testbed.sensors import baro
+    from testbed.stream import messages
+    for name in ("isa_temperature_k", "air_density", "eas_mps", "dynamic_pressure_pa", "RHO0_KGPM3"):
+        assert getattr(messages, name) is getattr(baro, name)
+    assert baro.isa_temperature_k(baro.isa_pressure_pa(11000.0, geometric=False)) == pytest.approx(216.65)

@@ -28,6 +28,9 @@ sea-level pressure as 2116.228 psf = 101325.545 Pa (-4.4 cm) and M_air = 28.9645
 ICAO pressure altitude is geopotential; ``alt_kind = "geometric"`` (the default, like
 JSBSim's ``pressure_alt_m`` and the truth's ``alt_m``) converts it with the ISA's
 r0 = 6356766 m: Z = r0 H / (r0 - H), 0.35 m more than H at 1500 m.
+
+This module is the package's ISA atmosphere: pressure altitude and its inverse, temperature,
+density, equivalent airspeed and dynamic pressure (the MAVLink fields use them too).
 """
 
 from __future__ import annotations
@@ -59,6 +62,8 @@ H_TROPO_M = 11000.0              # tropopause, geopotential m (isothermal layer 
 T_TROPO_K = T0_K - LAPSE_KPM * H_TROPO_M
 _N = R_AIR * LAPSE_KPM / G0_MPS2                     # 0.190263
 P_TROPO_PA = P0_PA * (T_TROPO_K / T0_K) ** (1.0 / _N)
+#: ISA sea-level density [kg/m^3] (for equivalent airspeed and dynamic pressure).
+RHO0_KGPM3 = P0_PA / (R_AIR * T0_K)
 
 
 def isa_pressure_altitude_m(p_pa, p_ref_pa: float = P0_PA, geometric: bool = True):
@@ -82,6 +87,31 @@ def isa_pressure_pa(alt_m, p_ref_pa: float = P0_PA, geometric: bool = True):
         p = np.where(h <= H_TROPO_M, P0_PA * (1.0 - LAPSE_KPM * h / T0_K) ** (1.0 / _N),
                      P_TROPO_PA * np.exp(-G0_MPS2 * (h - H_TROPO_M) / (R_AIR * T_TROPO_K)))
     return p * (p_ref_pa / P0_PA)
+
+
+def isa_temperature_k(p_pa) -> np.ndarray:
+    """ISA temperature [K] at static pressure ``p_pa`` [Pa]: T0 - L H at the geopotential
+    pressure altitude H, isothermal above 11 km.  The testbed flies JSBSim's standard day, so
+    this is the air's own temperature, not a guess."""
+    h = isa_pressure_altitude_m(np.asarray(p_pa, float), geometric=False)
+    return T0_K - LAPSE_KPM * np.minimum(h, H_TROPO_M)
+
+
+def air_density(p_pa) -> np.ndarray:
+    """Air density [kg/m^3] from static pressure [Pa] in the ISA day (p / (R T))."""
+    return np.asarray(p_pa, float) / (R_AIR * isa_temperature_k(p_pa))
+
+
+def eas_mps(tas_mps, p_pa) -> np.ndarray:
+    """Equivalent airspeed [m/s] = TAS sqrt(rho / rho0): what an airspeed indicator shows
+    (equal to CAS to within the compressibility correction, < 0.3 % below 70 m/s)."""
+    return np.asarray(tas_mps, float) * np.sqrt(air_density(p_pa) / RHO0_KGPM3)
+
+
+def dynamic_pressure_pa(tas_mps, p_pa) -> np.ndarray:
+    """Dynamic pressure [Pa] 0.5 rho TAS^2 (the differential pressure of a pitot-static
+    probe, incompressible)."""
+    return 0.5 * air_density(p_pa) * np.asarray(tas_mps, float) ** 2
 
 
 @dataclass(frozen=True)

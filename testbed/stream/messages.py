@@ -34,7 +34,9 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from testbed.earth import G0_MPS2
-from testbed.sensors.baro import H_TROPO_M, LAPSE_KPM, P0_PA, R_AIR, T0_K, isa_pressure_altitude_m
+# the ISA atmosphere is sensors.baro's (re-exported: the message fields use it)
+from testbed.sensors.baro import (RHO0_KGPM3, air_density, dynamic_pressure_pa, eas_mps,  # noqa: F401
+                                  isa_temperature_k)
 
 INT8 = (-(2 ** 7), 2 ** 7 - 1)
 UINT8 = (0, 2 ** 8 - 1)
@@ -45,8 +47,6 @@ UINT32 = (0, 2 ** 32 - 1)
 UINT16_MAX = UINT16[1]
 UINT32_MAX = UINT32[1]
 
-#: ISA sea-level density [kg/m^3] (for equivalent airspeed and dynamic pressure).
-RHO0_KGPM3 = P0_PA / (R_AIR * T0_K)
 UT_PER_GAUSS = 100.0
 
 
@@ -115,31 +115,6 @@ def hpa(pa) -> np.ndarray:
 def mg(mps2) -> np.ndarray:
     """Specific force [m/s^2] -> milli-g (int16), g = 9.80665 m/s^2."""
     return clamp_int(np.asarray(mps2, float) / G0_MPS2 * 1e3, INT16)
-
-
-def isa_temperature_k(p_pa) -> np.ndarray:
-    """ISA temperature [K] at static pressure ``p_pa`` [Pa]: T0 - L H at the geopotential
-    pressure altitude H, isothermal above 11 km.  The testbed flies JSBSim's standard day, so
-    this is the air's own temperature, not a guess."""
-    h = isa_pressure_altitude_m(np.asarray(p_pa, float), geometric=False)
-    return T0_K - LAPSE_KPM * np.minimum(h, H_TROPO_M)
-
-
-def air_density(p_pa) -> np.ndarray:
-    """Air density [kg/m^3] from static pressure [Pa] in the ISA day (p / (R T))."""
-    return np.asarray(p_pa, float) / (R_AIR * isa_temperature_k(p_pa))
-
-
-def eas_mps(tas_mps, p_pa) -> np.ndarray:
-    """Equivalent airspeed [m/s] = TAS sqrt(rho / rho0): what an airspeed indicator shows
-    (equal to CAS to within the compressibility correction, < 0.3 % below 70 m/s)."""
-    return np.asarray(tas_mps, float) * np.sqrt(air_density(p_pa) / RHO0_KGPM3)
-
-
-def dynamic_pressure_pa(tas_mps, p_pa) -> np.ndarray:
-    """Dynamic pressure [Pa] 0.5 rho TAS^2 (the differential pressure of a pitot-static
-    probe, incompressible)."""
-    return 0.5 * air_density(p_pa) * np.asarray(tas_mps, float) ** 2
 
 
 def chars(text: str, size: int) -> bytes:
