@@ -18,7 +18,7 @@ import difflib
 import os
 from collections.abc import Iterable, Sequence
 
-__all__ = ["InputError", "format_problem", "did_you_mean"]
+__all__ = ["InputError", "format_problem", "did_you_mean", "check_times"]
 
 
 class InputError(ValueError):
@@ -55,3 +55,20 @@ def did_you_mean(word: str, choices: Iterable[str]) -> str:
     """``" (did you mean 'x'?)"`` for the closest choice, or ``""``."""
     close = difflib.get_close_matches(word, list(choices), n=1, cutoff=0.6)
     return f" (did you mean '{close[0]}'?)" if close else ""
+
+
+def check_times(t_s, source: str, min_rows: int = 2, exc: type[Exception] = InputError):
+    """``t_s`` [s] as a float array if it has at least ``min_rows`` strictly increasing
+    times, else raise ``exc``: ``"SOURCE: t_s needs at least N rows with increasing times
+    (got M)"`` or ``"SOURCE: t_s must increase: t[k] = ... s after ... s (row k)"`` at the first
+    row k not after the one before it (a NaN counts as not after).  The one check of a
+    stream's time column (IMU, truth, run directories, the strapdown)."""
+    import numpy as np
+    t = np.asarray(t_s, dtype=float)
+    if len(t) < min_rows:
+        raise exc(f"{source}: t_s needs at least {min_rows} rows with increasing times (got {len(t)})")
+    bad = ~(np.diff(t) > 0)
+    if bad.any():
+        k = int(np.argmax(bad)) + 1
+        raise exc(f"{source}: t_s must increase: t[{k}] = {t[k]:.6f} s after {t[k - 1]:.6f} s (row {k})")
+    return t

@@ -152,3 +152,35 @@ def test_isa_atmosphere_lives_in_baro():
     for name in ("isa_temperature_k", "air_density", "eas_mps", "dynamic_pressure_pa", "RHO0_KGPM3"):
         assert getattr(messages, name) is getattr(baro, name)
     assert baro.isa_temperature_k(baro.isa_pressure_pa(11000.0, geometric=False)) == pytest.approx(216.65)
+
+
+def test_one_time_check():
+    """errors.check_times: the message names the source and the first row not after the
+    one before it (a NaN counts); too few rows are refused by count."""
+    import numpy as np
+
+    from testbed.errors import InputError, check_times
+    assert check_times([0.0, 0.1, 0.2], "imu", min_rows=3).dtype == float
+    with pytest.raises(InputError, match=r"^imu: t_s must increase: t\[2\] = 0\.100000 s after 0\.100000 s \(row 2\)$"):
+        check_times([0.0, 0.1, 0.1, 0.3], "imu")
+    with pytest.raises(InputError, match=r"^imu: t_s must increase: t\[1\] = nan s after 0\.000000 s \(row 1\)$"):
+        check_times([0.0, np.nan, 0.3], "imu")
+    with pytest.raises(InputError, match=r"^truth: t_s needs at least 3 rows with increasing times \(got 2\)$"):
+        check_times([0.0, 1.0], "truth", min_rows=3)
+    with pytest.raises(ValueError, match=r"^strapdown: t_s must increase: t\[1\]"):
+        check_times([1.0, 0.5], "strapdown", min_rows=0, exc=ValueError)
+
+
+def test_time_checks_use_the_one_helper():
+    """No module writes its own 'diff(t) > 0' check of a time column any more (the importers'
+    repairing check, which sorts or drops duplicates on request, is its own)."""
+    hits = []
+    for f in sorted(PACKAGE.rglob("*.py")):
+        if f.name == "errors.py":            # the helper itself
+            continue
+        s = " ".join(t.string for t in _code_tokens(f))
+        for pat in ("np . diff ( t ) > 0", "np . diff ( t ) <= 0", "np . diff ( T ) > 0",
+                    "np . diff ( ti ) > 0"):
+            if pat in s:
+                hits.append(f"{f.relative_to(PACKAGE)}: {pat}")
+    assert hits == []

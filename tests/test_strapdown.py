@@ -211,7 +211,7 @@ def test_kernel_matches_numpy_reference(flights):
 
 
 @pytest.mark.parametrize("bad, match", [
-    ("backwards", r"sample times must increase: t\[3\] = 0\.010000 s after 0\.020000 s"),
+    ("backwards", r"strapdown: t_s must increase: t\[3\] = 0\.010000 s after 0\.020000 s"),
     ("shape", r"increments must be \(5, 3\)"),
     ("quat", r"q_nb must be a unit quaternion"),
 ])

@@ -37,7 +37,7 @@ import pyarrow as pa
 import pyarrow.parquet as pq
 
 from testbed import __version__
-from testbed.errors import InputError
+from testbed.errors import InputError, check_times
 from testbed.io.schema import MODES, TRUTH_COLS, TRUTH_FLOAT_COLS, TRUTH_UNITS
 
 TRUTH_FILE = "truth.parquet"
@@ -161,12 +161,7 @@ def _check_truth(df: pd.DataFrame, source: str, exc: type[Exception], columns=TR
             f"t_s=nan (after {_fmt_t(t[k - 1])})" if k > 0 else "t_s=nan (first sample)")
         raise exc(f"{source}: column {', '.join(bad_cols)} is {val} at {where}, row {k}")
 
-    # strictly increasing time
-    back = np.flatnonzero(np.diff(t) <= 0.0)
-    if back.size:
-        k = int(back[0]) + 1
-        raise exc(f"{source}: column t_s not increasing at {_fmt_t(t[k])}, row {k} "
-                  f"(previous sample {_fmt_t(t[k - 1])})")
+    check_times(t, source, min_rows=0, exc=exc)
 
     if "segment" in columns and not pd.api.types.is_integer_dtype(df["segment"].dtype):
         raise exc(f"{source}: column segment must be integer, got dtype {df['segment'].dtype}")

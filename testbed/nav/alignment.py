@@ -83,7 +83,7 @@ from dataclasses import dataclass, field, replace
 import numpy as np
 
 from testbed import earth
-from testbed.errors import InputError
+from testbed.errors import InputError, check_times
 from testbed.io.schema import DTHETA_COLS, DV_COLS
 from testbed.nav.strapdown import Strapdown
 from testbed.rotations import (dcm_from_quat, euler_from_quat, quat_from_euler, quat_mult,
@@ -395,8 +395,7 @@ def _imu_arrays(imu):
     if missing:
         raise InputError(f"imu: missing columns {missing}")
     t = imu["t_s"].to_numpy(float)
-    if len(t) < 3 or not np.all(np.diff(t) > 0):
-        raise InputError("imu: t_s needs at least 3 rows with increasing times")
+    check_times(t, "imu", min_rows=3)
     return t, imu[DTHETA_COLS].to_numpy(float), imu[DV_COLS].to_numpy(float)
 
 

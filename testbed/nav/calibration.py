@@ -33,7 +33,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from testbed.errors import InputError
+from testbed.errors import InputError, check_times
 from testbed.io.schema import DTHETA_COLS, DV_COLS
 
 
@@ -49,9 +49,7 @@ def apply_calibration(imu, calibration):
         raise InputError(f"IMU stream: missing columns {', '.join(missing)} (allowed: the IMU schema, "
                          f"t_s, {', '.join(DTHETA_COLS + DV_COLS)})")
     t = imu["t_s"].to_numpy(dtype=float)
-    if len(t) > 1 and not np.all(np.diff(t) > 0):
-        k = int(np.argmax(np.diff(t) <= 0)) + 1
-        raise InputError(f"IMU stream: t_s must increase: t[{k}] = {t[k]:.6f} s after {t[k - 1]:.6f} s")
+    check_times(t, "IMU stream", min_rows=0)
     p = calibration.arrays()
     dth = imu[DTHETA_COLS].to_numpy(dtype=float)
     dv = imu[DV_COLS].to_numpy(dtype=float)

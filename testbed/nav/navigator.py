@@ -24,7 +24,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from testbed.errors import InputError
+from testbed.errors import InputError, check_times
 from testbed.io.schema import DTHETA_COLS, DV_COLS
 from testbed.kernels.compensation import compensate
 from testbed.nav.alignment import ImuPrior, align, gnss_sigma_ned
@@ -263,9 +263,7 @@ def navigate(imu, gnss, baro=None, config: NavConfig | None = None, progress=Non
     t = imu["t_s"].to_numpy(float)
     dth_raw = imu[DTHETA_COLS].to_numpy(float)
     dv_raw = imu[DV_COLS].to_numpy(float)
-    if len(t) < 3 or not np.all(np.diff(t) > 0):
-        k = int(np.argmax(np.diff(t) <= 0)) + 1 if len(t) >= 3 else 0
-        raise InputError(f"imu: t_s must increase (t = {t[k]:.6f} s at row {k})")
+    check_times(t, "imu", min_rows=3)
     bad = ~np.isfinite(dth_raw).all(axis=1) | ~np.isfinite(dv_raw).all(axis=1)
     if bad.any():
         raise InputError(f"imu: non-finite increment at t = {t[np.argmax(bad)]:.6f} s")

@@ -11,6 +11,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from testbed.errors import check_times
 from testbed.kernels import strapdown as K
 
 GRAVITY_MODELS = {"j2": K.GRAVITY_J2, "normal": K.GRAVITY_NORMAL}
@@ -74,9 +75,8 @@ class Strapdown:
         n = len(t)
         if dth.shape != (n, 3) or dv.shape != (n, 3):
             raise ValueError(f"increments must be ({n}, 3); got {dth.shape} and {dv.shape}")
-        if not validated and n > 1 and not np.all(np.diff(t) > 0):
-            k = int(np.argmax(np.diff(t) <= 0)) + 1
-            raise ValueError(f"sample times must increase: t[{k}] = {t[k]:.6f} s after {t[k-1]:.6f} s")
+        if not validated:
+            check_times(t, "strapdown", min_rows=0, exc=ValueError)
         baro = self._no_baro(n) if baro_alt_m is None else np.ascontiguousarray(baro_alt_m, float)
         if out is None:
             out = NavSolution(t, np.empty(n), np.empty(n), np.empty(n), np.empty((n, 3)), np.empty((n, 4)))

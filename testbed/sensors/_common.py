@@ -16,7 +16,7 @@ from collections.abc import Sequence
 import numpy as np
 import pandas as pd
 
-from testbed.errors import InputError
+from testbed.errors import check_times
 from testbed.io.schema import QUAT_COLS
 
 
@@ -61,7 +61,6 @@ def quat_at(truth: pd.DataFrame, t_s: np.ndarray) -> np.ndarray:
 def epochs_s(truth: pd.DataFrame, rate_hz: float) -> np.ndarray:
     """Sensor epochs t0 + k / rate_hz within the truth's time span."""
     T = truth["t_s"].to_numpy(float)
-    if len(T) < 2 or not np.all(np.diff(T) > 0):
-        raise InputError("truth: t_s: needs at least two rows with increasing times")
+    check_times(T, "truth")
     n = int(math.floor((T[-1] - T[0]) * rate_hz + 1e-9)) + 1
     return T[0] + np.arange(n) / rate_hz

@@ -12,7 +12,7 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 
-from testbed.errors import InputError
+from testbed.errors import InputError, check_times
 
 #: The columns the stream needs of each table of a run directory.
 COLUMNS = {
@@ -82,8 +82,7 @@ def check_nav(d: Path, nav: pd.DataFrame, nav_meta: dict, imu: pd.DataFrame) -> 
     """(platforms, nav stride) of nav.parquet, checked against imu.parquet: one row per
     stride IMU samples from the first, every platform's columns, a master solution."""
     ti, tn = imu["t_s"].to_numpy(float), nav["t_s"].to_numpy(float)
-    if len(ti) < 2 or not np.all(np.diff(ti) > 0):
-        raise InputError(f"{d / 'imu.parquet'}: column t_s needs two or more increasing times")
+    check_times(ti, str(d / "imu.parquet"))
     stride = _nav_stride(d / "nav.parquet", nav_meta)
     if len(tn) != len(ti[::stride]) or not np.array_equal(tn, ti[::stride]):
         every = "one row per IMU sample" if stride == 1 else f"one row per {stride} IMU samples (its nav_stride)"
