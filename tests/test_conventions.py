@@ -184,3 +184,13 @@ def test_time_checks_use_the_one_helper():
             if pat in s:
                 hits.append(f"{f.relative_to(PACKAGE)}: {pat}")
     assert hits == []
+
+
+def test_one_function_per_name_truth_at():
+    """One truth_at (scoring's, a public name); the sensors' column sampler has its own name."""
+    from testbed.sensors import _common
+    assert not hasattr(_common, "truth_at") and callable(_common.truth_columns_at)
+    defs = [f"{f.relative_to(PACKAGE)}" for f in sorted(PACKAGE.rglob("*.py"))
+            for node in ast.walk(ast.parse(f.read_text(encoding="utf-8")))
+            if isinstance(node, ast.FunctionDef) and node.name == "truth_at"]
+    assert defs == ["scoring/errors.py"]

@@ -352,7 +352,7 @@ def test_ground_station_status(run, tmp_path):
 
     # the truth's wind and AGL; this mission is flown without wind
     tw = of("WIND_COV", 2)
-    from testbed.sensors._common import truth_at as truth_cols
+    from testbed.sensors._common import truth_columns_at as truth_cols
     wt = truth_cols(run.truth, np.arange(31.0), ["wind_n_mps", "wind_e_mps", "wind_d_mps"])
     assert len(tw) == 31 and np.abs(wt).max() < 1e-12
     assert np.array_equal(np.array([[m.wind_x, m.wind_y, m.wind_z] for m in tw]), wt.astype(np.float32))

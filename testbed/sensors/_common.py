@@ -1,7 +1,7 @@
 """Helpers shared by the sensor models (IMU, GNSS, baro, airspeed, magnetometer).
 
 Epochs lie on the grid ``t_k = t0 + k / rate_hz`` from the first truth time
-(:func:`epochs_s`); truth is interpolated linearly in time (:func:`truth_at`; attitude by
+(:func:`epochs_s`); truth is interpolated linearly in time (:func:`truth_columns_at`; attitude by
 normalized linear quaternion interpolation, :func:`quat_at`).  Randomness: one child
 generator per error source, seeded from the run's generator in a fixed order
 (:func:`child_rngs`); :func:`gauss_markov` is the exactly discretized first-order
@@ -41,8 +41,12 @@ def gauss_markov(rng: np.random.Generator, n: int, dt_s: float, sigma, tau_s: fl
     return lfilter([1.0], [1.0, -phi], u, axis=0)
 
 
-def truth_at(truth: pd.DataFrame, t_s: np.ndarray, cols: Sequence[str]) -> np.ndarray:
-    """(len(t_s), len(cols)) truth columns interpolated linearly in time."""
+def truth_columns_at(truth: pd.DataFrame, t_s: np.ndarray, cols: Sequence[str]) -> np.ndarray:
+    """(len(t_s), len(cols)) truth columns interpolated linearly in time (``np.interp`` per
+    column, held at the end rows).  The sensors' sampling of truth; scoring's
+    :func:`testbed.scoring.truth_at` is another interpolation (whole solutions, the truth rows
+    themselves at row times, NaN outside the span): their roundings differ, so the sensor
+    streams keep this one."""
     T = truth["t_s"].to_numpy(float)
     return np.stack([np.interp(t_s, T, truth[c].to_numpy(float)) for c in cols], axis=-1)
 

@@ -19,7 +19,7 @@ from dataclasses import dataclass
 import numpy as np
 import pandas as pd
 
-from testbed.sensors._common import child_rngs, epochs_s, truth_at
+from testbed.sensors._common import child_rngs, epochs_s, truth_columns_at
 from testbed.tomlcheck import spec_done, spec_from_table
 
 AIRSPEED_COLS = ["t_s", "tas_mps"]
@@ -63,7 +63,7 @@ def simulate_airspeed(truth: pd.DataFrame, spec: AirspeedSpec,
     ``df.attrs`` holds the drawn ``bias_mps`` and ``scale_factor`` (k)."""
     s = child_rngs(rng, _STREAMS)
     te = epochs_s(truth, spec.rate_hz)
-    tas = truth_at(truth, te, ["tas_mps"])[:, 0]
+    tas = truth_columns_at(truth, te, ["tas_mps"])[:, 0]
     b = float(s["bias"].standard_normal() * spec.bias_mps)
     k = float(s["scale_factor"].standard_normal() * spec.scale_factor)
     meas = (1.0 + k) * tas + b + s["noise"].standard_normal(len(te)) * spec.noise_sigma_mps

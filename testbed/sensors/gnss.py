@@ -32,7 +32,7 @@ statistics are the spec's, independent of DOP.
 Randomness: one child generator per error source, seeded from ``rng`` in a fixed order,
 with draw sizes that depend only on the epoch count, so switching one source off
 (sigma 0) leaves every other source's realization unchanged.  The helpers
-(:func:`epochs_s`, :func:`truth_at`, :func:`quat_at`, :func:`gauss_markov`,
+(:func:`epochs_s`, :func:`truth_columns_at`, :func:`quat_at`, :func:`gauss_markov`,
 :func:`child_rngs`), shared by the baro, airspeed and magnetometer models, live in
 :mod:`testbed.sensors._common` (still importable from here).
 """
@@ -51,7 +51,7 @@ from testbed.errors import InputError, format_problem
 from testbed.io.schema import GNSS_MODEL_COLS as GNSS_COLS  # noqa: F401 (re-exported)
 from testbed.io.schema import RATE_COLS
 from testbed.rotations import dcm_from_quat
-from testbed.sensors._common import child_rngs, epochs_s, gauss_markov, quat_at, truth_at
+from testbed.sensors._common import child_rngs, epochs_s, gauss_markov, quat_at, truth_columns_at
 from testbed.tomlcheck import Problems, Table, is_finite, is_number, show
 
 #: fix_type codes (MAVLink GPS_FIX_TYPE numbering from 2 up; 0 here = no fix of any kind).
@@ -260,7 +260,7 @@ def simulate_gnss(truth: pd.DataFrame, spec: GnssSpec, rng: np.random.Generator,
     te = epochs_s(truth, spec.rate_hz)
     n, dt = len(te), 1.0 / spec.rate_hz
     t0, span = te[0], float(truth["t_s"].iloc[-1] - truth["t_s"].iloc[0])
-    lat, alt, vn, ve, vd = truth_at(truth, te, ["lat_rad", "alt_m", "vn_mps", "ve_mps", "vd_mps"]).T
+    lat, alt, vn, ve, vd = truth_columns_at(truth, te, ["lat_rad", "alt_m", "vn_mps", "ve_mps", "vd_mps"]).T
     lon = np.interp(te, truth["t_s"].to_numpy(float), np.unwrap(truth["lon_rad"].to_numpy(float)))
     v_n = np.stack([vn, ve, vd], axis=1)
     lever = np.asarray(spec.lever_arm_b_m)
@@ -268,7 +268,7 @@ def simulate_gnss(truth: pd.DataFrame, spec: GnssSpec, rng: np.random.Generator,
     if np.any(lever != 0.0):
         C_nb = dcm_from_quat(quat_at(truth, te))
         w_in_n = earth.earth_rate_n(lat) + earth.transport_rate_n(lat, alt, vn, ve)
-        w_nb_b = truth_at(truth, te, RATE_COLS) - np.einsum("kji,kj->ki", C_nb, w_in_n)
+        w_nb_b = truth_columns_at(truth, te, RATE_COLS) - np.einsum("kji,kj->ki", C_nb, w_in_n)
         dr_n = C_nb @ lever
         dv_n = np.einsum("kij,kj->ki", C_nb, np.cross(w_nb_b, lever))
 

@@ -34,7 +34,7 @@ import pandas as pd
 
 from testbed import earth
 from testbed.rotations import dcm_from_quat
-from testbed.sensors._common import child_rngs, epochs_s, quat_at, truth_at
+from testbed.sensors._common import child_rngs, epochs_s, quat_at, truth_columns_at
 from testbed.tomlcheck import spec_done, spec_from_table
 
 MAG_COLS = ["t_s", "mx_uT", "my_uT", "mz_uT"]
@@ -137,7 +137,7 @@ def simulate_mag(truth: pd.DataFrame, spec: MagSpec, rng: np.random.Generator) -
         B_n = np.broadcast_to(field_constant_n_uT(spec.declination_deg, spec.inclination_deg,
                                                   spec.intensity_uT), (n, 3))
     else:
-        B_n = field_dipole_n_uT(*truth_at(truth, te, ["lat_rad", "lon_rad", "alt_m"]).T)
+        B_n = field_dipole_n_uT(*truth_columns_at(truth, te, ["lat_rad", "lon_rad", "alt_m"]).T)
     C_nb = dcm_from_quat(quat_at(truth, te))
     B_b = np.einsum("kji,kj->ki", C_nb, B_n)          # C_bn B_n
     m = B_b @ S.T + h + noise

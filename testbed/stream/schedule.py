@@ -210,7 +210,7 @@ def build_plan(run: RunData, cfg: StreamConfig) -> Plan:
     """Every packet of the stream of ``run`` under ``cfg`` (see the module docstring)."""
     from testbed.nav.master import CLASSES
     from testbed.scoring import error_series, nav_errors, position_error_ned, truth_at
-    from testbed.sensors._common import truth_at as truth_cols
+    from testbed.sensors._common import truth_columns_at as truth_cols
 
     if cfg.hil_eph not in H.HIL_EPH_MODES:
         raise InputError(f"--hil-eph: {cfg.hil_eph!r} unknown (allowed: {', '.join(H.HIL_EPH_MODES)})")

@@ -42,7 +42,7 @@ from testbed import earth
 from testbed.errors import InputError
 from testbed.io.schema import RATE_COLS
 from testbed.rotations import dcm_from_quat
-from testbed.sensors._common import child_rngs, epochs_s, gauss_markov, quat_at, truth_at
+from testbed.sensors._common import child_rngs, epochs_s, gauss_markov, quat_at, truth_columns_at
 from testbed.sensors.gnss_sat import masking
 from testbed.sensors.gnss_sat.ephemeris import (C_MPS, SYSTEMS, WEEK_S, NavData, klobuchar_s,
                                                 rotate_earth, sat_state, select)
@@ -160,12 +160,12 @@ class Antenna:
 
 def antenna_truth(truth: pd.DataFrame, te: np.ndarray, lever_b_m) -> Antenna:
     """The antenna at ``lever_b_m`` (body FRD, from the IMU) at mission times ``te``."""
-    lat, alt, vn, ve, vd = truth_at(truth, te, ["lat_rad", "alt_m", "vn_mps", "ve_mps", "vd_mps"]).T
+    lat, alt, vn, ve, vd = truth_columns_at(truth, te, ["lat_rad", "alt_m", "vn_mps", "ve_mps", "vd_mps"]).T
     lon = np.interp(te, truth["t_s"].to_numpy(float), np.unwrap(truth["lon_rad"].to_numpy(float)))
     C_nb = dcm_from_quat(quat_at(truth, te))
     lever = np.asarray(lever_b_m, float)
     w_in_n = earth.earth_rate_n(lat) + earth.transport_rate_n(lat, alt, vn, ve)
-    w_nb_b = truth_at(truth, te, RATE_COLS) - np.einsum("kji,kj->ki", C_nb, w_in_n)
+    w_nb_b = truth_columns_at(truth, te, RATE_COLS) - np.einsum("kji,kj->ki", C_nb, w_in_n)
     Cen = earth.C_en(lat, lon)
     dr_n = C_nb @ lever
     v_n = np.stack([vn, ve, vd], axis=1) + np.einsum("kij,kj->ki", C_nb, np.cross(w_nb_b, lever))
