@@ -194,3 +194,24 @@ def test_one_function_per_name_truth_at():
             for node in ast.walk(ast.parse(f.read_text(encoding="utf-8")))
             if isinstance(node, ast.FunctionDef) and node.name == "truth_at"]
     assert defs == ["scoring/errors.py"]
+
+
+def _class_names(path: Path) -> set[str]:
+    return {n.name for n in ast.walk(ast.parse(path.read_text(encoding="utf-8")))
+            if isinstance(n, ast.ClassDef)}
+
+
+def test_mission_segments_and_their_guidance_have_distinct_names():
+    """missions.Turn is the segment read from the file; guidance.TurnGuidance flies it."""
+    from testbed.flight.guidance import SEGMENT_GUIDANCE
+    shared = _class_names(PACKAGE / "flight" / "missions.py") & _class_names(PACKAGE / "flight" / "guidance.py")
+    assert shared == set()
+    assert all(cls.__name__.endswith("Guidance") for cls in SEGMENT_GUIDANCE.values())
+    assert len(SEGMENT_GUIDANCE) == 14
+
+
+def test_one_class_called_context():
+    """The navigator's (shared by the platforms of a run); the flight's are named for what
+    they carry."""
+    where = [str(f.relative_to(PACKAGE)) for f in sorted(PACKAGE.rglob("*.py")) if "Context" in _class_names(f)]
+    assert where == ["nav/navigator.py"]

@@ -1,7 +1,7 @@
 """Reading and checking the ``[[segments]]`` of a mission (see :mod:`testbed.flight.missions`).
 
 The segment list is checked in order, tracking the commanded altitude
-(``Context.alt_m``) so that a climb must go up, a descent down, and every
+(``SegmentCheckContext.alt_m``) so that a climb must go up, a descent down, and every
 commanded altitude stays between ``ground_alt_m + MIN_AGL_M`` and the
 airframe's ceiling.  An altitude that cannot be known (a bad value earlier)
 switches the relative checks off until the next absolute altitude, so one
@@ -40,7 +40,7 @@ _LR = ("left", "right")
 
 
 @dataclass
-class Context:
+class SegmentCheckContext:
     """What the checks need from the airframe and the start; None where unknown."""
     airframe: Airframe | None
     ground_alt_m: float | None = None
@@ -98,16 +98,16 @@ def _duration(t: Table, required=True) -> float | None:
                     why="at most 4 h")
 
 
-def _hold(t: Table, c: Context) -> dict:
+def _hold(t: Table, c: SegmentCheckContext) -> dict:
     return dict(duration_s=_duration(t))
 
 
-def _takeoff(t: Table, c: Context) -> dict:
+def _takeoff(t: Table, c: SegmentCheckContext) -> dict:
     c.alt_m = to = c.altitude(t, "to_alt_m")
     return dict(to_alt_m=to)
 
 
-def _climb(t: Table, c: Context) -> dict:
+def _climb(t: Table, c: SegmentCheckContext) -> dict:
     hi, why = c.limit("max_climb_rate_mps")
     rate = t.number("rate_mps", lo=0.0, lo_open=True, hi=hi, why=why)
     to = c.altitude(t, "to_alt_m")
@@ -119,7 +119,7 @@ def _climb(t: Table, c: Context) -> dict:
     return dict(to_alt_m=to, rate_mps=rate)
 
 
-def _descent(t: Table, c: Context) -> dict:
+def _descent(t: Table, c: SegmentCheckContext) -> dict:
     rate = t.number("rate_mps", lo=0.0, lo_open=True, hi=MAX_DESCENT_RATE_MPS)
     to = c.altitude(t, "to_alt_m")
     if to is not None and c.alt_m is not None and to >= c.alt_m:
@@ -161,7 +161,7 @@ def sustained_bank_limit_deg(airframe, tas_mps: float, alt_m: float) -> float:
     return min(airframe.max_bank_deg, math.degrees(math.acos(1.0 / n)))
 
 
-def _spiral(t: Table, c: Context) -> dict:
+def _spiral(t: Table, c: SegmentCheckContext) -> dict:
     entry = c.alt_m
     bank = c.bank(t)
     to = c.altitude(t, "to_alt_m")
@@ -195,17 +195,17 @@ def _spiral(t: Table, c: Context) -> dict:
                 direction=t.string("direction", default="right", choices=_LR))
 
 
-def _straight(t: Table, c: Context) -> dict:
+def _straight(t: Table, c: SegmentCheckContext) -> dict:
     return dict(duration_s=_duration(t))
 
 
-def _turn(t: Table, c: Context) -> dict:
+def _turn(t: Table, c: SegmentCheckContext) -> dict:
     return dict(to_heading_deg=t.number("to_heading_deg", required=True, lo=0.0, hi=360.0),
                 bank_deg=c.bank(t),
                 direction=t.string("direction", default="shortest", choices=_LR + ("shortest",)))
 
 
-def _orbit(t: Table, c: Context) -> dict:
+def _orbit(t: Table, c: SegmentCheckContext) -> dict:
     turns = t.number("turns", lo=0.0, lo_open=True, hi=MAX_REPEATS)
     duration = _duration(t, required=False)
     if t.has("turns") == t.has("duration_s"):
@@ -215,20 +215,20 @@ def _orbit(t: Table, c: Context) -> dict:
                 direction=t.string("direction", default="right", choices=_LR))
 
 
-def _s_turns(t: Table, c: Context) -> dict:
+def _s_turns(t: Table, c: SegmentCheckContext) -> dict:
     return dict(bank_deg=c.bank(t), count=t.integer("count", required=True, lo=1),
                 heading_change_deg=t.number("heading_change_deg", default=90.0, lo=10.0, hi=180.0),
                 direction=t.string("direction", default="right", choices=_LR))
 
 
-def _pullup(t: Table, c: Context) -> dict:
+def _pullup(t: Table, c: SegmentCheckContext) -> dict:
     hi, why = c.limit("max_load_factor")
     return dict(load_factor=t.number("load_factor", required=True, lo=1.0, lo_open=True, hi=hi,
                                      why=why),
                 to_pitch_deg=t.number("to_pitch_deg", default=20.0, lo=0.0, lo_open=True, hi=60.0))
 
 
-def _pushover(t: Table, c: Context) -> dict:
+def _pushover(t: Table, c: SegmentCheckContext) -> dict:
     lo, why = c.limit("min_load_factor")
     return dict(load_factor=t.number("load_factor", required=True, lo=lo, hi=1.0, hi_open=True,
                                      why=why),
@@ -236,14 +236,14 @@ def _pushover(t: Table, c: Context) -> dict:
                                       hi_open=True))
 
 
-def _roll(t: Table, c: Context) -> dict:
+def _roll(t: Table, c: SegmentCheckContext) -> dict:
     hi, why = c.limit("max_roll_rate_dps")
     return dict(rolls=t.number("rolls", default=1.0, lo=0.0, lo_open=True, hi=MAX_REPEATS),
                 rate_dps=t.number("rate_dps", required=True, lo=0.0, lo_open=True, hi=hi, why=why),
                 direction=t.string("direction", default="right", choices=_LR))
 
 
-def _waypoints(t: Table, c: Context) -> dict:
+def _waypoints(t: Table, c: SegmentCheckContext) -> dict:
     points = []
     raw = t.raw.get("points")
     t.known.add("points")
@@ -262,7 +262,7 @@ def _waypoints(t: Table, c: Context) -> dict:
                 radius_m=t.number("radius_m", default=150.0, lo=0.0, lo_open=True, hi=5000.0))
 
 
-def _point(t: Table, c: Context, key: str, p) -> tuple | None:
+def _point(t: Table, c: SegmentCheckContext, key: str, p) -> tuple | None:
     if not (isinstance(p, list) and len(p) == 3 and all(is_finite(x) for x in p)):
         t.add(key, f"expected [lat_deg, lon_deg, alt_m] (3 numbers), got {show(p)}")
         return None
@@ -278,7 +278,7 @@ def _point(t: Table, c: Context, key: str, p) -> tuple | None:
     return None if None in (lat, lon, alt) else (lat, lon, alt)
 
 
-def _landing(t: Table, c: Context) -> dict:
+def _landing(t: Table, c: SegmentCheckContext) -> dict:
     c.alt_m = c.ground_alt_m
     return dict(glide_deg=t.number("glide_deg", default=3.0, lo=2.0, hi=6.0),
                 rollout=t.boolean("rollout", default=True))
@@ -291,7 +291,7 @@ _DEFAULT_SPEED = dict(takeoff="climb_mps", climb="climb_mps", landing="approach_
 
 
 # --------------------------------------------------------------------- list
-def parse(tables: list[Table | None], ctx: Context, classes: dict, point_class) -> list:
+def parse(tables: list[Table | None], ctx: SegmentCheckContext, classes: dict, point_class) -> list:
     """Check every segment table; returns the segment objects (complete only if no problems).
 
     ``classes`` maps type names to segment dataclasses, ``point_class`` builds a waypoint.
@@ -321,7 +321,7 @@ def parse(tables: list[Table | None], ctx: Context, classes: dict, point_class) 
     return out
 
 
-def _check_position(t: Table, c: Context, typ: str, i: int, n: int) -> None:
+def _check_position(t: Table, c: SegmentCheckContext, typ: str, i: int, n: int) -> None:
     # On the ground, zero or more holds come first, then the takeoff.
     before = c.types_so_far
     if typ == "hold" and (c.on_ground is False or any(x != "hold" for x in before)):

@@ -20,7 +20,7 @@ import pandas as pd
 from testbed.flight import truth as T
 from testbed.earth import G0_MPS2
 from testbed.flight.autopilot import AP_RATE_HZ, GAINS, Autopilot, Gains
-from testbed.flight.guidance import Context, FlightError, TrackingStats, make_guidance
+from testbed.flight.guidance import GuidanceContext, FlightError, TrackingStats, make_guidance
 from testbed.flight.jsbsim_fdm import (SAMPLE_FACTORS, SAMPLE_INDEX, STEP_FACTORS,
                                       STEP_INDEX, JSBSimFDM)
 from testbed.flight.modes import label_mode_codes
@@ -263,7 +263,7 @@ def fly(mission, imu_rate_hz: float | None = None, seed: int = 0, progress=None,
     gains = GAINS.get(af.name, Gains())
     ap = Autopilot(gains, elevator_trim=fdm.elevator_cmd(), throttle_trim=fdm.throttle_cmd(),
                    aileron_trim=fdm.aileron_cmd(), rudder_trim=fdm.rudder_cmd(), dt_s=ap_div / sim_rate)
-    ctx = Context(alt_m=st.alt_m, heading_rad=st.heading_rad, tas_mps=tas0 or af.cruise_mps,
+    ctx = GuidanceContext(alt_m=st.alt_m, heading_rad=st.heading_rad, tas_mps=tas0 or af.cruise_mps,
                   airframe=af, ground_alt_m=st.ground_alt_m, gains=gains)
     segs = list(mission.segments)
     block = int(round(BLOCK_S * rate))

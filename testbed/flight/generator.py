@@ -41,7 +41,7 @@ import numpy as np
 
 from testbed.flight import _segments
 from testbed.flight.airframes import Airframe, load_airframe, usable_endurance_s
-from testbed.flight.guidance import Context, make_guidance
+from testbed.flight.guidance import GuidanceContext, make_guidance
 
 #: Default planned duration range of a generated mission, s (8-30 min).
 DEFAULT_MIN_S = 480.0
@@ -113,7 +113,7 @@ class _Builder:
         self.segments: list[dict] = []
         self.undo: list[tuple] = []      # per segment: (expected_s, ctx alt, heading before)
         self.total_s = 0.0
-        self.ctx = Context(alt_m=alt_m, heading_rad=math.radians(heading_deg),
+        self.ctx = GuidanceContext(alt_m=alt_m, heading_rad=math.radians(heading_deg),
                            tas_mps=af.cruise_mps, airframe=af, ground_alt_m=ground_alt_m)
 
     # ------------------------------------------------------------ primitives

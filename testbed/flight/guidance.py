@@ -28,7 +28,7 @@ class FlightError(RuntimeError):
 
 
 @dataclass
-class Context:
+class GuidanceContext:
     alt_m: float
     heading_rad: float
     tas_mps: float
@@ -49,7 +49,7 @@ class Tracked:
     load_factor: float | None = None
 
 
-def _speed(seg, ctx: Context) -> float:
+def _speed(seg, ctx: GuidanceContext) -> float:
     v = getattr(seg, "airspeed_mps", None)
     return float(v) if v is not None else ctx.airframe.cruise_mps
 
@@ -79,13 +79,13 @@ class SegmentGuidance:
         self.phase = ""
         self.phase_t0 = 0.0
 
-    def expected_s(self, ctx: Context) -> float:
+    def expected_s(self, ctx: GuidanceContext) -> float:
         return 120.0
 
-    def time_limit_s(self, ctx: Context) -> float:
+    def time_limit_s(self, ctx: GuidanceContext) -> float:
         return 2.0 * self.expected_s(ctx) + 90.0
 
-    def advance(self, ctx: Context) -> None:
+    def advance(self, ctx: GuidanceContext) -> None:
         """Move ``ctx`` to where the segment plans to leave it (altitude; heading and place
         in the subclasses), without flying: for duration estimates."""
         to = getattr(self.seg, "to_alt_m", None)
@@ -99,29 +99,29 @@ class SegmentGuidance:
     def in_phase_s(self, s: dict) -> float:
         return s["t_s"] - self.phase_t0
 
-    def start(self, s: dict, ctx: Context) -> None:
+    def start(self, s: dict, ctx: GuidanceContext) -> None:
         self.t0 = s["t_s"]
         self.set_phase("hold", s)
 
-    def unreached(self, s: dict, ctx: Context) -> str:
+    def unreached(self, s: dict, ctx: GuidanceContext) -> str:
         return f"phase '{self.phase}' not completed"
 
-    def update(self, s: dict, ctx: Context) -> tuple[Setpoint, Tracked, bool]:
+    def update(self, s: dict, ctx: GuidanceContext) -> tuple[Setpoint, Tracked, bool]:
         raise NotImplementedError
 
     # Shared setpoint for "hold what the context says".
-    def hold(self, ctx: Context, tas: float, bank_limit_rad: float = math.radians(25)) -> Setpoint:
+    def hold(self, ctx: GuidanceContext, tas: float, bank_limit_rad: float = math.radians(25)) -> Setpoint:
         return Setpoint(lateral="heading", heading_rad=ctx.heading_rad, bank_rad=bank_limit_rad,
                         longitudinal="altitude", alt_m=ctx.alt_m, vs_mps=3.0,
                         speed="airspeed", tas_mps=tas)
 
-    def hold_tracked(self, s: dict, ctx: Context, tas: float) -> Tracked:
+    def hold_tracked(self, s: dict, ctx: GuidanceContext, tas: float) -> Tracked:
         if self.in_phase_s(s) < SETTLE_S:
             return Tracked(tas_mps=tas)
         return Tracked(alt_m=ctx.alt_m, heading_rad=ctx.heading_rad, bank_rad=None, tas_mps=tas)
 
 
-class Straight(SegmentGuidance):
+class StraightGuidance(SegmentGuidance):
     kind = "straight"
     holds_altitude = True
 
@@ -233,11 +233,11 @@ class HeadingChange(SegmentGuidance):
                 f"(heading {math.degrees(s['yaw_rad']) % 360:.0f} deg)")
 
 
-class Turn(HeadingChange):
+class TurnGuidance(HeadingChange):
     kind = "turn"
 
 
-class Orbit(HeadingChange):
+class OrbitGuidance(HeadingChange):
     kind = "orbit"
 
     def plan(self, s, ctx):
@@ -250,7 +250,7 @@ class Orbit(HeadingChange):
         return [(sign * 2 * math.pi * turns, bank)]
 
 
-class Spiral(HeadingChange):
+class SpiralGuidance(HeadingChange):
     """An orbit flown while climbing/descending at rate_mps: the turn lasts the planned time
     of the altitude change, then wings level on the heading reached, holding the climb
     until to_alt_m if the turn ended first."""
@@ -299,7 +299,7 @@ class Spiral(HeadingChange):
         return super().unreached(s, ctx)
 
 
-class STurns(HeadingChange):
+class STurnsGuidance(HeadingChange):
     kind = "s_turns"
 
     def plan(self, s, ctx):
@@ -356,11 +356,11 @@ class AltitudeChange(SegmentGuidance):
         return f"altitude {self.seg.to_alt_m:.0f} m not reached (altitude {s['alt_m']:.0f} m)"
 
 
-class Climb(AltitudeChange):
+class ClimbGuidance(AltitudeChange):
     kind = "climb"
 
 
-class Descent(AltitudeChange):
+class DescentGuidance(AltitudeChange):
     kind = "descent"
 
 
@@ -410,15 +410,15 @@ class PitchManeuver(SegmentGuidance):
                 f"(phase {self.phase}, pitch {math.degrees(s['pitch_rad']):.1f} deg)")
 
 
-class Pullup(PitchManeuver):
+class PullupGuidance(PitchManeuver):
     kind = "pullup"
 
 
-class Pushover(PitchManeuver):
+class PushoverGuidance(PitchManeuver):
     kind = "pushover"
 
 
-class Roll(SegmentGuidance):
+class RollGuidance(SegmentGuidance):
     """Axial roll(s) at a roll rate (aerobatic airframes), then wings level at the entry altitude."""
     kind = "roll"
 
@@ -472,7 +472,7 @@ def _bearing_distance(lat1, lon1, lat2, lon2):
     return math.atan2(y, x), 2 * 6371008.8 * math.asin(min(1.0, math.sqrt(a)))
 
 
-class Waypoints(SegmentGuidance):
+class WaypointsGuidance(SegmentGuidance):
     kind = "waypoints"
 
     def path_m(self, lat_rad: float | None, lon_rad: float | None) -> float:
@@ -528,7 +528,7 @@ class Waypoints(SegmentGuidance):
         return f"waypoint {self.idx + 1} of {len(self.seg.points)} not reached"
 
 
-class Hold(SegmentGuidance):
+class HoldGuidance(SegmentGuidance):
     """At rest on the runway: brakes set, engine idle, for duration_s."""
     kind = "hold"
 
@@ -544,7 +544,7 @@ class Hold(SegmentGuidance):
         return sp, Tracked(heading_rad=ctx.heading_rad), s["t_s"] - self.t0 >= self.seg.duration_s
 
 
-class Takeoff(SegmentGuidance):
+class TakeoffGuidance(SegmentGuidance):
     kind = "takeoff"
 
     def expected_s(self, ctx):
@@ -584,7 +584,7 @@ class Takeoff(SegmentGuidance):
         return sp, tr, done
 
 
-class Landing(SegmentGuidance):
+class LandingGuidance(SegmentGuidance):
     kind = "landing"
 
     def expected_s(self, ctx):
@@ -631,7 +631,9 @@ class Landing(SegmentGuidance):
 
 
 SEGMENT_GUIDANCE = {cls.kind: cls for cls in (
-    Hold, Straight, Turn, Orbit, Spiral, STurns, Climb, Descent, Pullup, Pushover, Roll, Waypoints, Takeoff, Landing)}
+    HoldGuidance, StraightGuidance, TurnGuidance, OrbitGuidance, SpiralGuidance, STurnsGuidance,
+    ClimbGuidance, DescentGuidance, PullupGuidance, PushoverGuidance, RollGuidance, WaypointsGuidance,
+    TakeoffGuidance, LandingGuidance)}
 
 
 def planned_duration_s(mission) -> float:
@@ -639,7 +641,7 @@ def planned_duration_s(mission) -> float:
     nominal time plus the capture allowance guidance plans with), walking the commanded
     altitude and heading through the list.  An estimate for checks and progress bars."""
     af, st = mission.aircraft, mission.start
-    ctx = Context(alt_m=st.alt_m, heading_rad=st.heading_rad, tas_mps=af.cruise_mps,
+    ctx = GuidanceContext(alt_m=st.alt_m, heading_rad=st.heading_rad, tas_mps=af.cruise_mps,
                   airframe=af, ground_alt_m=st.ground_alt_m, lat_rad=st.lat_rad,
                   lon_rad=st.lon_rad)
     total = 0.0

@@ -341,7 +341,7 @@ def _load(top: Table, path: Path, aircraft: str | None) -> Mission:
     airframe = _airframe(top, aircraft)
     imu_rate_hz = top.integer("imu_rate_hz", default=200, lo=50, hi=1000)
     start_t = top.table("start", required=True)
-    ctx = _segments.Context(airframe)
+    ctx = _segments.SegmentCheckContext(airframe)
     start = _start(start_t, ctx) if start_t is not None else None
     wind_t = top.table("wind")
     wind = _wind(wind_t, airframe) if wind_t is not None else None
@@ -428,7 +428,7 @@ def _airframe(top: Table, override: str | None) -> Airframe | None:
     return None
 
 
-def _start(t: Table, ctx: _segments.Context) -> Start | None:
+def _start(t: Table, ctx: _segments.SegmentCheckContext) -> Start | None:
     """Read [start]; also fills ``ctx`` (ground, start altitude) for the segment checks."""
     n0, af = len(t.problems), ctx.airframe
     lat = t.number("lat_deg", required=True, lo=-89.9, hi=89.9)
