@@ -215,3 +215,19 @@ def test_one_class_called_context():
     they carry."""
     where = [str(f.relative_to(PACKAGE)) for f in sorted(PACKAGE.rglob("*.py")) if "Context" in _class_names(f)]
     assert where == ["nav/navigator.py"]
+
+
+def test_nav_file_lives_in_io():
+    """nav.parquet's schema, rate rule and writer are io.navfile's (pipeline re-exports them
+    for its callers; the stream's default rate is the same constant)."""
+    import testbed.pipeline as P
+    from testbed.io import navfile
+    from testbed.stream import schedule
+    for name in ("NAV_FILE", "DEFAULT_NAV_RATE_HZ", "nav_stride", "nav_table", "write_nav_parquet"):
+        assert getattr(P, name) is getattr(navfile, name)
+    assert schedule.DEFAULT_NAV_RATE_HZ is navfile.DEFAULT_NAV_RATE_HZ
+    defs = [str(f.relative_to(PACKAGE)) for f in sorted(PACKAGE.rglob("*.py"))
+            for node in ast.parse(f.read_text(encoding="utf-8")).body
+            if isinstance(node, ast.Assign) and any(getattr(t, "id", "") == "DEFAULT_NAV_RATE_HZ"
+                                                    for t in node.targets)]
+    assert defs == ["io/navfile.py"]

@@ -46,6 +46,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from testbed.errors import InputError
+from testbed.io.navfile import DEFAULT_NAV_RATE_HZ
 from testbed.nav.platforms import PLATFORM_NAMES
 from testbed.stream import hil as H
 from testbed.stream import messages as M
@@ -62,7 +63,6 @@ TRUTH_SYSID = 2
 #: scalar 15); another platform streams as 16 + its place among the run's.
 PLATFORM_SYSIDS = {p: 11 + i for i, p in enumerate(PLATFORM_NAMES)}
 HEARTBEAT_RATE_HZ = 1.0
-DEFAULT_NAV_RATE_HZ = 10.0
 
 MAV_TYPE_FIXED_WING, MAV_AUTOPILOT_PX4 = L.MAV_TYPE_FIXED_WING, L.MAV_AUTOPILOT_PX4
 MAV_MODE_FLAG_HIL_ENABLED = L.MAV_MODE_FLAG_HIL_ENABLED
