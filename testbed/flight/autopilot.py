@@ -19,7 +19,9 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass, field
 
-G0 = 9.80665
+from testbed.earth import G0_MPS2
+from testbed.rotations import wrap_pi_floor
+
 AP_RATE_HZ = 50.0
 
 
@@ -73,18 +75,13 @@ GAINS = {
 }
 
 
-def wrap_pi(a: float) -> float:
-    """Angle wrapped to (-pi, pi]."""
-    return a - 2.0 * math.pi * math.floor((a + math.pi) / (2.0 * math.pi))
-
-
 def heading_gain(g: "Gains", tas_mps: float) -> float:
     """Bank command per heading error (rad/rad) giving the heading loop bandwidth g.k_psi.
 
     A coordinated turn changes heading at g tan(bank) / V, so a fixed gain would make
     the loop faster (and less damped) as the aircraft slows down.
     """
-    return g.k_psi * max(tas_mps, 5.0) / G0
+    return g.k_psi * max(tas_mps, 5.0) / G0_MPS2
 
 
 def _clamp(x: float, lo: float, hi: float) -> float:
@@ -119,12 +116,12 @@ class Autopilot:
         sched = _clamp(g.q_ref_pa / max(s["qbar_pa"], 0.1 * g.q_ref_pa), 0.4, 4.0)
         phi, theta = s["roll_rad"], s["pitch_rad"]
         mass = s["mass_kg"]
-        nz = -s["fbz_n"] / (mass * G0)
-        ny = s["fby_n"] / (mass * G0)
+        nz = -s["fbz_n"] / (mass * G0_MPS2)
+        ny = s["fby_n"] / (mass * G0_MPS2)
 
         # ---- lateral
         if sp.lateral == "runway":
-            err = wrap_pi(sp.heading_rad - s["yaw_rad"])
+            err = wrap_pi_floor(sp.heading_rad - s["yaw_rad"])
             aileron = self.aileron_trim - 0.5 * phi
             rudder_steer = -(g.k_steer * err - g.k_steer_r * s["r_radps"])
             steer = _clamp(g.k_brake * (err - g.k_steer_r * s["r_radps"]), -1.0, 1.0)
@@ -133,11 +130,11 @@ class Autopilot:
                 p_cmd = sp.roll_rate_radps
             else:
                 if sp.lateral == "heading":
-                    err = wrap_pi(sp.heading_rad - s["yaw_rad"])
+                    err = wrap_pi_floor(sp.heading_rad - s["yaw_rad"])
                     phi_cmd = _clamp(heading_gain(g, s["tas_mps"]) * err, -sp.bank_rad, sp.bank_rad)
                 else:
                     phi_cmd = sp.bank_rad
-                p_cmd = _clamp(g.k_phi * wrap_pi(phi_cmd - phi), -g.p_max_radps, g.p_max_radps)
+                p_cmd = _clamp(g.k_phi * wrap_pi_floor(phi_cmd - phi), -g.p_max_radps, g.p_max_radps)
             e_p = p_cmd - s["p_radps"]
             self._i_p = _clamp(self._i_p + g.ki_p * e_p * dt * sched, -0.5, 0.5)
             aileron = self.aileron_trim + g.k_p * sched * e_p + self._i_p
@@ -170,7 +167,7 @@ class Autopilot:
             elif sp.longitudinal == "load_factor":
                 n_cmd = sp.load_factor
             else:  # pitch
-                n_cmd = math.cos(theta) / cphi + g.k_theta * wrap_pi(sp.pitch_rad - theta)
+                n_cmd = math.cos(theta) / cphi + g.k_theta * wrap_pi_floor(sp.pitch_rad - theta)
             e_n = n_cmd - nz
             self._i_n = _clamp(self._i_n + g.ki_n * e_n * dt * sched, -1.0, 1.0)
             elevator = self.elevator_trim - (g.k_n * sched * e_n + self._i_n) + g.k_q * sched * s["q_radps"]

@@ -14,7 +14,9 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
-from testbed.flight.autopilot import G0, Setpoint, heading_gain, wrap_pi
+from testbed.earth import G0_MPS2
+from testbed.flight.autopilot import Setpoint, heading_gain
+from testbed.rotations import wrap_pi_floor
 
 SETTLE_S = 8.0      # tracking starts this long after a new hold phase (transient excluded)
 TAS_CAPTURE_MPS = 1.0   # airspeed is tracked once it first comes this close to the command
@@ -26,7 +28,7 @@ class FlightError(RuntimeError):
 
 
 @dataclass
-class Context:
+class GuidanceContext:
     alt_m: float
     heading_rad: float
     tas_mps: float
@@ -47,7 +49,7 @@ class Tracked:
     load_factor: float | None = None
 
 
-def _speed(seg, ctx: Context) -> float:
+def _speed(seg, ctx: GuidanceContext) -> float:
     v = getattr(seg, "airspeed_mps", None)
     return float(v) if v is not None else ctx.airframe.cruise_mps
 
@@ -57,12 +59,12 @@ def _dir_sign(direction: str, delta_rad: float) -> float:
         return -1.0
     if direction == "right":
         return 1.0
-    return 1.0 if wrap_pi(delta_rad) >= 0.0 else -1.0
+    return 1.0 if wrap_pi_floor(delta_rad) >= 0.0 else -1.0
 
 
 def turn_rate_radps(bank_rad: float, tas_mps: float) -> float:
     """Coordinated level-turn rate, rad/s."""
-    return G0 * math.tan(abs(bank_rad)) / max(tas_mps, 1.0)
+    return G0_MPS2 * math.tan(abs(bank_rad)) / max(tas_mps, 1.0)
 
 
 class SegmentGuidance:
@@ -77,13 +79,13 @@ class SegmentGuidance:
         self.phase = ""
         self.phase_t0 = 0.0
 
-    def expected_s(self, ctx: Context) -> float:
+    def expected_s(self, ctx: GuidanceContext) -> float:
         return 120.0
 
-    def time_limit_s(self, ctx: Context) -> float:
+    def time_limit_s(self, ctx: GuidanceContext) -> float:
         return 2.0 * self.expected_s(ctx) + 90.0
 
-    def advance(self, ctx: Context) -> None:
+    def advance(self, ctx: GuidanceContext) -> None:
         """Move ``ctx`` to where the segment plans to leave it (altitude; heading and place
         in the subclasses), without flying: for duration estimates."""
         to = getattr(self.seg, "to_alt_m", None)
@@ -97,29 +99,29 @@ class SegmentGuidance:
     def in_phase_s(self, s: dict) -> float:
         return s["t_s"] - self.phase_t0
 
-    def start(self, s: dict, ctx: Context) -> None:
+    def start(self, s: dict, ctx: GuidanceContext) -> None:
         self.t0 = s["t_s"]
         self.set_phase("hold", s)
 
-    def unreached(self, s: dict, ctx: Context) -> str:
+    def unreached(self, s: dict, ctx: GuidanceContext) -> str:
         return f"phase '{self.phase}' not completed"
 
-    def update(self, s: dict, ctx: Context) -> tuple[Setpoint, Tracked, bool]:
+    def update(self, s: dict, ctx: GuidanceContext) -> tuple[Setpoint, Tracked, bool]:
         raise NotImplementedError
 
     # Shared setpoint for "hold what the context says".
-    def hold(self, ctx: Context, tas: float, bank_limit_rad: float = math.radians(25)) -> Setpoint:
+    def hold(self, ctx: GuidanceContext, tas: float, bank_limit_rad: float = math.radians(25)) -> Setpoint:
         return Setpoint(lateral="heading", heading_rad=ctx.heading_rad, bank_rad=bank_limit_rad,
                         longitudinal="altitude", alt_m=ctx.alt_m, vs_mps=3.0,
                         speed="airspeed", tas_mps=tas)
 
-    def hold_tracked(self, s: dict, ctx: Context, tas: float) -> Tracked:
+    def hold_tracked(self, s: dict, ctx: GuidanceContext, tas: float) -> Tracked:
         if self.in_phase_s(s) < SETTLE_S:
             return Tracked(tas_mps=tas)
         return Tracked(alt_m=ctx.alt_m, heading_rad=ctx.heading_rad, bank_rad=None, tas_mps=tas)
 
 
-class Straight(SegmentGuidance):
+class StraightGuidance(SegmentGuidance):
     kind = "straight"
     holds_altitude = True
 
@@ -153,7 +155,7 @@ class HeadingChange(SegmentGuidance):
         seg = self.seg
         bank = math.radians(seg.bank_deg)
         target = math.radians(seg.to_heading_deg)
-        delta = wrap_pi(target - ctx.heading_rad)
+        delta = wrap_pi_floor(target - ctx.heading_rad)
         sign = _dir_sign(getattr(seg, "direction", "shortest"), delta)
         total = delta % (2 * math.pi) if sign > 0 else -((-delta) % (2 * math.pi))
         return [(total, bank)]
@@ -166,7 +168,7 @@ class HeadingChange(SegmentGuidance):
     def advance(self, ctx):
         total = sum(a for a, _ in self.plan(None, ctx))
         super().advance(ctx)
-        ctx.heading_rad = wrap_pi(ctx.heading_rad + total)
+        ctx.heading_rad = wrap_pi_floor(ctx.heading_rad + total)
 
     def vertical(self, ctx) -> tuple[float, float]:
         """(commanded altitude m, climb-rate limit m/s) while turning: level by default."""
@@ -182,14 +184,14 @@ class HeadingChange(SegmentGuidance):
         total, _ = self.legs[self.leg]
         self.turned = 0.0
         self.prev_yaw = s["yaw_rad"]
-        self.target = wrap_pi(ctx.heading_rad + total)
+        self.target = wrap_pi_floor(ctx.heading_rad + total)
         self.set_phase("turn" if abs(total) > 1e-6 else "capture", s)
 
     def update(self, s, ctx):
         tas = _speed(self.seg, ctx)
         ctx.tas_mps = tas
         total, bank = self.legs[self.leg]
-        self.turned += wrap_pi(s["yaw_rad"] - self.prev_yaw)
+        self.turned += wrap_pi_floor(s["yaw_rad"] - self.prev_yaw)
         self.prev_yaw = s["yaw_rad"]
         sign = 1.0 if total >= 0 else -1.0
         remaining = sign * (total - self.turned)
@@ -216,7 +218,7 @@ class HeadingChange(SegmentGuidance):
         sp = Setpoint(lateral="heading", heading_rad=self.target, bank_rad=bank,
                       longitudinal="altitude", alt_m=alt, vs_mps=vs,
                       speed="airspeed", tas_mps=tas)
-        err = wrap_pi(self.target - s["yaw_rad"])
+        err = wrap_pi_floor(self.target - s["yaw_rad"])
         captured = abs(err) < math.radians(CAPTURE_DEG) and abs(s["roll_rad"]) < math.radians(5)
         if captured or self.in_phase_s(s) > 30.0:
             ctx.heading_rad = self.target
@@ -231,11 +233,11 @@ class HeadingChange(SegmentGuidance):
                 f"(heading {math.degrees(s['yaw_rad']) % 360:.0f} deg)")
 
 
-class Turn(HeadingChange):
+class TurnGuidance(HeadingChange):
     kind = "turn"
 
 
-class Orbit(HeadingChange):
+class OrbitGuidance(HeadingChange):
     kind = "orbit"
 
     def plan(self, s, ctx):
@@ -248,7 +250,7 @@ class Orbit(HeadingChange):
         return [(sign * 2 * math.pi * turns, bank)]
 
 
-class Spiral(HeadingChange):
+class SpiralGuidance(HeadingChange):
     """An orbit flown while climbing/descending at rate_mps: the turn lasts the planned time
     of the altitude change, then wings level on the heading reached, holding the climb
     until to_alt_m if the turn ended first."""
@@ -297,7 +299,7 @@ class Spiral(HeadingChange):
         return super().unreached(s, ctx)
 
 
-class STurns(HeadingChange):
+class STurnsGuidance(HeadingChange):
     kind = "s_turns"
 
     def plan(self, s, ctx):
@@ -354,11 +356,11 @@ class AltitudeChange(SegmentGuidance):
         return f"altitude {self.seg.to_alt_m:.0f} m not reached (altitude {s['alt_m']:.0f} m)"
 
 
-class Climb(AltitudeChange):
+class ClimbGuidance(AltitudeChange):
     kind = "climb"
 
 
-class Descent(AltitudeChange):
+class DescentGuidance(AltitudeChange):
     kind = "descent"
 
 
@@ -408,15 +410,15 @@ class PitchManeuver(SegmentGuidance):
                 f"(phase {self.phase}, pitch {math.degrees(s['pitch_rad']):.1f} deg)")
 
 
-class Pullup(PitchManeuver):
+class PullupGuidance(PitchManeuver):
     kind = "pullup"
 
 
-class Pushover(PitchManeuver):
+class PushoverGuidance(PitchManeuver):
     kind = "pushover"
 
 
-class Roll(SegmentGuidance):
+class RollGuidance(SegmentGuidance):
     """Axial roll(s) at a roll rate (aerobatic airframes), then wings level at the entry altitude."""
     kind = "roll"
 
@@ -443,7 +445,7 @@ class Roll(SegmentGuidance):
                 self.prev_roll = s["roll_rad"]
             return sp, Tracked(), False
         if self.phase == "roll":
-            self.rolled += wrap_pi(s["roll_rad"] - self.prev_roll)
+            self.rolled += wrap_pi_floor(s["roll_rad"] - self.prev_roll)
             self.prev_roll = s["roll_rad"]
             if sign * self.rolled >= total - math.radians(20):
                 self.set_phase("level", s)
@@ -470,7 +472,7 @@ def _bearing_distance(lat1, lon1, lat2, lon2):
     return math.atan2(y, x), 2 * 6371008.8 * math.asin(min(1.0, math.sqrt(a)))
 
 
-class Waypoints(SegmentGuidance):
+class WaypointsGuidance(SegmentGuidance):
     kind = "waypoints"
 
     def path_m(self, lat_rad: float | None, lon_rad: float | None) -> float:
@@ -526,7 +528,7 @@ class Waypoints(SegmentGuidance):
         return f"waypoint {self.idx + 1} of {len(self.seg.points)} not reached"
 
 
-class Hold(SegmentGuidance):
+class HoldGuidance(SegmentGuidance):
     """At rest on the runway: brakes set, engine idle, for duration_s."""
     kind = "hold"
 
@@ -542,7 +544,7 @@ class Hold(SegmentGuidance):
         return sp, Tracked(heading_rad=ctx.heading_rad), s["t_s"] - self.t0 >= self.seg.duration_s
 
 
-class Takeoff(SegmentGuidance):
+class TakeoffGuidance(SegmentGuidance):
     kind = "takeoff"
 
     def expected_s(self, ctx):
@@ -582,7 +584,7 @@ class Takeoff(SegmentGuidance):
         return sp, tr, done
 
 
-class Landing(SegmentGuidance):
+class LandingGuidance(SegmentGuidance):
     kind = "landing"
 
     def expected_s(self, ctx):
@@ -629,7 +631,9 @@ class Landing(SegmentGuidance):
 
 
 SEGMENT_GUIDANCE = {cls.kind: cls for cls in (
-    Hold, Straight, Turn, Orbit, Spiral, STurns, Climb, Descent, Pullup, Pushover, Roll, Waypoints, Takeoff, Landing)}
+    HoldGuidance, StraightGuidance, TurnGuidance, OrbitGuidance, SpiralGuidance, STurnsGuidance,
+    ClimbGuidance, DescentGuidance, PullupGuidance, PushoverGuidance, RollGuidance, WaypointsGuidance,
+    TakeoffGuidance, LandingGuidance)}
 
 
 def planned_duration_s(mission) -> float:
@@ -637,7 +641,7 @@ def planned_duration_s(mission) -> float:
     nominal time plus the capture allowance guidance plans with), walking the commanded
     altitude and heading through the list.  An estimate for checks and progress bars."""
     af, st = mission.aircraft, mission.start
-    ctx = Context(alt_m=st.alt_m, heading_rad=st.heading_rad, tas_mps=af.cruise_mps,
+    ctx = GuidanceContext(alt_m=st.alt_m, heading_rad=st.heading_rad, tas_mps=af.cruise_mps,
                   airframe=af, ground_alt_m=st.ground_alt_m, lat_rad=st.lat_rad,
                   lon_rad=st.lon_rad)
     total = 0.0
@@ -677,7 +681,7 @@ class TrackingStats:
             self.max_alt_err_m = self._max(self.max_alt_err_m, abs(s["alt_m"] - tr.alt_m))
         if tr.heading_rad is not None:
             self.max_heading_err_rad = self._max(self.max_heading_err_rad,
-                                                 abs(wrap_pi(s["yaw_rad"] - tr.heading_rad)))
+                                                 abs(wrap_pi_floor(s["yaw_rad"] - tr.heading_rad)))
         if tr.bank_rad is not None:
             self.max_bank_err_rad = self._max(self.max_bank_err_rad, abs(s["roll_rad"] - tr.bank_rad))
         if tr.tas_mps is not None:

@@ -83,11 +83,12 @@ from dataclasses import dataclass, field, replace
 import numpy as np
 
 from testbed import earth
-from testbed.errors import InputError
+from testbed.errors import InputError, check_times
 from testbed.io.schema import DTHETA_COLS, DV_COLS
 from testbed.nav.strapdown import Strapdown
 from testbed.rotations import (dcm_from_quat, euler_from_quat, quat_from_euler, quat_mult,
-                               quat_normalize, quat_rotate, rotvec_to_dcm, rotvec_to_quat)
+                               quat_normalize, quat_rotate, rotvec_to_dcm, rotvec_to_quat,
+                               wrap_pi_upper)
 
 __all__ = ["Alignment", "AlignmentError", "DetectorThresholds", "ImuPrior", "STATIC",
            "STEADY_FLIGHT", "align", "crab_angle_rad", "gnss_velocity_noise",
@@ -97,11 +98,6 @@ __all__ = ["Alignment", "AlignmentError", "DetectorThresholds", "ImuPrior", "STA
 
 class AlignmentError(InputError):
     """The streams do not allow the requested alignment (no static window, no motion, ...)."""
-
-
-def _wrap(a):
-    """Angle(s) wrapped to (-pi, pi]."""
-    return np.pi - np.mod(np.pi - np.asarray(a, float), 2.0 * np.pi)
 
 
 # ---------------------------------------------------------------------------
@@ -173,7 +169,7 @@ def level_from_accel(dv_mps, dt_s):
     return roll, pitch, _level_sigma(roll, pitch, sig, g)
 
 
-def level_error_from_bias(bias_b_mps2, roll_rad, pitch_rad, g_mps2=9.80665):
+def level_error_from_bias(bias_b_mps2, roll_rad, pitch_rad, g_mps2=earth.G0_MPS2):
     """First-order (d_roll, d_pitch) [rad] caused by an accelerometer bias in the leveling.
 
     From the derivatives of the leveling formulas at ``f_b = -C_bn g``::
@@ -399,8 +395,7 @@ def _imu_arrays(imu):
     if missing:
         raise InputError(f"imu: missing columns {missing}")
     t = imu["t_s"].to_numpy(float)
-    if len(t) < 3 or not np.all(np.diff(t) > 0):
-        raise InputError("imu: t_s needs at least 3 rows with increasing times")
+    check_times(t, "imu", min_rows=3)
     return t, imu[DTHETA_COLS].to_numpy(float), imu[DV_COLS].to_numpy(float)
 
 
@@ -471,9 +466,9 @@ def stationary_detector(imu, window_s=1.0, thresholds: DetectorThresholds = STAT
     imu : IMU stream (t_s, dth*_rad, dv*_mps); row k holds the increments over (t_{k-1}, t_k]
     window_s : window length [s]
     thresholds : :class:`DetectorThresholds`
-    g_mps2 : local gravity magnitude [m/s^2]; None: 9.80665 (the latitude spread, 9.78-9.83,
-        then uses up to 0.026 of ``accel_norm_mps2``; :func:`align` passes the J2 value at
-        the GNSS position)
+    g_mps2 : local gravity magnitude [m/s^2]; None: standard gravity, earth.G0_MPS2 (the
+        latitude spread, 9.78-9.83, then uses up to 0.026 of ``accel_norm_mps2``;
+        :func:`align` passes the J2 value at the GNSS position)
     min_duration_s : shorter intervals are dropped
     t_start_s : rows before this time are ignored
 
@@ -485,7 +480,7 @@ def stationary_detector(imu, window_s=1.0, thresholds: DetectorThresholds = STAT
     t, dth, dv = _imu_arrays(imu)
     first = 1 if t_start_s is None else int(np.searchsorted(t, t_start_s, side="left")) + 1
     return _quiet_intervals(t, dth, dv, first, window_s, thresholds,
-                            9.80665 if g_mps2 is None else float(g_mps2), min_duration_s)
+                            earth.G0_MPS2 if g_mps2 is None else float(g_mps2), min_duration_s)
 
 
 # ---------------------------------------------------------------------------
@@ -845,13 +840,13 @@ def _align_ground(t, dth, dv, g, first_row, g_mag, window_s, min_static_s, max_s
         dth_c[1:] -= b * dtb[:, None]
         sol = Strapdown(lat0, lon0, alt0, np.zeros(3), q0, gravity=gravity).run(tb, dth_c, dv[iL:iA + 1])
         yaw = np.unwrap(euler_from_quat(sol.q_nb)[2])
-        d = _wrap(g["track"][jh] - np.interp(tg[jh], tb, yaw))
+        d = wrap_pi_upper(g["track"][jh] - np.interp(tg[jh], tb, yaw))
         dpsi = float(np.sum(wts * d) / np.sum(wts))
         if abs(dpsi) < 1e-10:
             break
-        psi0 = float(_wrap(psi0 + dpsi))
+        psi0 = float(wrap_pi_upper(psi0 + dpsi))
     q_A = sol.q_nb[-1] / np.linalg.norm(sol.q_nb[-1])
-    resid = _wrap(d - dpsi)
+    resid = wrap_pi_upper(d - dpsi)
 
     # --- 4. state at the last heading epoch, sigmas ------------------------------------------
     w_nb = (dth[iA] / (t[iA] - t[iA - 1])) - b
@@ -872,7 +867,7 @@ def _align_ground(t, dth, dv, g, first_row, g_mag, window_s, min_static_s, max_s
     s_prop = math.sqrt((s_bias * dt_prop) ** 2 + (s_inrun * dt_prop) ** 2 + arw ** 2 * dt_prop
                        + (pr.gyro_scale_misalignment * net_rot) ** 2)
     # level errors are fixed in the body: rotate roll/pitch parts with the heading change
-    alpha = float(_wrap(euler_from_quat(q_A)[2] - psi0))
+    alpha = float(wrap_pi_upper(euler_from_quat(q_A)[2] - psi0))
     ca, sa = math.cos(alpha) ** 2, math.sin(alpha) ** 2
     s_lvl = np.array([math.sqrt(ca * sig_level[0] ** 2 + sa * sig_level[1] ** 2),
                       math.sqrt(sa * sig_level[0] ** 2 + ca * sig_level[1] ** 2)])
@@ -929,7 +924,7 @@ def _align_air(t, dth, dv, g, first_row, g_mag, window_s, level_window_s, min_sp
             while s + level_window_s <= b + 1e-9 and win is None:
                 k = np.flatnonzero((tg >= s) & (tg <= s + level_window_s))
                 if (len(k) >= 3 and np.all(g["speed"][k] >= min_speed)
-                        and abs(float(_wrap(g["track"][k[-1]] - g["track"][k[0]]))) <= max_turn
+                        and abs(float(wrap_pi_upper(g["track"][k[-1]] - g["track"][k[0]]))) <= max_turn
                         and np.all(np.diff(tg[k]) < 1.5 * np.median(np.diff(tg)))):
                     win = k
                 s += window_s
@@ -973,10 +968,10 @@ def _align_air(t, dth, dv, g, first_row, g_mag, window_s, level_window_s, min_sp
     for _ in range(6):
         q = _tilt_to(quat_from_euler(roll, pitch, psi), f_e, f_n, psi)
         q_k = quat_mult(np.broadcast_to(q, (len(win), 4)), rotvec_to_quat(d_at))
-        dyaw = _wrap(euler_from_quat(q_k)[2] - psi)
-        d = _wrap(g["track"][win] - dyaw - psi)
+        dyaw = wrap_pi_upper(euler_from_quat(q_k)[2] - psi)
+        d = wrap_pi_upper(g["track"][win] - dyaw - psi)
         dpsi = float(np.sum(wts * d) / np.sum(wts))
-        psi = float(_wrap(psi + dpsi))
+        psi = float(wrap_pi_upper(psi + dpsi))
         roll, pitch, _ = euler_from_quat(q)
         if abs(dpsi) < 1e-12:
             break
@@ -1007,7 +1002,7 @@ def _align_air(t, dth, dv, g, first_row, g_mag, window_s, level_window_s, min_sp
                          "tilt_accel_compensation": s_acc, "yaw_track_noise": s_track,
                          "yaw_track_vs_heading": s_slip},
         info={"mean_accel_n_mps2": a_n, "mean_speed_mps": mean_speed,
-              "heading_residual_rms_rad": float(np.sqrt(np.mean(_wrap(d - dpsi) ** 2))),
+              "heading_residual_rms_rad": float(np.sqrt(np.mean(wrap_pi_upper(d - dpsi) ** 2))),
               "f_mean_b_mps2": f_e})
 
 
@@ -1065,7 +1060,7 @@ def _align_in_motion(t, dth, dv, g, t_min, window_s, min_speed, q_given, heading
     half = rotvec_to_dcm(-0.5 * inc)                                     # mid-interval -> b_k
     dvr = np.einsum("ij,kjl,klm,km->ki", c_k[-1].T, c_k, half, dv[rows])
     f_e = dvr.sum(axis=0) / T_w
-    g_mag = float(np.linalg.norm(f_e)) or 9.80665
+    g_mag = float(np.linalg.norm(f_e)) or earth.G0_MPS2
     sig_f = (dvr / dts[:, None]).std(axis=0, ddof=1) / math.sqrt(len(rows))
     if has_fix:
         lat0, alt0 = float(g["lat_rad"][je]), float(g["alt_m"][je])

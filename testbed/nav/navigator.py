@@ -24,13 +24,13 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from testbed.errors import InputError
+from testbed.errors import InputError, check_times
 from testbed.io.schema import DTHETA_COLS, DV_COLS
 from testbed.kernels.compensation import compensate
 from testbed.nav.alignment import ImuPrior, align, gnss_sigma_ned
 from testbed.nav.calibration import apply_calibration
-from testbed.nav.platforms import PLATFORM_NAMES, make_platform
-from testbed.nav.platforms.base import Block, Fix, InitState
+from testbed.nav.platforms import PLATFORM_NAMES, check_params, make_platform
+from testbed.nav.platforms.base import GNSS_TIMEOUT_S, Block, Fix, InitState
 
 
 @dataclass
@@ -50,7 +50,7 @@ class NavConfig:
     #: "fixed-wing" (flies along its x axis: the filters may use the zero-sideslip constraint)
     #: or "multirotor"
     vehicle: str = "fixed-wing"
-    gnss_timeout_s: float = 2.5     # no fix for this long: aiding lost (Platform.aiding_lost)
+    gnss_timeout_s: float = GNSS_TIMEOUT_S  # no fix for this long: aiding lost (Platform.aiding_lost)
     #: air alignment window [s]: 15 s of steady straight flight (aerobatic and UAV missions
     #: have few straights of 30 s; the EKF refines the level within a minute anyway)
     air_level_window_s: float = 15.0
@@ -295,14 +295,13 @@ def navigate(imu, gnss, baro=None, config: NavConfig | None = None, progress=Non
     """
     from testbed.nav.alignment import gnss_velocity_noise
     cfg = config or NavConfig()
+    check_params(cfg.params)           # before any work: a misspelt override fails at once
     if cfg.calibration is not None:
         imu = apply_calibration(imu, cfg.calibration)
     t = imu["t_s"].to_numpy(float)
     dth_raw = imu[DTHETA_COLS].to_numpy(float)
     dv_raw = imu[DV_COLS].to_numpy(float)
-    if len(t) < 3 or not np.all(np.diff(t) > 0):
-        k = int(np.argmax(np.diff(t) <= 0)) + 1 if len(t) >= 3 else 0
-        raise InputError(f"imu: t_s must increase (t = {t[k]:.6f} s at row {k})")
+    check_times(t, "imu", min_rows=3)
     bad = ~np.isfinite(dth_raw).all(axis=1) | ~np.isfinite(dv_raw).all(axis=1)
     if bad.any():
         raise InputError(f"imu: non-finite increment at t = {t[np.argmax(bad)]:.6f} s")

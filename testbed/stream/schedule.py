@@ -46,6 +46,8 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from testbed.errors import InputError
+from testbed.io.navfile import DEFAULT_NAV_RATE_HZ
+from testbed.nav.platforms import PLATFORM_NAMES
 from testbed.stream import hil as H
 from testbed.stream import messages as M
 from testbed.io.rundir import rate_divisor as divisor  # noqa: F401 (re-exported)
@@ -56,10 +58,11 @@ from testbed.stream.rundata import RunData
 
 MASTER_SYSID = 1
 TRUTH_SYSID = 2
-#: System id of each single platform's vehicle (fixed, so an id always means one platform).
-PLATFORM_SYSIDS = {"schuler": 11, "self_damped": 12, "gnss_damped": 13, "ekf": 14, "scalar": 15}
+#: System id of each single platform's vehicle: 11, 12, ... in PLATFORM_NAMES order (fixed, so
+#: an id always means one platform: schuler 11, self_damped 12, gnss_damped 13, ekf 14,
+#: scalar 15); another platform streams as 16 + its place among the run's.
+PLATFORM_SYSIDS = {p: 11 + i for i, p in enumerate(PLATFORM_NAMES)}
 HEARTBEAT_RATE_HZ = 1.0
-DEFAULT_NAV_RATE_HZ = 10.0
 
 MAV_TYPE_FIXED_WING, MAV_AUTOPILOT_PX4 = L.MAV_TYPE_FIXED_WING, L.MAV_AUTOPILOT_PX4
 MAV_MODE_FLAG_HIL_ENABLED = L.MAV_MODE_FLAG_HIL_ENABLED
@@ -207,7 +210,7 @@ def build_plan(run: RunData, cfg: StreamConfig) -> Plan:
     """Every packet of the stream of ``run`` under ``cfg`` (see the module docstring)."""
     from testbed.nav.master import CLASSES
     from testbed.scoring import error_series, nav_errors, position_error_ned, truth_at
-    from testbed.sensors._common import truth_at as truth_cols
+    from testbed.sensors._common import truth_columns_at as truth_cols
 
     if cfg.hil_eph not in H.HIL_EPH_MODES:
         raise InputError(f"--hil-eph: {cfg.hil_eph!r} unknown (allowed: {', '.join(H.HIL_EPH_MODES)})")

@@ -108,20 +108,21 @@ from collections import deque
 
 import numpy as np
 
+from testbed.earth import G0_MPS2
 from testbed.kernels import ekf as K
 from testbed.nav.platforms.base import Block, Platform
+from testbed.rotations import DEG, wrap_pi_remainder
 
-DEG = math.pi / 180.0
 #: defaults without a grade: industrial-MEMS-like noise densities
 DEFAULT_ARW_RAD_SQRTS = 0.3 * DEG / 60.0          # 0.3 deg/sqrt(h)
 DEFAULT_VRW_MPS_SQRTS = 0.05 / 60.0               # 0.05 m/s/sqrt(h)
 DEFAULT_ACCEL_INRUN_MPS2 = 2e-4                   # ~20 ug
 DEFAULT_ACCEL_TAU_S = 300.0
 DEFAULT_GYRO_BIAS_RADPS = 0.5 * DEG               # initial sigmas where ctx gives none
-DEFAULT_ACCEL_BIAS_MPS2 = 10e-3 * 9.80665         # 10 mg
+DEFAULT_ACCEL_BIAS_MPS2 = 10e-3 * G0_MPS2         # 10 mg
 #: the smallest bias 1-sigmas a grade may claim (a perfect IMU still has a filter)
 BIAS_FLOOR_RADPS = 0.001 * DEG / 3600.0           # 0.001 deg/h
-BIAS_FLOOR_MPS2 = 1e-6 * 9.80665                  # 1 ug
+BIAS_FLOOR_MPS2 = 1e-6 * G0_MPS2                  # 1 ug
 
 GYRO_ERRORS = ("bias", "scale", "matrix")
 #: health codes per row (:attr:`EkfPlatform.health`)
@@ -165,10 +166,6 @@ def chi2_gate(gate_sigma: float, dof: int) -> float:
 
 def _yaw_of(q):
     return math.atan2(2.0 * (q[0] * q[3] + q[1] * q[2]), 1.0 - 2.0 * (q[2] ** 2 + q[3] ** 2))
-
-
-def _wrap(a):
-    return math.remainder(a, 2.0 * math.pi)
 
 
 class EkfPlatform(Platform):
@@ -479,7 +476,7 @@ class EkfPlatform(Platform):
         misalignment times g (and the z scale factor times g when no state holds it) acts
         as a bias in level flight: in the bias variance too."""
         P = self.P
-        g = 9.80665
+        g = G0_MPS2
         sb = P[K.I_BA, K.I_BA]
         var = np.array([sb + (p0["mis_a"] * g) ** 2, sb + (p0["mis_a"] * g) ** 2,
                         sb + (0.0 if self.i_sa >= 0 else (p0["sf_a"] * g) ** 2)])
@@ -803,7 +800,7 @@ class EkfPlatform(Platform):
         e = K.I_E + 2
         if s_mag * 2.0 > math.sqrt(self.P[e, e]):
             return
-        psi = _wrap(math.atan2(m_n[1], m_n[0]) - math.atan2(B[1], B[0]))
+        psi = wrap_pi_remainder(math.atan2(m_n[1], m_n[0]) - math.atan2(B[1], B[0]))
         self._reset_heading(psi, psi, s_mag ** 2, t_tick, " (magnetometer)")
 
     def _reset_heading(self, turn_rad, err_rad, var, t_tick: float, why: str = "") -> None:
@@ -939,7 +936,7 @@ class EkfPlatform(Platform):
         q = self.sol.q_nb[blk.b]
         # the heading the filter stands for: the stored one less its pending correction
         yaw_f = _yaw_of(q) - float(self.x[K.I_E + 2])
-        d = _wrap(yaw_f - yaw_r)
+        d = wrap_pi_remainder(yaw_f - yaw_r)
         s_f = math.sqrt(max(self.P[K.I_E + 2, K.I_E + 2], 0.0))
         lim = max(3.0 * math.hypot(s_f, sig_r), self.yaw_reset_min)
         # and only when the filter shows it is in trouble (PX4 EKF2's "bad yaw": velocity
@@ -960,7 +957,7 @@ class EkfPlatform(Platform):
             return
         # reset: turn the strapdown about the vertical onto the reference's heading; the
         # pending heading correction is part of what the reset replaces
-        self._reset_heading(_wrap(_yaw_of(self.sd.state[6:10]) - yaw_r), d, sig_r ** 2, t_tick)
+        self._reset_heading(wrap_pi_remainder(_yaw_of(self.sd.state[6:10]) - yaw_r), d, sig_r ** 2, t_tick)
         self._yaw_bad_since = None
         self._reset_next = True
 
