@@ -147,6 +147,7 @@ def test_cli_regress_update_pass_and_fail(tmp_path, flights, capsys):
     assert "another campaign" in capsys.readouterr().err
 
 
+@pytest.mark.xdist_group("regression")
 def test_committed_regression_campaign_is_within_its_baseline(regression_run):
     """The CI guard: campaigns/regression.toml run fresh against campaigns/regression-baseline.json
     (conftest's regression_run: ``testbed regress --out DIR``, whose store the report tests read)."""

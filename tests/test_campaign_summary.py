@@ -274,6 +274,7 @@ def real(regression_run, tmp_path_factory):
     return d, json.loads(w["summary.json"].read_text()), w["report.html"].read_text(), w
 
 
+@pytest.mark.xdist_group("regression")
 def test_report_in_a_headless_browser(real):
     """The real campaign's report.html in a real Chromium (Playwright, 800 x 900 px): no
     sideways scrolling, no console error, no request but the file itself and its data: URIs,
@@ -438,6 +439,7 @@ def _marking_problems(page: str, md: str, summary: dict) -> list[str]:
     return bad
 
 
+@pytest.mark.xdist_group("regression")
 def test_few_runs_marked_in_a_real_campaign(real):
     """Every statistic of the real campaign (8 runs per cell) is marked as from fewer than 10
     runs: every row of every table of report.html and summary.md, the opening summary's ANEES

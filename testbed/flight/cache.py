@@ -18,6 +18,7 @@ Location: ``$TESTBED_CACHE_DIR``, else ``$XDG_CACHE_HOME/testbed``, else
 
 from __future__ import annotations
 
+import contextlib
 import hashlib
 import json
 import os
@@ -140,18 +141,52 @@ def fly_cached(mission, imu_rate_hz: float | None = None, seed: int = 0, progres
 
     Returns (truth DataFrame, meta dict, from_cache: bool).
     """
-    from testbed.flight.fly import fly
-    from testbed.io.rundir import as_stored_truth
-
     rate = float(imu_rate_hz or mission.imu_rate_hz)
     key = truth_key(mission, rate, seed)
     entry = cache_root() / "truth" / key
-    if use_cache and entry.is_dir():
+    if not use_cache:
+        return _fly_and_store(mission, rate, seed, progress, key, None)
+    if entry.is_dir():
         hit, why = check_entry(entry)
         if hit is not None:
             return (*hit, True)
-        print(f"truth cache entry {entry} is corrupt ({why}): re-flying", file=sys.stderr)
-        _set_aside(entry)
+    # one process flies a flight at a time; another that needs it waits, then reads it
+    # (parallel test workers, campaign workers starting on the same mission)
+    with _flight_lock(entry):
+        if entry.is_dir():
+            hit, why = check_entry(entry)
+            if hit is not None:
+                return (*hit, True)
+            print(f"truth cache entry {entry} is corrupt ({why}): re-flying", file=sys.stderr)
+            _set_aside(entry)
+        return _fly_and_store(mission, rate, seed, progress, key, entry)
+
+
+@contextlib.contextmanager
+def _flight_lock(entry: Path):
+    """An exclusive advisory lock on ``entry``'s lock file (``locks/<key>.lock`` in the cache
+    root, beside ``truth/``; fcntl, released by the system if the holder dies); no lock where
+    fcntl is missing."""
+    try:
+        import fcntl
+    except ImportError:                      # not POSIX: racing flights stay correct, only wasteful
+        yield
+        return
+    locks = entry.parent.parent / "locks"
+    locks.mkdir(parents=True, exist_ok=True)
+    with open(locks / f"{entry.name}.lock", "a") as f:
+        fcntl.flock(f, fcntl.LOCK_EX)
+        try:
+            yield
+        finally:
+            fcntl.flock(f, fcntl.LOCK_UN)
+
+
+def _fly_and_store(mission, rate, seed, progress, key, entry):
+    """Fly, and store the truth as ``entry`` (None: not stored)."""
+    from testbed.flight.fly import fly
+    from testbed.io.rundir import as_stored_truth
+    use_cache = entry is not None
     flight = fly(mission, imu_rate_hz=rate, seed=seed, progress=progress)
     meta = dict(flight.meta, cache_key=key, wall_s=flight.wall_s, sim_steps=flight.sim_steps)
     if use_cache:
