@@ -216,3 +216,29 @@ def test_run_rejects_a_bad_fault_with_exit_2(flights, tmp_path, capsys, fault, w
     rc = main(["run", "maneuvering", "--imu", "industrial-mems", "--fault", fault,
                "--out", str(tmp_path / "r")])
     assert rc == 2 and words in capsys.readouterr().err
+
+
+def test_the_master_leaves_an_ekf_whose_heading_drifts(flights):
+    """A 10x bias-instability z gyro step in the ekf's increments (book-mems: 0.3 deg/s) from
+    300 s, maneuvering, seed 1, no air data (measured: convicted after 30 s, longest exposure
+    5 s): the drift detector convicts the ekf within 40 s, and the master leans on it for at
+    most 15 s at a stretch while it is beyond its 3 sigma (58 s without the detector, tuning
+    seeds)."""
+    from testbed.nav.alignment import ImuPrior
+    from testbed.nav.navigator import NavConfig, navigate
+    from testbed.scoring import score_run
+    from testbed.sensors.gnss import GNSS_SPECS
+
+    truth, _ = flights.get("maneuvering")
+    grade = load_grade("book-mems")
+    streams, _ = sense(truth, SensorSuite(imu=grade, gnss=GNSS_SPECS["single"]), seed=1)
+    run = navigate(streams["imu"], streams["gnss"], streams["baro"],
+                   NavConfig(prior=ImuPrior.from_grade(grade), grade=grade,
+                             faults=parse_faults(["gyro_step,axis=z,start_s=300,target=ekf"])))
+    fd = score_run(truth, run, [], mission="maneuvering", aircraft="c172x", imu="book-mems",
+                   seed=1)["fault_detection"]
+    f = fd["faults"][0]
+    assert f["affected"] == ["ekf"]
+    assert f["platforms"]["ekf"]["convicted_after_s"] is not None
+    assert f["platforms"]["ekf"]["convicted_after_s"] <= 40.0
+    assert f["longest_exposure_s"] <= 15.0
