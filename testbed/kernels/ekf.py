@@ -195,11 +195,17 @@ def _step(x, P, F, Phi, tmp, Qc, q_man, dt, u):
             P[i, j] += 0.5 * dt * s
             if i != j:
                 P[j, i] += 0.5 * dt * s
-    for i in range(n):
+    add_noise_and_symmetrize(P, Qc, q_man, dt, n)
+
+
+@njit(cache=True)
+def add_noise_and_symmetrize(P, Qc, q_man, dt, n_sym):
+    """The end of a sub-step's covariance: P_ii += Qc_i dt / 2 + q_man_i over every state,
+    then the leading ``n_sym`` block made symmetric (its two triangles were summed apart)."""
+    for i in range(P.shape[0]):
         P[i, i] += 0.5 * dt * Qc[i] + q_man[i]
-    # symmetrize
-    for i in range(n):
-        for j in range(i + 1, n):
+    for i in range(n_sym):
+        for j in range(i + 1, n_sym):
             s = 0.5 * (P[i, j] + P[j, i])
             P[i, j] = s
             P[j, i] = s

@@ -28,7 +28,8 @@ from numba import njit
 
 from testbed.earth import A_M, C_MPS, E2, OMEGA_E_RADPS
 from testbed.kernels.aiding import _search_left
-from testbed.kernels.ekf import I_E, I_R, I_V, build_F, dcm_into, substep, substep_model
+from testbed.kernels.ekf import (I_E, I_R, I_V, add_noise_and_symmetrize, build_F, dcm_into,
+                                 substep, substep_model)
 
 #: row kinds of :func:`apply_rows`
 ROW_PR, ROW_PRR = 0, 1
@@ -155,14 +156,7 @@ def _step_split(x, P, F, Phi, PhiT, tmp, tT, FF, colsF, cntF, colsP, cntP, Qc, q
                 P[j, i] += 0.5 * dt * row[i]
     for j in range(m):
         P[n1 + j, n1 + j] += 0.5 * dt * (d[j] * Qc[n1 + j] * d[j])
-    for i in range(n):
-        P[i, i] += 0.5 * dt * Qc[i] + q_man[i]
-    # symmetrize the nav block (its two triangles were summed apart)
-    for i in range(n1):
-        for j in range(i + 1, n1):
-            s = 0.5 * (P[i, j] + P[j, i])
-            P[i, j] = s
-            P[j, i] = s
+    add_noise_and_symmetrize(P, Qc, q_man, dt, n1)       # the nav block's triangles
 
 
 @njit(cache=True)

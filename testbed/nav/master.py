@@ -455,9 +455,10 @@ def _drift_exclusion(x, s, valid, t, k, h, floor, precision_ratio=math.inf):
     tot = w.sum(axis=0)
     wx = np.einsum("pm,pmc->mc", w, xz)
     dt = np.diff(t, prepend=t[0])
+    enough = valid.sum(axis=0) >= 3                 # the accused and at least two accusers
     for p in range(P):
         w_r = tot - w[p]
-        ok = valid[p] & (w_r > 0) & ((valid.sum(axis=0) - 1) >= 2)
+        ok = valid[p] & (w_r > 0) & enough
         if not ok.any():
             continue
         mean = (wx - w[p][:, None] * xz[p]) / np.where(w_r > 0, w_r, 1.0)[:, None]

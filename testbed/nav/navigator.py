@@ -21,6 +21,7 @@ from __future__ import annotations
 import math
 
 from dataclasses import dataclass, field
+from dataclasses import replace as dc_replace
 
 import numpy as np
 
@@ -31,6 +32,7 @@ from testbed.nav.alignment import ImuPrior, align, gnss_sigma_ned
 from testbed.nav.calibration import apply_calibration
 from testbed.nav.platforms import PLATFORM_NAMES, check_params, make_platform
 from testbed.nav.platforms.base import GNSS_TIMEOUT_S, Block, Fix, InitState
+from testbed.sensors.faults import add_gyro_steps, gyro_steps
 
 
 @dataclass
@@ -253,7 +255,6 @@ def earth_field_n_uT(declination_deg: float, inclination_deg: float, intensity_u
 def _platform_steps(cfg: NavConfig, plats: dict) -> dict:
     """{platform: gyro steps [(axis, rate [rad/s], start_s, end_s)]} of the faults that
     target one platform; a target the run does not have is an error."""
-    from testbed.sensors.faults import gyro_steps
     out = {}
     bi = cfg.prior.gyro_bias_instability_radps if cfg.grade is None else cfg.grade.gyro.bias_instability
     for i, f in enumerate(cfg.faults):
@@ -272,9 +273,6 @@ def _platform_steps(cfg: NavConfig, plats: dict) -> dict:
 def _faulted(blk: Block, steps, dts) -> Block:
     """The block with a platform's injected gyro steps added to its increments (rows a+1..b:
     rate x row interval, by each row's end time)."""
-    from dataclasses import replace as dc_replace
-
-    from testbed.sensors.faults import add_gyro_steps
     rate = np.zeros((blk.b - blk.a, 3))
     add_gyro_steps(blk.t_s[1:], rate, steps)
     if not rate.any():

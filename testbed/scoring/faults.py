@@ -27,14 +27,14 @@ import math
 
 import numpy as np
 
+from testbed.nav.master import GROUPS
+
 #: a platform with more than this share of a group's weight is in the blend [-]
 EXPOSED_WEIGHT = 0.05
 #: how long after a fault's end its effects are still the fault's [s]
 AFTER_S = 60.0
 #: the ekf's measurement kind fed by each faulted source
 SOURCE_KIND = {"airspeed_frozen": "airspeed", "mag_disturbance": "mag"}
-_GROUPS = {"level": slice(0, 2), "heading": slice(2, 3), "velocity": slice(3, 6),
-           "position": slice(6, 9)}
 
 
 def _affected(fault: dict, names) -> list:
@@ -60,7 +60,7 @@ def _bad(truth, run, rows, t_s, names):
         sg = np.asarray(run.sigmas[p], float)[rows]
         with np.errstate(invalid="ignore"):
             over = np.abs(e) > 3.0 * sg          # NaN sigma or error: False
-        out[p] = {g: over[:, sl].any(axis=1) for g, sl in _GROUPS.items()}
+        out[p] = {g: over[:, sl].any(axis=1) for g, sl in GROUPS.items()}
     return out
 
 
@@ -100,7 +100,7 @@ def fault_scores(truth, run) -> dict | None:
     healthy_conv = {p: np.zeros(len(t), bool) for p in names}
     convicted = {p: np.zeros(len(t), bool) for p in names}
     for i, p in enumerate(names):
-        for g in _GROUPS:
+        for g in GROUPS:
             exposed[p] |= bad[p][g] & (W[g][i] > EXPOSED_WEIGHT)
             healthy_conv[p] |= C[g][i] & ~bad[p][g]
             convicted[p] |= C[g][i]

@@ -212,9 +212,11 @@ def apply_stream_faults(streams: dict, faults) -> list[dict]:
                                                 "airspeed_frozen: the run has no airspeed stream"))
             t = df["t_s"].to_numpy()
             w = f.window(t)
-            before = np.flatnonzero(t < f.start_s)
             tas = df["tas_mps"].to_numpy().copy()
-            tas[w] = tas[before[-1]] if before.size else tas[w][0] if w.any() else np.nan
+            if w.any():
+                # the last reading before the onset (none: the window's first)
+                held = t < f.start_s
+                tas[w] = tas[np.flatnonzero(held)[-1]] if held.any() else tas[np.argmax(w)]
             df["tas_mps"] = tas
         elif f.kind == "mag_disturbance":
             df = streams.get("mag")

@@ -536,16 +536,23 @@ class EkfPlatform(Platform):
         self._m2_end = self._second_moment()
         self.end_block(blk)
 
+    #: the propagation kernel and the arguments it takes after the EKF's (a subclass with more
+    #: states swaps them: testbed.nav.platforms.ekf_tc)
+    _propagate_kernel = staticmethod(K.propagate)
+
+    def _propagate_extra(self) -> tuple:
+        return ()
+
     def _propagate(self, blk: Block, dth, dv) -> None:
-        """The mean and covariance over the block's rows (:func:`testbed.kernels.ekf.propagate`
-        on the solution the strapdown just wrote); a subclass with more states swaps the kernel."""
+        """The mean and covariance over the block's rows (:attr:`_propagate_kernel`,
+        :func:`testbed.kernels.ekf.propagate`, on the solution the strapdown just wrote)."""
         sl = slice(blk.a, blk.b + 1)
         s = self.sol
-        K.propagate(np.ascontiguousarray(blk.t_s), np.ascontiguousarray(dth),
-                    np.ascontiguousarray(dv), s.q_nb[sl], s.lat_rad[sl], s.alt_m[sl],
-                    s.v_n_mps[sl], self.x, self.P, self.Qc, self.tau, self.k_man, self.u,
-                    self.dt_sub_s, self.sd.gravity, self.i_sg, self.n_sg, self.i_sa,
-                    max(self._yaw_coupling, self._ins_coupling(blk)))
+        self._propagate_kernel(
+            np.ascontiguousarray(blk.t_s), np.ascontiguousarray(dth), np.ascontiguousarray(dv),
+            s.q_nb[sl], s.lat_rad[sl], s.alt_m[sl], s.v_n_mps[sl], self.x, self.P, self.Qc,
+            self.tau, self.k_man, self.u, self.dt_sub_s, self.sd.gravity, self.i_sg, self.n_sg,
+            self.i_sa, max(self._yaw_coupling, self._ins_coupling(blk)), *self._propagate_extra())
 
     def aid(self, fixes: list, blk: Block) -> None:
         self._observability_gate(fixes)

@@ -246,16 +246,12 @@ class EkfTcPlatform(EkfPlatform):
                         blk.baro_alt_m, blk.tas_mps, blk.mag_uT)
         return super()._own_increments(blk)
 
-    def _propagate(self, blk: Block, dth, dv) -> None:
-        """The EKF's propagation with :func:`testbed.kernels.ekf_tc.propagate`, which carries
-        the clock, iono and bias states as the diagonal block they are."""
-        sl = slice(blk.a, blk.b + 1)
-        s = self.sol
-        KT.propagate(np.ascontiguousarray(blk.t_s), np.ascontiguousarray(dth),
-                     np.ascontiguousarray(dv), s.q_nb[sl], s.lat_rad[sl], s.alt_m[sl],
-                     s.v_n_mps[sl], self.x, self.P, self.Qc, self.tau, self.k_man, self.u,
-                     self.dt_sub_s, self.sd.gravity, self.i_sg, self.n_sg, self.i_sa,
-                     max(self._yaw_coupling, self._ins_coupling(blk)), self.i_c)
+    #: the EKF's propagation with the clock, iono and bias states carried as the diagonal
+    #: block they are (the first of them at i_c)
+    _propagate_kernel = staticmethod(KT.propagate)
+
+    def _propagate_extra(self) -> tuple:
+        return (self.i_c,)
 
     def advance(self, blk: Block) -> None:
         """The EKF's block (:meth:`~testbed.nav.platforms.ekf.EkfPlatform.advance`, through
