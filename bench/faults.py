@@ -25,6 +25,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 #: (case name, faults, extra outages, magnetometer); START is replaced by --start-s
 CASES = (
     ("none", [], [], False),
+    ("mag", [], [], True),
     ("outage", [], ["START:120"], False),
     ("gyro-z-imu", ["gyro_step,axis=z,start_s=START"], [], False),
     ("gyro-z-ekf", ["gyro_step,axis=z,start_s=START,target=ekf"], [], False),
@@ -55,6 +56,8 @@ def run_case(mission, imu, seed, case, start_s):
             row["target_convicted_after_s"] = f["platforms"][tgt]["convicted_after_s"]
         if "source_rejected_after_s" in f:
             row["source_rejected_after_s"] = f["source_rejected_after_s"]
+    ek = r.run.info["filters"].get("ekf", {})
+    row["ekf_refusals"] = {k: ek.get(f"{k}_rejected", 0) for k in ("airspeed", "mag")}
     m = r.score["overall"]["master"]
     row["master"] = {k: m.get(k) for k in ("roll_rms_deg", "pitch_rms_deg", "heading_rms_deg",
                                            "pos_h_rms_m")}
@@ -92,13 +95,18 @@ def main(argv=None) -> int:
               f"{_fmt(r.get('longest_exposure_s')):>13s} {_fmt(r.get('target_convicted_after_s')):>13s} "
               f"{_fmt(r.get('source_rejected_after_s')):>12s} {r['healthy_convicted_share_max']:12.4f} "
               f"{att:>22s} {_fmt(m['pos_h_rms_m'], '.2f'):>8s}")
-    faulted = [r for r in rows if r["case"] != "none" and "error" not in r]
-    clean = [r for r in rows if r["case"] == "none" and "error" not in r]
+    has_fault = {c[0]: bool(c[1]) for c in CASES}
+    faulted = [r for r in rows if has_fault[r["case"]] and "error" not in r]
+    clean = [r for r in rows if not has_fault[r["case"]] and "error" not in r]
     met = sum((r.get("longest_exposure_s") or 0.0) <= 10.0 for r in faulted)
     print(f"faulted runs with the longest exposure <= 10 s: {met}/{len(faulted)}; "
           f"runs convicting a healthy platform > 1 % of the time: "
           f"{sum(r['healthy_convicted_share_max'] > 0.01 for r in rows if 'error' not in r)}/{len(rows)} "
           f"({len(clean)} without a fault)")
+    refused = [r for r in clean if any(r["ekf_refusals"].values())]
+    print(f"runs without a fault whose ekf refused its airspeed or magnetometer: {len(refused)}/{len(clean)}"
+          + "".join(f"\n  {r['mission']} {r['imu']} {r['seed']} {r['case']}: {r['ekf_refusals']}"
+                    for r in refused))
     if a.json:
         Path(a.json).write_text(json.dumps(rows, indent=1))
     return 0

@@ -111,6 +111,7 @@ import numpy as np
 from testbed.earth import G0_MPS2
 from testbed.kernels import ekf as K
 from testbed.nav.platforms.base import Block, Platform
+from testbed.nav.source_health import InnovationMonitor, frozen
 from testbed.rotations import DEG, wrap_pi_remainder
 
 #: defaults without a grade: industrial-MEMS-like noise densities
@@ -223,7 +224,9 @@ class EkfPlatform(Platform):
                  airspeed_scale_sigma: float = 0.05, airspeed_bias_sigma_mps: float = 1.0,
                  airspeed_window_s: float = 0.25, mag_sigma_uT: float = 8.0,
                  mag_hard_iron_sigma_uT: float = 10.0, mag_window_s: float = 0.25,
-                 mag_linear_deg: float = 40.0, airspeed_wind_sigma_mps: float = 2.0):
+                 mag_linear_deg: float = 40.0, airspeed_wind_sigma_mps: float = 2.0,
+                 mag_monitor: bool = True, mag_fault_floor_uT: float = 2.0,
+                 mag_relearn_s: float = 20.0, airspeed_stale_s: float = 1.0):
         super().__init__(init, t_s, ctx)
         if scale_factors is not None:
             gyro_errors, accel_scale = ("scale", True) if scale_factors else ("bias", False)
@@ -295,6 +298,14 @@ class EkfPlatform(Platform):
         self.mag_r = float(mag_sigma_uT) ** 2
         self.mag_window = float(mag_window_s)
         self.mag_linear_rad = math.radians(mag_linear_deg)
+        self._hi_var0 = float(mag_hard_iron_sigma_uT) ** 2
+        #: aiding sources under an innovation monitor (refused and readmitted there)
+        self._monitors = {}
+        if mag_monitor and self.mag_field is not None:
+            self._monitors["mag"] = InnovationMonitor(float(mag_fault_floor_uT) ** 2,
+                                                      relearn_s=mag_relearn_s)
+        self.tas_stale_s = float(airspeed_stale_s)
+        self._tas_frozen = False
         #: hard-iron estimate, body [uT] (the hard-iron states' loop)
         self.hard_iron = np.zeros(3)
         #: airspeed scale factor and offset [m/s] estimates (the airspeed states' loop)
@@ -724,6 +735,8 @@ class EkfPlatform(Platform):
         care about the P-factor's sideslip)."""
         if self.i_as < 0 or blk.tas_mps is None or not self._airborne:
             return None
+        if self._airspeed_frozen(blk):
+            return None
         # only once the wind is known (a turn with GNSS has fixed it through the sideslip
         # row): on a straight the wind, the heading and the sensor's scale factor and
         # offset are not separable, and a filter linearized about a wrong wind finds
@@ -753,6 +766,24 @@ class EkfPlatform(Platform):
         # gusts along the probe, as across it for the sideslip
         self._tas_e, r = self._adapted_r(H[0], z, blk.dt_s, self._tas_e, self.tas_r)
         return ("airspeed", H, np.array([z]), np.array([r]), None)
+
+    def _airspeed_frozen(self, blk: Block) -> bool:
+        """Whether the airspeed reading has stood bit-still over the block's last
+        ``airspeed_stale_s`` (:func:`testbed.nav.source_health.frozen`): a stopped sensor or
+        a blocked pitot whatever its value; counted and recorded as a rejection."""
+        if self.tas_stale_s <= 0.0:
+            return False
+        t_tick = float(blk.t_s[-1])
+        rows = np.flatnonzero(blk.t_s[1:] >= t_tick - self.tas_stale_s) + 1
+        now = frozen(blk.tas_mps[rows])
+        if now != self._tas_frozen:
+            self.events.append((t_tick, "airspeed refused: reading frozen" if now
+                                else "airspeed readmitted: reading moves again"))
+            self._tas_frozen = now
+        if now:
+            self.info["airspeed_rejected"] += 1
+            self.rejected_t.setdefault("airspeed", []).append(t_tick)
+        return now
 
     def _mag_rows(self, blk: Block, t_tick: float):
         """The magnetometer at the tick, or None: the mean over the block's last
@@ -787,7 +818,9 @@ class EkfPlatform(Platform):
         m_n /= rows.size
         meas = blk.mag_uT[rows].mean(axis=0)
         if self.P[K.I_E + 2, K.I_E + 2] > self.mag_linear_rad ** 2:
-            self._mag_heading_reset(m_n, t_tick)
+            mon = self._monitors.get("mag")
+            if mon is None or mon.refused_since is None:
+                self._mag_heading_reset(m_n, t_tick)
             return None
         H = np.zeros((3, self.n))
         H[:, K.I_E + 2] = Hs[:, 2]
@@ -830,6 +863,9 @@ class EkfPlatform(Platform):
         """Gate one measurement vector on its chi-square; apply it, or count the rejection
         and reset the group when it has been rejected for ``reset_after_s``."""
         H = np.ascontiguousarray(H)
+        mon = self._monitors.get(kind)
+        if mon is not None and not self._source_admitted(kind, mon, H, z, t_tick):
+            return
         nis = K.nis_of(self.x, self.P, H, z, r)
         dof = len(z)
         if kind in self._rej_since:
@@ -855,6 +891,40 @@ class EkfPlatform(Platform):
         if good_fix and (self._reset_next or t_tick - since >= self.reset_after_s):
             self._reset_group(kind, H, z, r, t_tick)
             self._rej_since[kind] = None
+
+    def _source_admitted(self, kind, mon, H, z, t_tick) -> bool:
+        """The source's innovation monitor (:mod:`testbed.nav.source_health`): whether
+        this tick's rows may go to the gate; a refusal is counted and recorded as a
+        rejection, and a source refused for the monitor's ``relearn_s`` has its error
+        states re-learned (the magnetometer's hard iron) and is taken back."""
+        if mon.relearn_due(t_tick):
+            self._relearn_source(kind, t_tick)
+            mon.readmit()
+        was = mon.refused_since
+        nu = z - H @ self.x
+        hph = np.einsum("ij,jk,ik->i", H, self.P, H)
+        if mon.admit(t_tick, nu, hph):
+            if was is not None:
+                self.events.append((t_tick, f"{kind} readmitted after {t_tick - was:.0f} s"))
+            return True
+        if was is None:
+            self.events.append((t_tick, f"{kind} refused: innovations {mon.ratio(nu, hph):.0f}x "
+                                        "their usual power"))
+        self.info[_INFO_KEYS[kind][0]] += 1
+        self.rejected_t.setdefault(kind, []).append(t_tick)
+        return False
+
+    def _relearn_source(self, kind, t_tick) -> None:
+        """A source refused for long is not passing: its own error states start again
+        from their prior, uncorrelated (a new hard iron is learned in the turns, the
+        heading held meanwhile by what else aids it)."""
+        if kind == "mag":
+            hi = slice(self.i_hi, self.i_hi + 3)
+            self.P[hi, :] = 0.0
+            self.P[:, hi] = 0.0
+            self.P[hi, hi] = np.eye(3) * self._hi_var0
+            self.x[hi] = 0.0
+            self.events.append((t_tick, "magnetometer's hard iron re-learned"))
 
     def _est_now(self, t_tick: float) -> np.ndarray:
         """The estimated-state mask for this tick: the heading-coupled biases become consider
