@@ -111,6 +111,14 @@ def dcm_orthonormality_error(C):
     return np.max(np.abs(E), axis=(-2, -1))
 
 
+def cross3(a, b) -> np.ndarray:
+    """a x b of two 3-vectors, (3,): the products and differences of ``np.cross``, without
+    its axis handling (20 us a call, and the filters take several per tick)."""
+    a0, a1, a2 = float(a[0]), float(a[1]), float(a[2])
+    b0, b1, b2 = float(b[0]), float(b[1]), float(b[2])
+    return np.array([a1 * b2 - a2 * b1, a2 * b0 - a0 * b2, a0 * b1 - a1 * b0])
+
+
 def skew(v):
     """Cross-product matrix: ``skew(v) @ u == cross(v, u)``, (..., 3, 3)."""
     v = _last(v, 3, "vector")

@@ -142,7 +142,7 @@ class Context:
 
     def body_rate_at(self, t_s: float) -> np.ndarray:
         """Compensated body rate [rad/s] of the row covering t_s."""
-        k = int(np.clip(np.searchsorted(self.t_s, t_s), 1, len(self.t_s) - 1))
+        k = min(max(int(np.searchsorted(self.t_s, t_s)), 1), len(self.t_s) - 1)
         return self.dtheta_rad[k] / (self.t_s[k] - self.t_s[k - 1])
 
 

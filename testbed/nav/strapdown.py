@@ -13,6 +13,7 @@ import numpy as np
 
 from testbed.errors import check_times
 from testbed.kernels import strapdown as K
+from testbed.rotations import cross3
 
 GRAVITY_MODELS = {"j2": K.GRAVITY_J2, "normal": K.GRAVITY_NORMAL}
 
@@ -117,7 +118,7 @@ class Strapdown:
         w = np.cos(0.5 * th)
         v = np.sin(0.5 * th) / th * e
         q = st[K.S_QW:K.S_QZ + 1].copy()
-        qn = np.array([w * q[0] - v @ q[1:], *(w * q[1:] + q[0] * v + np.cross(v, q[1:]))])
+        qn = np.array([w * q[0] - v @ q[1:], *(w * q[1:] + q[0] * v + cross3(v, q[1:]))])
         st[K.S_QW:K.S_QZ + 1] = qn / np.linalg.norm(qn)
 
     def take_state(self, other: "Strapdown") -> None:

@@ -112,7 +112,7 @@ from testbed.earth import G0_MPS2
 from testbed.kernels import ekf as K
 from testbed.nav.platforms.base import Block, Platform
 from testbed.nav.source_health import InnovationMonitor, frozen
-from testbed.rotations import DEG, wrap_pi_remainder
+from testbed.rotations import DEG, cross3, wrap_pi_remainder
 
 #: defaults without a grade: industrial-MEMS-like noise densities
 DEFAULT_ARW_RAD_SQRTS = 0.3 * DEG / 60.0          # 0.3 deg/sqrt(h)
@@ -633,7 +633,7 @@ class EkfPlatform(Platform):
             # antenna = r + C l, v + C (w x l): d/d eps = -[(C l) x], -[(C (w x l)) x]
             w = self.ctx.body_rate_at(fix.t_s)
             Hp[:, K.I_E:K.I_E + 3] = -_skew(C @ lever)
-            Hv[:, K.I_E:K.I_E + 3] = -_skew(C @ np.cross(w, lever))
+            Hv[:, K.I_E:K.I_E + 3] = -_skew(C @ cross3(w, lever))
         return [("gnss_pos", Hp, dr + Hp @ pend, (1.0 - self.gnss_frac ** 2) * sig_p ** 2),
                 ("gnss_vel", Hv, dvel + Hv @ pend, np.asarray(fix.sigma_vel_ned_mps, float) ** 2)]
 
@@ -706,7 +706,7 @@ class EkfPlatform(Platform):
         c = C[:, 1]                                  # the body y axis in n
         H = np.zeros((1, self.n))
         H[0, K.I_V:K.I_V + 3] = c
-        H[0, K.I_E:K.I_E + 3] = np.cross(c, u)
+        H[0, K.I_E:K.I_E + 3] = cross3(c, u)
         H[0, self.i_w:self.i_w + 2] = -c[:2]
         z = float(c @ u)
         # turbulence: the lateral gusts make the sideslip noisier (and correlated) than in
@@ -1094,6 +1094,8 @@ class EkfPlatform(Platform):
                                      (self.held_ba, self.ctx.comp.b_a, self._b_start[1], self._bias0[1])):
             lim = self.bias_bound_sigma * s0
             tot = shared + held - b0
+            if max(abs(float(tot[0])), abs(float(tot[1])), abs(float(tot[2]))) <= lim:
+                continue                # within the bound (every tick but a lost filter's)
             clipped = np.clip(tot, -lim, lim)
             if np.any(clipped != tot):
                 held += clipped - tot
