@@ -329,7 +329,9 @@ def test_align_ground_perfect_imu_closure(mission):
     """Perfect IMU: roll/pitch at the alignment epoch to 1e-7 rad after 18 s of strapdown, heading
     to the runway sideslip + GNSS noise; continuing the navigation keeps the attitude."""
     T, _, _, s = mission
+    from testbed.nav.platforms.base import InitState
     a = align(s["imu"], s["gnss"], mode="ground")
+    assert isinstance(a, InitState) and a.row == a.imu_index        # the platforms' start state
     rpy, _, _ = _errors(T, a)
     assert np.all(np.abs(rpy[:2]) < 1e-7), rpy
     assert abs(rpy[2]) < 3.0 * a.sigma_rpy_rad[2] and abs(rpy[2]) < 1e-3

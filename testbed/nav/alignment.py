@@ -90,7 +90,7 @@ from testbed.rotations import (dcm_from_quat, euler_from_quat, quat_from_euler, 
                                quat_normalize, quat_rotate, rotvec_to_dcm, rotvec_to_quat,
                                wrap_pi_upper)
 
-__all__ = ["Alignment", "AlignmentError", "DetectorThresholds", "ImuPrior", "STATIC",
+__all__ = ["Alignment", "AlignmentError", "DetectorThresholds", "ImuPrior", "InitState", "STATIC",
            "STEADY_FLIGHT", "align", "crab_angle_rad", "gnss_velocity_noise",
            "heading_from_gnss_track", "level_error_from_bias", "level_from_accel",
            "stationary_detector"]
@@ -535,16 +535,15 @@ class ImuPrior:
 
 
 @dataclass
-class Alignment:
-    """An initial navigation state, its predicted accuracy and how it was obtained.
+class InitState:
+    """The navigator's start: the state at IMU row ``row`` and its 1-sigma.
 
-    The state is at ``t_s`` = ``imu_t_s[imu_index]``: a navigator continues from IMU row
-    ``imu_index + 1`` (:meth:`strapdown`).  Sigmas are 1-sigma: ``sigma_rpy_rad`` of the
-    Euler roll, pitch, yaw; ``sigma_v_n_mps`` and ``sigma_pos_ned_m`` per NED axis.
-    ``sigma_breakdown`` names the contributions (rad, per roll/pitch or yaw).
+    A navigator continues from IMU row ``row + 1`` (:meth:`strapdown`).  Sigmas are
+    1-sigma: ``sigma_rpy_rad`` of the Euler roll, pitch, yaw; ``sigma_v_n_mps`` and
+    ``sigma_pos_ned_m`` per NED axis.  An :class:`Alignment` is one (with how it was found);
+    a test or a log's own solution gives one directly.
     """
-    t_s: float
-    imu_index: int
+    row: int
     lat_rad: float
     lon_rad: float
     alt_m: float
@@ -553,14 +552,6 @@ class Alignment:
     sigma_rpy_rad: np.ndarray
     sigma_v_n_mps: np.ndarray
     sigma_pos_ned_m: np.ndarray
-    mode: str
-    method: str
-    level_window_s: tuple
-    heading_window_s: tuple
-    gyro_bias_b_radps: np.ndarray | None = None
-    baro_offset_m: float | None = None
-    sigma_breakdown: dict = field(default_factory=dict)
-    info: dict = field(default_factory=dict)
     #: the level came from this IMU's accelerometers (so its tilt error is their bias seen
     #: from the horizontal); False when the attitude was given (a log's own solution)
     level_from_accelerometers: bool = True
@@ -572,10 +563,35 @@ class Alignment:
 
     def strapdown(self, gravity: str = "j2", baro_gains=None) -> Strapdown:
         """A :class:`~testbed.nav.strapdown.Strapdown` started at this state (feed it the IMU
-        rows from ``imu_index`` on, row ``imu_index`` being the block's current epoch; subtract
-        ``gyro_bias_b_radps * dt`` from the gyro increments if it is set)."""
+        rows from ``row`` on, row ``row`` being the block's current epoch; an
+        :class:`Alignment`'s ``gyro_bias_b_radps * dt``, if set, is subtracted from the gyro
+        increments by the caller)."""
         return Strapdown(self.lat_rad, self.lon_rad, self.alt_m, self.v_n_mps, self.q_nb,
                          gravity=gravity, baro_gains=baro_gains)
+
+
+@dataclass(kw_only=True)
+class Alignment(InitState):
+    """An initial navigation state (:class:`InitState`), its predicted accuracy and how it
+    was obtained.
+
+    The state is at ``t_s`` = ``imu_t_s[row]`` (``imu_index``).  ``sigma_breakdown`` names
+    the contributions to the sigmas (rad, per roll/pitch or yaw).
+    """
+    t_s: float
+    mode: str
+    method: str
+    level_window_s: tuple
+    heading_window_s: tuple
+    gyro_bias_b_radps: np.ndarray | None = None
+    baro_offset_m: float | None = None
+    sigma_breakdown: dict = field(default_factory=dict)
+    info: dict = field(default_factory=dict)
+
+    @property
+    def imu_index(self) -> int:
+        """The IMU row of the state (= ``row``)."""
+        return self.row
 
 
 def _gravity_n(lat, alt, gravity):
@@ -877,7 +893,7 @@ def _align_ground(t, dth, dv, g, first_row, g_mag, window_s, min_static_s, max_s
     s_yaw = math.sqrt(s_track ** 2 + s_slip ** 2 + s_yaw_drift ** 2)
     sig_pos = np.array([g["sigma_n_m"][jh[-1]], g["sigma_e_m"][jh[-1]], g["sigma_d_m"][jh[-1]]])
     return Alignment(
-        t_s=float(t[iA]), imu_index=int(iA), lat_rad=lat, lon_rad=lon, alt_m=alt, v_n_mps=v,
+        t_s=float(t[iA]), row=int(iA), lat_rad=lat, lon_rad=lon, alt_m=alt, v_n_mps=v,
         q_nb=q_A, sigma_rpy_rad=np.array([s_rp[0], s_rp[1], s_yaw]), sigma_v_n_mps=vs.copy(),
         sigma_pos_ned_m=sig_pos, mode="ground",
         method=(f"level from {T_w:.1f} s static [{t[i0]:.2f}, {tL:.2f}] s, gyro bias from its mean "
@@ -989,7 +1005,7 @@ def _align_air(t, dth, dv, g, first_row, g_mag, window_s, level_window_s, min_sp
     s_yaw = math.hypot(s_track, s_slip)
     sig_pos = np.array([g["sigma_n_m"][je], g["sigma_e_m"][je], g["sigma_d_m"][je]])
     return Alignment(
-        t_s=float(t[ie]), imu_index=int(ie), lat_rad=lat, lon_rad=lon, alt_m=alt, v_n_mps=v,
+        t_s=float(t[ie]), row=int(ie), lat_rad=lat, lon_rad=lon, alt_m=alt, v_n_mps=v,
         q_nb=np.asarray(q, float), sigma_rpy_rad=np.array([s_rp[0], s_rp[1], s_yaw]),
         sigma_v_n_mps=vs.copy(), sigma_pos_ned_m=sig_pos, mode="air",
         method=(f"level in steady straight flight [{ta:.2f}, {tb_:.2f}] s ({mean_speed:.1f} m/s): "
@@ -1114,7 +1130,7 @@ def _align_in_motion(t, dth, dv, g, t_min, window_s, min_speed, q_given, heading
             hb = baro["baro_alt_m"].to_numpy(float)
             b_off = float(alt - hb[np.argmin(np.abs(baro["t_s"].to_numpy(float) - te))])
     return Alignment(
-        t_s=float(t[ie]), imu_index=int(ie), lat_rad=float(lat), lon_rad=float(lon), alt_m=float(alt),
+        t_s=float(t[ie]), row=int(ie), lat_rad=float(lat), lon_rad=float(lon), alt_m=float(alt),
         v_n_mps=np.asarray(v, float), q_nb=np.asarray(q, float), sigma_rpy_rad=s_rpy,
         sigma_v_n_mps=sig_v, sigma_pos_ned_m=sig_pos, mode="in-motion",
         method=f"in-motion at t_s = {t[ie]:.2f} s: {how}; " + ("GNSS position/velocity at t_s" if has_fix else

@@ -334,10 +334,7 @@ def navigate(imu, gnss, baro=None, config: NavConfig | None = None, progress=Non
     if mrows is not None:
         ctx.mag_field_n_uT = earth_field_n_uT(cfg.mag_declination_deg, cfg.mag_inclination_deg,
                                               cfg.mag_intensity_uT)
-    init = InitState(row0, al.lat_rad, al.lon_rad, al.alt_m, np.asarray(al.v_n_mps, float),
-                     np.asarray(al.q_nb, float), np.asarray(al.sigma_rpy_rad, float),
-                     np.asarray(al.sigma_v_n_mps, float), np.asarray(al.sigma_pos_ned_m, float),
-                     level_from_accelerometers=bool(getattr(al, "level_from_accelerometers", True)))
+    init: InitState = al            # an Alignment is the platforms' InitState
     from testbed.nav.yaw_gsf import YawGsf
     # the heading reference runs on its own compensation (the static alignment's gyro bias
     # only, never a filter's feedback), so a filter that has lost itself cannot take it along

@@ -34,7 +34,8 @@ from dataclasses import dataclass
 import numpy as np
 
 from testbed.kernels.aiding import antenna_error_at
-from testbed.nav.strapdown import NavSolution, Strapdown
+from testbed.nav.alignment import InitState
+from testbed.nav.strapdown import NavSolution
 
 #: (velocity axis, tilt axis, sign s): Phi = s * eps[tilt axis]; the law's w_c goes to
 #: corr[tilt axis] as s * w_c.  North channel first.
@@ -92,22 +93,6 @@ class Block:
         return float(self.t_s[-1] - self.t_s[0])
 
 
-@dataclass
-class InitState:
-    """The navigator's start: state at row ``row`` and its 1-sigma (from the alignment)."""
-    row: int
-    lat_rad: float
-    lon_rad: float
-    alt_m: float
-    v_n_mps: np.ndarray
-    q_nb: np.ndarray
-    sigma_rpy_rad: np.ndarray
-    sigma_v_n_mps: np.ndarray
-    sigma_pos_ned_m: np.ndarray
-    #: the alignment levelled with the accelerometers (False: the attitude was given)
-    level_from_accelerometers: bool = True
-
-
 class Platform:
     """Base class: a strapdown with the baro-damped vertical channel and no horizontal law.
 
@@ -127,9 +112,8 @@ class Platform:
         n = len(t_s)
         self.ctx = ctx
         self.t = t_s
-        self.sd = Strapdown(init.lat_rad, init.lon_rad, init.alt_m, init.v_n_mps, init.q_nb,
-                            gravity=ctx.gravity,
-                            baro_gains=BARO_GAINS if self.uses_baro_loop else None)
+        self.sd = init.strapdown(ctx.gravity,
+                                 baro_gains=BARO_GAINS if self.uses_baro_loop else None)
         nan = np.full
         self.sol = NavSolution(t_s, nan(n, np.nan), nan(n, np.nan), nan(n, np.nan),
                                nan((n, 3), np.nan), nan((n, 4), np.nan))
