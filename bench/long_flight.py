@@ -139,8 +139,14 @@ def _scored(work: Path, truth, meta):
     """The truth as testbed run holds it after navigating: a long flight's scoring columns
     only (testbed.pipeline.run_mission), a shorter one's whole table."""
     from testbed import pipeline
-    if not hasattr(pipeline, "_scoring_truth") or pipeline._truth_bytes(truth) <= pipeline._RELEASE_TRUTH_B:
+    if not hasattr(pipeline, "_scoring_truth"):
         return truth            # (an older tree holds the whole truth throughout)
+    try:
+        from testbed.flight.memo import truth_bytes
+    except ImportError:         # (a tree with the truth memo in the pipeline)
+        truth_bytes = pipeline._truth_bytes
+    if truth_bytes(truth) <= pipeline._RELEASE_TRUTH_B:
+        return truth
     del truth
     return pipeline._scoring_truth(_mission(work), 0, meta, None)
 

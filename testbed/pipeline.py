@@ -30,7 +30,6 @@ truth serves every sensor seed (``RunResult.flight_seed``).
 from __future__ import annotations
 
 import contextlib
-import copy
 import importlib.util
 import json
 import os
@@ -92,67 +91,27 @@ def fly_truth(mission, imu_rate_hz: float | None = None, seed: int = 0, progress
     ``progress``: a progress factory (see the module) or None; ``cache_dir``: truth cache
     directory (None: ``$TESTBED_CACHE_DIR`` or the default, :func:`testbed.flight.cache.cache_root`).
     """
+    from testbed.flight import memo
     from testbed.flight.cache import fly_cached
 
     with _cache_dir(cache_dir):
-        memo_key = _memo_key(mission, imu_rate_hz, seed) if use_cache else None
-        if memo_key in _TRUTH_MEMO:
-            truth, meta = _TRUTH_MEMO[memo_key]
-            return _isolated(truth), copy.deepcopy(meta), True
+        hit = memo.recall(mission, imu_rate_hz, seed) if use_cache else None
+        if hit is not None:
+            return (*hit, True)
         cb, close = (progress or _silent)(f"flying {mission.name} ({mission.aircraft.name})",
                                           estimate_duration_s(mission) if progress else None)
         try:
             truth, meta, cached = fly_cached(mission, imu_rate_hz, seed, progress=cb, use_cache=use_cache)
         finally:
             close()
-        memo_key = _memo_key(mission, imu_rate_hz, seed) if use_cache else None
-        if memo_key is not None and cached and _truth_bytes(truth) <= _TRUTH_MEMO_MAX_B:
-            while len(_TRUTH_MEMO) >= _TRUTH_MEMO_SIZE:
-                _TRUTH_MEMO.pop(next(iter(_TRUTH_MEMO)))
-            _TRUTH_MEMO[memo_key] = (_isolated(truth), copy.deepcopy(meta))
+        if use_cache and cached:
+            memo.remember(mission, imu_rate_hz, seed, truth, meta)
         return truth, meta, cached
 
 
-#: this process's last truths read from the cache, keyed by the entry's file identity: a
-#: campaign worker runs many sensor seeds on one flight, and re-reading its Parquet each time
-#: cost ~0.1 s of a ~1 s run; callers get copies, so nothing they do reaches the memo
-_TRUTH_MEMO: dict = {}
-_TRUTH_MEMO_SIZE = 2
-#: no memo beyond this [bytes] (about 25 min at 200 Hz): without copy-on-write a copy is a
-#: second truth in memory, and a long flight's truth is let go while it navigates (run_mission)
-_TRUTH_MEMO_MAX_B = 100e6
 #: run_mission does not hold a truth larger than this [bytes] (about an hour at 200 Hz) while
 #: the navigator runs (which never sees truth): it reads it again from the cache for scoring
 _RELEASE_TRUTH_B = 200e6
-
-
-def _truth_bytes(truth: pd.DataFrame) -> int:
-    return int(truth.memory_usage(index=False, deep=False).sum())
-
-
-def _copy_on_write() -> bool:
-    """Whether pandas copies on write (always from pandas 3; an option in 2.x)."""
-    if int(pd.__version__.split(".")[0]) >= 3:
-        return True
-    return pd.get_option("mode.copy_on_write") is True
-
-
-def _isolated(df: pd.DataFrame) -> pd.DataFrame:
-    """A copy of ``df`` that nothing done to it can change ``df`` through: a shallow one
-    (no data copied) under copy-on-write, whose arrays are read-only views, else a deep one."""
-    return df.copy(deep=not _copy_on_write())
-
-
-def _memo_key(mission, imu_rate_hz, seed):
-    """(truth file, mtime_ns, size) of the flight's cache entry, None when it is not there."""
-    from testbed.flight.cache import cache_root, truth_key
-    rate = float(imu_rate_hz or mission.imu_rate_hz)
-    f = cache_root() / "truth" / truth_key(mission, rate, seed) / "truth.parquet"
-    try:
-        st = f.stat()
-    except OSError:
-        return None
-    return (str(f), st.st_mtime_ns, st.st_size)
 
 
 def load_truth(mission_path, aircraft: str | None = None, imu_rate_hz: float | None = None,
@@ -312,6 +271,7 @@ def run_mission(mission_path, aircraft: str | None = None, imu: str = "book-mems
     (``wall_s["fly"]`` includes the read), :meth:`RunResult.full_truth` the whole table; the
     NavRun then keeps no compensated increments, yaw reference or master features (None).
     """
+    from testbed.flight.memo import truth_bytes
     from testbed.flight.missions import load_mission
     from testbed.nav.alignment import ImuPrior
     from testbed.nav.navigator import NavConfig, navigate
@@ -362,7 +322,7 @@ def run_mission(mission_path, aircraft: str | None = None, imu: str = "book-mems
                     platforms=names + tuple(tight), master=have_master, params=tight,
                     air_data=bool(air_data), faults=fault_list)
     t_end = float(truth["t_s"].iloc[-1])
-    release = _truth_bytes(truth) > _RELEASE_TRUTH_B
+    release = truth_bytes(truth) > _RELEASE_TRUTH_B
     if release:             # a long flight: its truth is not in memory beside the navigator's
         del truth
     cb, close = (progress or _silent)(f"navigating {mission.name}", t_end)

@@ -224,6 +224,36 @@ def test_truth_cache(tmp_path, monkeypatch):
     assert truth_key(m, 200, 0) != truth_key(m, 100, 0)
 
 
+def test_truth_memo_holds_what_was_read_and_hands_out_copies(tmp_path, monkeypatch):
+    """The process's truth memo (testbed.flight.memo, used by pipeline.fly_truth): a truth
+    just flown is not held, one read from the cache is; each caller gets a copy that nothing
+    done to it changes the memo through; a replaced cache entry is read again."""
+    import os
+
+    from testbed.flight import memo
+    from testbed.flight.cache import truth_key
+    from testbed.pipeline import fly_truth
+    monkeypatch.setenv("TESTBED_CACHE_DIR", str(tmp_path / "cache"))
+    monkeypatch.setattr(memo, "_MEMO", {})
+    m = _short(tmp_path)
+    assert memo.recall(m, None, 0) is None                        # no entry yet
+    t0, meta0, cached = fly_truth(m)
+    assert not cached and memo.recall(m, None, 0) is None          # flown: not held
+    t1, meta1, cached = fly_truth(m)                               # read from the cache: held
+    assert cached and t1.drop(columns="mode").equals(t0.drop(columns="mode"))
+    t2, meta2, cached = fly_truth(m)                               # from the memo
+    assert cached and t2.equals(t1) and meta2 == meta1 and t2 is not t1
+    t2.loc[t2.index[0], "alt_m"] = -1e6                             # the caller's copy only
+    t2["lat_rad"] = 0.0
+    meta2["cache_key"] = "changed"
+    t3, meta3 = memo.recall(m, None, 0)
+    assert t3.equals(t1) and meta3 == meta1 and float(t3["alt_m"].iloc[0]) != -1e6
+    f = tmp_path / "cache" / "truth" / truth_key(m, 200, 0) / "truth.parquet"
+    st = f.stat()
+    os.utime(f, ns=(st.st_atime_ns, st.st_mtime_ns + 1_000_000_000))  # the entry replaced
+    assert memo.recall(m, None, 0) is None
+
+
 def test_a_corrupt_truth_cache_entry_is_reported_and_flown_again(tmp_path, monkeypatch, capsys):
     """An entry records its row count and its files' SHA-256 when written; one that no longer
     matches (a truncated table, an edited run.json, no check record) is named on stderr and
