@@ -242,3 +242,25 @@ def test_navigate_refuses_a_misspelt_override_before_any_work():
     """The check comes first: not even the streams are looked at."""
     with pytest.raises(InputError, match=r"NavConfig.params: ekf.dt_sub: unknown keyword"):
         navigate(None, None, config=NavConfig(params={"ekf": {"dt_sub": 0.1}}))
+
+
+def test_the_sigma_columns_have_one_order():
+    """The predicted 1-sigma's columns are named once (platforms.base): the indices, the
+    producers' row builder and the master's component groups agree."""
+    from testbed.nav.master import GROUPS
+    from testbed.nav.platforms import base as B
+    assert B.SIGMA_COLS == ("roll_rad", "pitch_rad", "yaw_rad", "vn_mps", "ve_mps", "vd_mps",
+                            "n_m", "e_m", "d_m")
+    idx = (B.ROLL, B.PITCH, B.YAW, B.VN, B.VE, B.VD, B.PN, B.PE, B.PD)
+    assert idx == tuple(range(B.N_SIGMA))
+    row = B.sigma_row(1.0, 2.0, 3.0, (4.0, 5.0, 6.0), (7.0, 8.0, 9.0))
+    assert dict(zip(B.SIGMA_COLS, row.tolist())) == {
+        "roll_rad": 1.0, "pitch_rad": 2.0, "yaw_rad": 3.0, "vn_mps": 4.0, "ve_mps": 5.0,
+        "vd_mps": 6.0, "n_m": 7.0, "e_m": 8.0, "d_m": 9.0}
+    level = B.sigma_row(1.0, 2.0, 3.0)                      # no velocity or position claim
+    assert level[B.ATTITUDE].tolist() == [1.0, 2.0, 3.0]
+    assert np.isnan(level[B.VELOCITY]).all() and np.isnan(level[B.POSITION]).all()
+    assert B.sigma_row(0, 0, 0, 2.5)[B.VELOCITY].tolist() == [2.5] * 3
+    # the master's groups take every column once, in order
+    assert [c for sl in GROUPS.values() for c in B.SIGMA_COLS[sl]] == list(B.SIGMA_COLS)
+    assert B.SIGMA_COLS[GROUPS["level"]] == B.SIGMA_COLS[B.LEVEL] == ("roll_rad", "pitch_rad")

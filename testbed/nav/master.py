@@ -62,7 +62,8 @@ import pandas as pd
 
 from testbed import earth
 from testbed.kernels import master as K
-from testbed.nav.platforms.base import GNSS_TIMEOUT_S, SIGMA_DTYPE
+from testbed.nav.platforms.base import (ATTITUDE, GNSS_TIMEOUT_S, HEADING, LEVEL, N_SIGMA, PD, PE,
+                                        PN, POSITION, SIGMA_DTYPE, VELOCITY, VN)
 from testbed.nav.strapdown import GRAVITY_MODELS, NavSolution
 from testbed.rotations import euler_from_quat, quat_from_euler
 from testbed.rotations import wrap_pi as _wrap
@@ -287,7 +288,7 @@ def run_master(run, cfg: MasterConfig | None = None) -> None:
     tgt[:r0] = np.nan
     lat_ref, lon_ref, h_ref = ref.lat_rad, ref.lon_rad, ref.alt_m
     eul = _euler(ref.q_nb)
-    eul += tgt[:, 0:3]
+    eul += tgt[:, ATTITUDE]
     q_tgt = np.empty((n, 4))
     for k in range(0, n, _CHUNK_ROWS):          # its sin/cos temporaries a chunk at a time
         e = eul[k:k + _CHUNK_ROWS]
@@ -304,10 +305,10 @@ def run_master(run, cfg: MasterConfig | None = None) -> None:
     R_N += h_ref                                    # radii at the reference's height
     R_E += h_ref
     R_E *= np.cos(_nz(lat_ref))                     # east metres per radian of longitude
-    v_t = ref.v_n_mps + tgt[:, 3:6]
-    lat_t = lat_ref + tgt[:, 6] / R_N
-    lon_t = lon_ref + tgt[:, 7] / R_E
-    alt_t = h_ref - tgt[:, 8]
+    v_t = ref.v_n_mps + tgt[:, VELOCITY]
+    lat_t = lat_ref + tgt[:, PN] / R_N
+    lon_t = lon_ref + tgt[:, PE] / R_E
+    alt_t = h_ref - tgt[:, PD]
     del tgt
     lat, lon, alt = np.full(n, np.nan), np.full(n, np.nan), np.full(n, np.nan)
     vel = np.full((n, 3), np.nan)
@@ -318,16 +319,16 @@ def run_master(run, cfg: MasterConfig | None = None) -> None:
     sols["master"] = NavSolution(t, lat, lon, alt, vel, q)
     # the master's sigma: the blend's, plus what the rate limits still owe the target
     # (formed a chunk of rows at a time: np.interp is interp_rows' value, bit for bit)
-    sm = np.empty((n, 9), SIGMA_DTYPE)
+    sm = np.empty((n, N_SIGMA), SIGMA_DTYPE)
     fp = blend["var"]
     for k in range(0, n, _CHUNK_ROWS):
         sl = slice(k, min(k + _CHUNK_ROWS, n))
         rows = np.arange(sl.start, sl.stop, dtype=float)
-        var = np.stack([np.interp(rows, xp, fp[:, j]) for j in range(9)], axis=1)
-        var[:, 3:6] += _nz(v_t[sl] - vel[sl]) ** 2
-        var[:, 6] += _nz((lat_t[sl] - lat[sl]) * R_N[sl]) ** 2
-        var[:, 7] += _nz((lon_t[sl] - lon[sl]) * R_E[sl]) ** 2
-        var[:, 8] += _nz(alt_t[sl] - alt[sl]) ** 2
+        var = np.stack([np.interp(rows, xp, fp[:, j]) for j in range(N_SIGMA)], axis=1)
+        var[:, VELOCITY] += _nz(v_t[sl] - vel[sl]) ** 2
+        var[:, PN] += _nz((lat_t[sl] - lat[sl]) * R_N[sl]) ** 2
+        var[:, PE] += _nz((lon_t[sl] - lon[sl]) * R_E[sl]) ** 2
+        var[:, PD] += _nz(alt_t[sl] - alt[sl]) ** 2
         sm[sl] = np.sqrt(var, out=var)
     del v_t, lat_t, lon_t, alt_t, R_N, R_E
     sm[:r0] = np.nan
@@ -359,8 +360,8 @@ def _rows(sol: NavSolution, rows) -> NavSolution:
 
 
 #: the component groups of the blend: columns of the (m, 9) offsets and sigmas
-GROUPS = {"level": slice(0, 2), "heading": slice(2, 3), "velocity": slice(3, 6),
-          "position": slice(6, 9)}
+#: (:data:`~testbed.nav.platforms.base.SIGMA_COLS`)
+GROUPS = {"level": LEVEL, "heading": HEADING, "velocity": VELOCITY, "position": POSITION}
 
 
 #: the smallest disagreement that makes a platform an outlier, per group (rad, rad, m/s, m):
@@ -506,12 +507,12 @@ def _blend(sols, sigs, health, code, gnss_ok, since_calm_break, t, ref_name, cfg
     n = len(t)
     R_N, R_E = earth.radii(_nz(lat_ref))
     e_ref = _euler(ref.q_nb)
-    X = np.full((P, n, 9), np.nan)
-    S = np.full((P, n, 9), np.nan)
+    X = np.full((P, n, N_SIGMA), np.nan)
+    S = np.full((P, n, N_SIGMA), np.nan)
     for i, p in enumerate(plats):
         s = sols[p]
-        X[i, :, 0:3] = np.where(np.isfinite(s.q_nb[:, :3]), _wrap(_euler(s.q_nb) - e_ref), np.nan)
-        X[i, :, 3:9] = _offsets(s, ref, R_N, R_E)
+        X[i, :, ATTITUDE] = np.where(np.isfinite(s.q_nb[:, :3]), _wrap(_euler(s.q_nb) - e_ref), np.nan)
+        X[i, :, VN:PD + 1] = _offsets(s, ref, R_N, R_E)          # VELOCITY, POSITION
         sg = np.where(np.asarray(sigs[p]) > 0, sigs[p], np.nan)
         h = np.asarray(health[p])
         S[i] = np.where((h == 1)[:, None], 3.0 * sg, sg)
@@ -536,17 +537,18 @@ def _blend(sols, sigs, health, code, gnss_ok, since_calm_break, t, ref_name, cfg
         i = idx["self_damped"]
         others = [p for p in ("ekf", "gnss_damped") if p in idx]
         if others:
-            dis = np.linalg.norm(X[i, :, :2] - X[idx[others[0]], :, :2], axis=1)
+            dis = np.linalg.norm(X[i, :, LEVEL] - X[idx[others[0]], :, LEVEL], axis=1)
             elig["level"][i, gnss_ok & (dis > cfg.p1_max_disagree_rad)] = False
         # after a maneuver or an outage start, P1 waits (its loop is still settling)
         elig["level"][i, (since_calm_break < cfg.p1_recover_s) & gnss_ok] = False
-    weights, tgt, var, excluded = {}, np.zeros((n, 9)), np.zeros((n, 9)), np.zeros((P, n), bool)
+    weights, tgt, var, excluded = ({}, np.zeros((n, N_SIGMA)), np.zeros((n, N_SIGMA)),
+                                   np.zeros((P, n), bool))
     convicted = {}
     a = min(1.0, float(np.median(np.diff(t))) / cfg.weight_tau_s) if n > 1 else 1.0
     from scipy.signal import lfilter
     hat = {}
     if cfg.hat_tau_s > 0:
-        rv = {p: X[i, :, 0:3] for i, p in enumerate(plats)}
+        rv = {p: X[i, :, ATTITUDE] for i, p in enumerate(plats)}
         hat = hat_level_sigma(rv, [p for p in cfg.hat_platforms if p in rv], t, 0, cfg.hat_tau_s,
                               cfg.hat_step_s, cfg.hat_floor_rad)
     for g, sl in GROUPS.items():

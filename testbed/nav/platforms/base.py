@@ -22,8 +22,9 @@ kernel's correction ``corr[0:3]`` enters like a drift in eps, so a law's book-fo
 w_c goes to ``corr[1]`` (east axis) for the north channel and ``-w_c`` to ``corr[0]`` for
 the east channel: :data:`CHANNELS`.
 
-Predicted accuracy, per row: :attr:`Platform.sigma` (n, 9): roll, pitch, yaw [rad],
-v_N, v_E, v_D [m/s], N, E, D position [m], 1-sigma; NaN where a platform makes no claim.
+Predicted accuracy, per row: :attr:`Platform.sigma` (n, 9), columns :data:`SIGMA_COLS`
+(roll, pitch, yaw [rad], v_N, v_E, v_D [m/s], N, E, D position [m]; indices :data:`ROLL` ..
+:data:`PD`), 1-sigma; NaN where a platform makes no claim.
 """
 
 from __future__ import annotations
@@ -53,11 +54,36 @@ BARO_GAINS = (3 * BARO_P_RADPS, 3 * BARO_P_RADPS ** 2, BARO_P_RADPS ** 3)
 #: intervals of a 1 Hz receiver
 GNSS_TIMEOUT_S = 2.5
 
+#: The columns of a predicted 1-sigma row (:attr:`Platform.sigma`, what the master reads
+#: and forms; ``P.sigma_<col>`` in nav.parquet), in their one order: Euler roll, pitch, yaw
+#: [rad], v_N, v_E, v_D [m/s], N, E, D position [m].  The master's offsets from its
+#: reference platform have the same columns.
 SIGMA_COLS = ("roll_rad", "pitch_rad", "yaw_rad", "vn_mps", "ve_mps", "vd_mps",
               "n_m", "e_m", "d_m")
+#: the index of each column of :data:`SIGMA_COLS`
+ROLL, PITCH, YAW, VN, VE, VD, PN, PE, PD = range(len(SIGMA_COLS))
+N_SIGMA = len(SIGMA_COLS)
+#: the columns' groups: the Euler attitude, the level (roll, pitch), the heading, the NED
+#: velocity, the NED position
+ATTITUDE = slice(ROLL, YAW + 1)
+LEVEL = slice(ROLL, PITCH + 1)
+HEADING = slice(YAW, YAW + 1)
+VELOCITY = slice(VN, VD + 1)
+POSITION = slice(PN, PD + 1)
 #: the sigma rows' type: a claim of accuracy needs no more than 7 digits, and at 9 columns
 #: per platform per IMU row it is the navigator's largest store after the solutions
 SIGMA_DTYPE = np.float32
+
+
+def sigma_row(roll_rad, pitch_rad, yaw_rad, vel_ned_mps=np.nan, pos_ned_m=np.nan) -> np.ndarray:
+    """A predicted 1-sigma row in :data:`SIGMA_COLS` order (float64, (N_SIGMA,)): roll, pitch,
+    yaw [rad]; velocity [m/s] and position [m] each per NED axis (3,) or one figure for all
+    three (NaN, the default: no claim)."""
+    s = np.empty(N_SIGMA)
+    s[ROLL], s[PITCH], s[YAW] = roll_rad, pitch_rad, yaw_rad
+    s[VELOCITY] = vel_ned_mps
+    s[POSITION] = pos_ned_m
+    return s
 
 
 @dataclass
@@ -117,7 +143,7 @@ class Platform:
         nan = np.full
         self.sol = NavSolution(t_s, nan(n, np.nan), nan(n, np.nan), nan(n, np.nan),
                                nan((n, 3), np.nan), nan((n, 4), np.nan))
-        self.sigma = np.full((n, 9), np.nan, dtype=SIGMA_DTYPE)
+        self.sigma = np.full((n, N_SIGMA), np.nan, dtype=SIGMA_DTYPE)
         #: per row: 0 consistent, 1 inconsistent, 2 reset recently (a filter's own monitor;
         #: 0 for a law that has none): the master leaves a platform that says it is not well
         self.health = np.zeros(n, np.int8)
@@ -200,5 +226,6 @@ class Platform:
         return yaw_r, sig_r
 
     def fill_sigma(self, blk: Block, sig9) -> None:
-        """Hold one 9-vector of 1-sigmas over the block's rows (a+1..b)."""
+        """Hold one 1-sigma row (:data:`SIGMA_COLS`, :func:`sigma_row`) over the block's rows
+        (a+1..b)."""
         self.sigma[blk.a + 1:blk.b + 1] = sig9

@@ -110,7 +110,7 @@ import numpy as np
 
 from testbed.earth import G0_MPS2
 from testbed.kernels import ekf as K
-from testbed.nav.platforms.base import Block, Platform
+from testbed.nav.platforms.base import Block, Platform, sigma_row
 from testbed.rotations import DEG, wrap_pi_remainder
 
 #: defaults without a grade: industrial-MEMS-like noise densities
@@ -138,14 +138,14 @@ def _skew(v):
 
 
 def _sigma9(M, yaw):
-    """1-sigma (9,) roll, pitch, yaw, v NED, r NED from the nav block of a second-moment
-    matrix: roll / pitch from the horizontal attitude block rotated to the heading."""
+    """1-sigma row (:func:`~testbed.nav.platforms.base.sigma_row`) from the nav block of a
+    second-moment matrix (states r NED 0:3, v NED 3:6, attitude 6:9): roll / pitch from the
+    horizontal attitude block rotated to the heading."""
     c, s = math.cos(yaw), math.sin(yaw)
     R = np.array([[c, s], [-s, c]])          # (N, E) -> (forward, right)
     Ph = R @ M[6:8, 6:8] @ R.T
     d = np.diag(M)
-    return np.sqrt(np.maximum(np.array([Ph[0, 0], Ph[1, 1], d[8], d[3], d[4], d[5],
-                                        d[0], d[1], d[2]]), 0.0))
+    return np.sqrt(np.maximum(sigma_row(Ph[0, 0], Ph[1, 1], d[8], d[3:6], d[0:3]), 0.0))
 
 
 @functools.lru_cache(maxsize=None)

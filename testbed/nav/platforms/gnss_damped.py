@@ -34,7 +34,7 @@ from scipy.linalg import solve_continuous_lyapunov
 from testbed import earth
 from testbed.kernels import strapdown as K
 from testbed.nav import damping
-from testbed.nav.platforms.base import CHANNELS, GNSS_TIMEOUT_S, Block, Platform
+from testbed.nav.platforms.base import CHANNELS, GNSS_TIMEOUT_S, Block, Platform, sigma_row
 from testbed.nav.platforms.schuler import ctx_bias_sigma, free_inertial_sigma
 
 
@@ -178,7 +178,7 @@ class GnssDampedPlatform(Platform):
                         + (yaw * acc / self.K1) ** 2)
         # the weak position loop integrates the velocity error over its time constant
         pos = np.hypot(np.asarray(self.last_pos_sigma, float), vel / self.k_pos)
-        sig = np.array([tilt, tilt, yaw, vel, vel, vel, pos[0], pos[1], pos[2]])
+        sig = sigma_row(tilt, tilt, yaw, vel, pos)
         if self.outage_start is not None:
             sig = free_inertial_sigma(self.init, self.ctx, float(blk.t_s[-1]) - self.outage_start,
                                       tilt0=tilt, yaw0=yaw, vel0=np.full(3, vel), pos0=pos)

@@ -114,7 +114,7 @@ import numpy as np
 
 from testbed import earth
 from testbed.kernels import strapdown as K
-from testbed.nav.platforms.base import CHANNELS, Block, Platform
+from testbed.nav.platforms.base import CHANNELS, YAW, Block, Platform, sigma_row
 from testbed.nav.platforms.schuler import ctx_bias_sigma
 from testbed.rotations import dcm_from_quat
 
@@ -383,7 +383,7 @@ class ScalarPlatform(Platform):
         yaw = math.atan2(2.0 * (w * z + x * y), 1.0 - 2.0 * (y * y + z * z))
         d = math.remainder(yaw - pend - yaw_r, 2.0 * math.pi)
         sig = getattr(self, "_sig", None)
-        s_f = float(sig[2]) if sig is not None else math.inf
+        s_f = float(sig[YAW]) if sig is not None else math.inf
         lim = max(3.0 * math.hypot(s_f, sig_r), self.yaw_reset_min)
         # or the platform's heading sigma says it does not know (its innovations raised it)
         # while the reference does: its own filter would take minutes and end off
@@ -687,7 +687,7 @@ class ScalarPlatform(Platform):
             self.health[blk.a + 1:blk.b + 1] = 2      # reset of late: the master waits
 
     def _predicted_sigma(self, tb: float):
-        """1-sigma (9,) at time tb from the filters' variances, grown since the last fix."""
+        """1-sigma row (:func:`~testbed.nav.platforms.base.sigma_row`) at time tb from the filters' variances, grown since the last fix."""
         dt = max(tb - self.t_prev, 0.0)
         du = max(tb - self.t_psi, 0.0)
         g = self.g
@@ -714,4 +714,4 @@ class ScalarPlatform(Platform):
                          + g * g * (0.25 * self.Pphi[c] * dt ** 4 + self.Pw[c] * dt ** 6 / 36.0))
                for c in range(2)]
         pd = math.sqrt(max(self.Pp[2], self.rx2[2]) if self.gnss_height else self.d2)
-        return (roll, pitch, yaw_s, vel[0], vel[1], math.sqrt(self.vd2), pos[0], pos[1], pd)
+        return sigma_row(roll, pitch, yaw_s, (vel[0], vel[1], math.sqrt(self.vd2)), (pos[0], pos[1], pd))

@@ -17,7 +17,7 @@ import math
 
 import numpy as np
 
-from testbed.nav.platforms.base import Block, Platform
+from testbed.nav.platforms.base import Block, Platform, sigma_row
 
 NU_RADPS = math.sqrt(9.81 / 6.371e6)
 
@@ -36,7 +36,7 @@ class SchulerPlatform(Platform):
 
 
 def free_inertial_sigma(init, ctx, dt_s: float, tilt0=None, yaw0=None, vel0=None, pos0=None):
-    """1-sigma (9,) of a free-inertial solution dt_s [s] after a state of known sigma.
+    """1-sigma row (:func:`~testbed.nav.platforms.base.sigma_row`) of a free-inertial solution dt_s [s] after a state of known sigma.
 
     The gyro and accelerometer uncertainties are the shared compensation's
     (``ctx.bias_sigma()`` when available: the EKF's), else the prior's."""
@@ -52,7 +52,7 @@ def free_inertial_sigma(init, ctx, dt_s: float, tilt0=None, yaw0=None, vel0=None
     dv = g * math.hypot(tilt0 * ts, 0.5 * sg * ts * ts)
     vel = np.hypot(vel0, dv)
     pos = np.hypot(pos0 + vel0 * dt_s, dv * min(dt_s, 1.0 / NU_RADPS) * 0.5 + 0.0)
-    return np.array([tilt, tilt, yaw, vel[0], vel[1], vel[2], pos[0], pos[1], pos[2]])
+    return sigma_row(tilt, tilt, yaw, vel, pos)
 
 
 def ctx_bias_sigma(ctx):

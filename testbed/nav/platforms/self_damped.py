@@ -46,7 +46,7 @@ import numpy as np
 
 from testbed.kernels import strapdown as K
 from testbed.nav import damping
-from testbed.nav.platforms.base import CHANNELS, Block, Platform
+from testbed.nav.platforms.base import CHANNELS, YAW, Block, Platform, sigma_row
 from testbed.nav.platforms.schuler import ctx_bias_sigma
 
 
@@ -174,7 +174,7 @@ class SelfDampedPlatform(Platform):
         self.m[:] = 0.0
         self.P[:] = self.P_smooth
         # the heading is now the ekf's, and so is its uncertainty
-        ys = src.sigma[blk.b, 2]
+        ys = src.sigma[blk.b, YAW]
         if np.isfinite(ys):
             self.yaw_sigma = float(ys)
         self.reseeds.append(float(blk.t_s[-1]))
@@ -187,8 +187,7 @@ class SelfDampedPlatform(Platform):
         held = max(float(np.max(self.P)) - self.P_smooth, 0.0) / self.g ** 2
         tilt = math.sqrt((sa / self.g) ** 2 + self.noise_tilt_sigma ** 2 + held
                          + self.drift_tilt_sigma ** 2 + (yaw * acc / self.g) ** 2)
-        nan = np.nan
-        self.fill_sigma(blk, np.array([tilt, tilt, yaw, nan, nan, nan, nan, nan, nan]))
+        self.fill_sigma(blk, sigma_row(tilt, tilt, yaw))           # no velocity or position claim
 
 
 @functools.lru_cache(maxsize=64)
