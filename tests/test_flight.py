@@ -322,3 +322,26 @@ def test_every_mission_every_airframe(flights, mission, aircraft):
     _check_closure(truth, meta, closure_bound(mission, aircraft))
     if mission == "smooth-cruise":
         assert meta["duration_s"] >= 1800.0
+
+
+def test_the_cache_key_covers_the_code_that_flies_not_the_code_that_stores(monkeypatch):
+    """An edit of a module that produces truth (fly.py, rotations.py) changes the code hash
+    of the cache key; an edit of the cache or the memo does not (it would re-fly every
+    cached flight for nothing)."""
+    from pathlib import Path
+
+    from testbed.flight import cache
+
+    base = cache._code_hash()
+    real = Path.read_bytes
+
+    def edited(name):
+        def read_bytes(self):
+            data = real(self)
+            return data + b"\n# edited\n" if self.name == name else data
+        return read_bytes
+    for name, moves in (("fly.py", True), ("rotations.py", True), ("cache.py", False), ("memo.py", False)):
+        monkeypatch.setattr(Path, "read_bytes", edited(name))
+        assert (cache._code_hash() != base) is moves, name
+    monkeypatch.setattr(Path, "read_bytes", real)
+    assert cache._code_hash() == base

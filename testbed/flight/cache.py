@@ -55,11 +55,16 @@ def _airframe_files_hash(airframe) -> str:
     return h.hexdigest()
 
 
+#: modules of the flight package that store or hand out truth but do not produce it: an edit
+#: there must not send every cached flight to be flown again
+NOT_TRUTH_CODE = ("cache.py", "memo.py")
+
+
 def _code_hash() -> str:
     """Hash of the source that produces truth, so a code change never serves stale truth."""
     root = Path(__file__).resolve().parents[1]
-    files = sorted((root / "flight").glob("*.py")) + [root / "earth.py", root / "rotations.py",
-                                                       root / "io" / "schema.py"]
+    files = sorted(p for p in (root / "flight").glob("*.py") if p.name not in NOT_TRUTH_CODE)
+    files += [root / "earth.py", root / "rotations.py", root / "io" / "schema.py"]
     h = hashlib.sha256()
     for p in files:
         h.update(p.name.encode())
