@@ -326,8 +326,9 @@ def test_every_mission_every_airframe(flights, mission, aircraft):
 
 def test_the_cache_key_covers_the_code_that_flies_not_the_code_that_stores(monkeypatch):
     """An edit of a module that produces truth (fly.py, rotations.py) changes the code hash
-    of the cache key; an edit of the cache or the memo does not (it would re-fly every
-    cached flight for nothing)."""
+    of the cache key; an edit of the cache, the memo or the mission generator does not (it
+    would re-fly every cached flight for nothing; a generated mission that changes changes
+    its own content hash)."""
     from pathlib import Path
 
     from testbed.flight import cache
@@ -340,7 +341,8 @@ def test_the_cache_key_covers_the_code_that_flies_not_the_code_that_stores(monke
             data = real(self)
             return data + b"\n# edited\n" if self.name == name else data
         return read_bytes
-    for name, moves in (("fly.py", True), ("rotations.py", True), ("cache.py", False), ("memo.py", False)):
+    for name, moves in (("fly.py", True), ("rotations.py", True), ("cache.py", False), ("memo.py", False),
+                        ("generator.py", False)):
         monkeypatch.setattr(Path, "read_bytes", edited(name))
         assert (cache._code_hash() != base) is moves, name
     monkeypatch.setattr(Path, "read_bytes", real)

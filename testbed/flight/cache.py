@@ -55,9 +55,10 @@ def _airframe_files_hash(airframe) -> str:
     return h.hexdigest()
 
 
-#: modules of the flight package that store or hand out truth but do not produce it: an edit
-#: there must not send every cached flight to be flown again
-NOT_TRUTH_CODE = ("cache.py", "memo.py")
+#: modules of the flight package that store or hand out truth, or write missions, but do not
+#: fly them (a generated mission's content is in the key through Mission.content_hash): an
+#: edit there must not send every cached flight to be flown again
+NOT_TRUTH_CODE = ("cache.py", "memo.py", "generator.py")
 
 
 def _code_hash() -> str:
