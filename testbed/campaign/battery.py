@@ -37,6 +37,8 @@ import traceback
 
 import numpy as np
 
+from testbed.nav.platforms import base as S
+
 LOCKOUT_ERR_M = 50.0
 LOCKOUT_S = 30.0
 LEVEL_ERR_DEG = 5.0
@@ -134,7 +136,7 @@ def attitude_badness(rpy_err_rad, sigma_rows=None) -> np.ndarray:
     level = np.maximum(e[:, 0], e[:, 1]) / LEVEL_ERR_DEG
     lim = np.full(len(e), HEADING_ERR_DEG)
     if sigma_rows is not None:
-        s3 = 3.0 * np.degrees(np.asarray(sigma_rows[:, 2], dtype=float))
+        s3 = 3.0 * np.degrees(np.asarray(sigma_rows[:, S.YAW], dtype=float))
         lim = np.maximum(lim, np.where(np.isfinite(s3), s3, np.inf))
     # NaN errors count (a lost solution is no better than a wrong one), as in the lock-out
     return np.fmax(np.where(np.isnan(level), np.inf, level), e[:, 2] / lim)
@@ -151,10 +153,10 @@ def ekf_anees(score: dict) -> dict | None:
 
 #: the components whose predicted sigma :func:`sigma_honesty` checks: (name, error getter,
 #: sigma column of :data:`testbed.nav.platforms.base.SIGMA_COLS`)
-HONESTY_COMPONENTS = (("roll", lambda e: e.rpy_rad[:, 0], 0), ("pitch", lambda e: e.rpy_rad[:, 1], 1),
-                      ("heading", lambda e: e.rpy_rad[:, 2], 2),
-                      ("vel_n", lambda e: e.vel_ned_mps[:, 0], 3), ("vel_e", lambda e: e.vel_ned_mps[:, 1], 4),
-                      ("pos_n", lambda e: e.pos_ned_m[:, 0], 6), ("pos_e", lambda e: e.pos_ned_m[:, 1], 7))
+HONESTY_COMPONENTS = (("roll", lambda e: e.rpy_rad[:, 0], S.ROLL), ("pitch", lambda e: e.rpy_rad[:, 1], S.PITCH),
+                      ("heading", lambda e: e.rpy_rad[:, 2], S.YAW),
+                      ("vel_n", lambda e: e.vel_ned_mps[:, 0], S.VN), ("vel_e", lambda e: e.vel_ned_mps[:, 1], S.VE),
+                      ("pos_n", lambda e: e.pos_ned_m[:, 0], S.PN), ("pos_e", lambda e: e.pos_ned_m[:, 1], S.PE))
 #: rows per honesty sample (200 Hz IMU rows: 10 Hz)
 HONESTY_STEP = 20
 

@@ -493,7 +493,7 @@ class EkfPlatform(Platform):
                         sb + (0.0 if self.i_sa >= 0 else (p0["sf_a"] * g) ** 2)])
         ba = slice(K.I_BA, K.I_BA + 3)
         P[ba, ba] = np.diag(var)
-        if not getattr(init, "level_from_accelerometers", True):
+        if not init.level_from_accelerometers:
             # an attitude given (a log's own solution) owes nothing to these accelerometers:
             # tying its tilt to their bias made the filter sure that the two cancel, and the
             # velocity then wrote the mismatch into a gyro bias (a standing SITL quad started
