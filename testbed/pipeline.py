@@ -504,14 +504,15 @@ def write_run(result: RunResult, out_dir, nav_rate_hz="default", plot_format: st
 
     # the plots bin every line to a few thousand points: one platform's errors at a time
     t, labels, errs = error_magnitudes(result.truth, result.run)
-    r0 = int(result.run.row0)
-    sigmas = {k: np.asarray(v)[r0:] for k, v in (result.run.sigmas or {}).items()}
+    from testbed.scoring import scored_rows
+    rows = scored_rows(result.truth, result.run)       # the rows of errs
+    sigmas = {k: np.asarray(v)[rows] for k, v in (result.run.sigmas or {}).items()}
     title = (f"{result.mission.name} | {result.mission.aircraft.name} | IMU {result.score['imu']} | "
              f"GNSS {result.gnss} | seed {result.seed}")
     shown = shown_platforms(result.score.get("overall") or {}, errs, all_platforms=all_platforms)
     paths.append(plot_errors(t, {p: errs[p] for p in shown}, sigmas, labels, out / _figure(ERRORS_PNG, plot_format),
                              title=title, outages=result.outages))
-    det = None if result.run.mode is None else np.asarray(result.run.mode)[r0:]
+    det = None if result.run.mode is None else np.asarray(result.run.mode)[rows]
     paths.append(plot_modes(t, labels, det, out / _figure(MODES_PNG, plot_format),
                             title=title, accuracy=(result.score.get("mode_detection") or {}).get("accuracy")))
     paths.append(plot_mode_summary(result.score, out / _figure(SUMMARY_PNG, plot_format), title=title))

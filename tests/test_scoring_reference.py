@@ -26,7 +26,7 @@ from conftest import CRUISE_OUTAGE_RUN, MANEUVERING_RUN
 from testbed.scoring import (MASTER_MODE_MAPPING, OUTAGE_AFTER_S, SCORE_METRICS, SCORE_STATS,
                              covariance_nees, error_series, json_ready, mode_confusion,
                              outage_drift, per_mode_metrics, run_errors, sample_intervals,
-                             score_key, score_platforms, score_run, sigma_consistency)
+                             score_key, score_platforms, score_run, scored_rows, sigma_consistency)
 
 
 def reference_score(truth, run, outages, errors=None, mapping=MASTER_MODE_MAPPING) -> dict:
@@ -36,7 +36,7 @@ def reference_score(truth, run, outages, errors=None, mapping=MASTER_MODE_MAPPIN
     T, errs = errors or run_errors(truth, run)
     labels = T["mode"].astype(str).to_numpy()
     dt = sample_intervals(T["t_s"].to_numpy())
-    r0 = int(run.row0)
+    rows = scored_rows(truth, run)      # the rows of T: row0 on, inside the truth's span
     platforms = score_platforms(run)
     modes, overall = {}, {}
     for p in platforms:
@@ -51,7 +51,7 @@ def reference_score(truth, run, outages, errors=None, mapping=MASTER_MODE_MAPPIN
     if run.mode is None:
         out["mode_detection"] = None
     else:
-        det = np.asarray(run.mode)[r0:].astype(str)
+        det = np.asarray(run.mode)[rows].astype(str)
         accuracy = mode_confusion(labels, det, mapping, weights=dt).attrs["accuracy"]
         raw = mode_confusion(labels, det, None, weights=dt)
         classes = list(dict.fromkeys(mapping.values()))
@@ -75,7 +75,7 @@ def reference_score(truth, run, outages, errors=None, mapping=MASTER_MODE_MAPPIN
         sg = (run.sigmas or {}).get(p)
         if sg is None:
             continue
-        for m, d in sigma_consistency(errs[p], np.asarray(sg, float)[r0:], labels).items():
+        for m, d in sigma_consistency(errs[p], np.asarray(sg, float)[rows], labels).items():
             inside.setdefault(m, {})[p] = d
     out["consistency"] = {"inside_3sigma": inside, "nees": nees}
     return json_ready(out)
@@ -125,8 +125,9 @@ CASES = {
     "maneuvering": (MANEUVERING_RUN, lambda run: run),
     "cruise-outage": (CRUISE_OUTAGE_RUN, lambda run: run),
     "maneuvering-every-3rd-row": (MANEUVERING_RUN, lambda run: _decimated(run, 3)),
-    # early, not late: a row past the truth's end would have no truth label
     "maneuvering-half-step-early": (MANEUVERING_RUN, lambda run: _shifted(run, -0.0025)),
+    # the last row lies past the truth's end: it is not scored (no truth label, no truth)
+    "maneuvering-half-step-late": (MANEUVERING_RUN, lambda run: _shifted(run, +0.0025)),
 }
 
 
@@ -164,7 +165,7 @@ def test_score_run_equals_the_reference_to_the_bit(scored):
     T = errors[0]
     labels = T["mode"].astype(str).to_numpy()
     dt = sample_intervals(T["t_s"].to_numpy())
-    det = np.asarray(run.mode)[int(run.row0):].astype(str)
+    det = np.asarray(run.mode)[scored_rows(truth, run)].astype(str)
     assert list(conf) == list(ref_conf)
     for m, row in conf.items():
         assert list(row) == list(ref_conf[m])
@@ -213,3 +214,54 @@ def test_per_mode_metrics_are_numpys_plain_statistics(scored):
                     if not (g == w or (np.isnan(g) and np.isnan(w))):
                         bad.append(f"{p}/{m}/{metric}/{('rms', 'p95', 'max', 'n', 'duration')[k]}: {g!r} != {w!r}")
     assert n_checked > 500 and not bad, f"{name}:\n" + "\n".join(bad[:40])
+
+
+def _clipped(run, n):
+    """The run's first ``n`` rows (its covariance records and master blend up to the last
+    row's time): a navigator that stopped there."""
+    r = _decimated(run, 1)
+    t_end = float(run.t_s[n - 1])
+    r.t_s = run.t_s[:n]
+    for s in r.solutions.values():
+        for f in ("t_s", "lat_rad", "lon_rad", "alt_m", "v_n_mps", "q_nb"):
+            setattr(s, f, getattr(s, f)[:n])
+    r.sigmas = {p: x[:n] for p, x in run.sigmas.items()}
+    r.mode = None if run.mode is None else run.mode[:n]
+    r.covariances = {}
+    for p, c in (run.covariances or {}).items():
+        keep = np.asarray(c["t_s"], float) <= t_end
+        r.covariances[p] = {**c, "t_s": np.asarray(c["t_s"])[keep], "P": np.asarray(c["P"])[keep]}
+    b = getattr(run, "master_blend", None)
+    if b is not None:
+        keep = np.asarray(b["t_s"], float) <= t_end
+        r.master_blend = {k: (v[keep] if k in ("rows", "t_s") else
+                              {g: np.asarray(w)[:, keep] for g, w in v.items()}
+                              if k in ("weights", "convicted") else v) for k, v in b.items()}
+    return r
+
+
+def test_navigation_past_the_truths_end_is_scored_over_the_truth_only(navigated):
+    """A navigation that runs on past its truth (a truth cut 10 s before the navigator's last
+    row, as when another navigator's output is scored against a shorter flight) is scored on
+    the rows inside the truth's time span, as if the navigator had stopped at the truth's end:
+    the rows past it have no truth to compare with (they used to reach the mode detection as
+    an empty truth label: ValueError "truth labels not in mapping: ['']")."""
+    truth, run, _ = navigated.get(*MANEUVERING_RUN)
+    cut = truth.iloc[: len(truth) - 2000].reset_index(drop=True)     # 10 s at 200 Hz
+    t_end = float(cut["t_s"].iloc[-1])
+    n_in = int(np.searchsorted(np.asarray(run.t_s, float), t_end, side="right"))
+    assert n_in == len(run.t_s) - 2000
+    args = dict(mission="maneuvering", aircraft="c172x", imu=MANEUVERING_RUN[1], seed=1)
+    score = score_run(cut, run, [], **args)
+    want = score_run(cut, _clipped(run, n_in), [], **args)
+    diff = differences(score, want)
+    assert not diff, f"{len(diff)} figures differ:\n" + "\n".join(diff[:40])
+    # the scored time ends at the truth's end: rows row0 .. n_in - 1
+    t = np.asarray(run.t_s, float)
+    assert score["overall"]["master"]["duration_s"] == pytest.approx(
+        t[n_in - 1] - t[int(run.row0)] + float(np.median(np.diff(t))), abs=1e-9)
+    assert "" not in score["modes"] and score["mode_detection"]["accuracy"] > 0.5
+    # the reference agrees: run_errors gives the same rows
+    T, errs = run_errors(cut, run)
+    assert len(T) == n_in - int(run.row0) and T["mode"].astype(str).ne("").all()
+    assert all(np.isfinite(e.pos_h_m).all() for e in errs.values())

@@ -121,8 +121,8 @@ def master_ratios(score: dict, min_mode_s: float = RATIO_MIN_MODE_S) -> list[dic
     return out
 
 
-def _rows(sig, row0: int):
-    return None if sig is None else np.asarray(sig)[int(row0):]
+def _rows(sig, rows: slice):
+    return None if sig is None else np.asarray(sig)[rows]
 
 
 def attitude_badness(rpy_err_rad, sigma_rows=None) -> np.ndarray:
@@ -159,24 +159,26 @@ HONESTY_COMPONENTS = (("roll", lambda e: e.rpy_rad[:, 0], 0), ("pitch", lambda e
 HONESTY_STEP = 20
 
 
-def sigma_honesty(run, errs, avail) -> dict:
+def sigma_honesty(run, errs, avail, scored: slice | None = None) -> dict:
     """Whether each platform's predicted sigma is honest, per component and the master's
     detected class and GNSS state: {platform: {"<class>/<gnss|nognss>": {component:
     [samples, sum of (error / sigma)^2, samples within 3 sigma]}}}.  Sums, so runs pool by
-    adding; an honest sigma has mean z^2 near 1 and ~99.7 % within 3 sigma (Gaussian)."""
+    adding; an honest sigma has mean z^2 near 1 and ~99.7 % within 3 sigma (Gaussian).
+    ``scored``: the run's rows ``errs`` are on (:func:`testbed.scoring.scored_rows`; None:
+    from ``run.row0`` on)."""
     from testbed.nav.master import CLASSES
-    r0 = int(run.row0)
+    scored = slice(int(run.row0), None) if scored is None else scored
     mode = getattr(run, "mode", None)
     if mode is None:
         return {}
-    codes = np.asarray(mode.codes)[r0:][::HONESTY_STEP]
+    codes = np.asarray(mode.codes)[scored][::HONESTY_STEP]
     gok = np.asarray(avail, bool)[::HONESTY_STEP]
     out = {}
     for p, e in errs.items():
         sg = run.sigmas.get(p)
         if sg is None:
             continue
-        S = np.asarray(sg, float)[r0:][::HONESTY_STEP]
+        S = np.asarray(sg, float)[scored][::HONESTY_STEP]
         comps = [(name, np.asarray(get(e), float)[::HONESTY_STEP], col)
                  for name, get, col in HONESTY_COMPONENTS]
         per = {}
@@ -203,12 +205,13 @@ def run_metrics(truth, run, score: dict, outages=()) -> dict:
     """The battery's figures of one navigated run (see the module): ``lockout_s`` {platform:
     longest excursion s}, ``lockout`` (bool), ``anees`` (:func:`ekf_anees`), ``ratios``
     (:func:`master_ratios`), ``ratio_failures`` (those not ok), ``max_ratio``."""
-    from testbed.scoring import run_errors
+    from testbed.scoring import run_errors, scored_rows
     T, errs = run_errors(truth, run)
+    rows = scored_rows(truth, run)
     t = T["t_s"].to_numpy(float)
     avail = gnss_available(t, run.gnss_valid_t_s, outages)
     lock = {p: longest_excursion_s(t, errs[p].pos_h_m, avail) for p in AIDED if p in errs}
-    att = {p: longest_excursion_s(t, attitude_badness(errs[p].rpy_rad, _rows(run.sigmas.get(p), run.row0)),
+    att = {p: longest_excursion_s(t, attitude_badness(errs[p].rpy_rad, _rows(run.sigmas.get(p), rows)),
                                   avail, threshold=1.0)
            for p in AIDED if p in errs}
     ratios = master_ratios(score)
@@ -217,7 +220,7 @@ def run_metrics(truth, run, score: dict, outages=()) -> dict:
             "attitude_s": att, "attitude_failure": any(v > LOCKOUT_S for v in att.values()),
             "gnss_available_share": float(avail.mean()) if avail.size else 0.0,
             "anees": ekf_anees(score), "ratios": ratios,
-            "sigma_honesty": sigma_honesty(run, errs, avail),
+            "sigma_honesty": sigma_honesty(run, errs, avail, rows),
             "ratio_failures": [r for r in ratios if not r["ok"]],
             "max_ratio": max(finite) if finite else None}
 

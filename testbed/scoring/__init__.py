@@ -32,7 +32,7 @@ from testbed.scoring.contract import (SCORE_KEYS, SCORE_METRICS, SCORE_PLATFORMS
                                       SCORE_TOP_KEYS, SIGMA_NAMES, json_ready, score_key,
                                       score_platforms)
 from testbed.scoring.errors import (METRICS, NavErrors, component_errors, error_series, nav_errors,
-                                    position_error_ned, state_errors, truth_at)
+                                    position_error_ned, scored_rows, state_errors, truth_at)
 from testbed.scoring.modes import DEFAULT_MODE_MAPPING, MASTER_MODE_MAPPING, sample_intervals
 from testbed.scoring.reference import (METRIC_COLS, mode_confusion, outage_drift, per_mode_metrics,
                                        run_errors, sigma_consistency)
@@ -47,6 +47,6 @@ __all__ = [
     "component_errors", "covariance_nees", "effective_sample_count", "error_magnitudes",
     "error_series", "format_score", "json_ready", "mode_confusion", "nav_errors", "nees",
     "nees_stats", "outage_drift", "per_mode_metrics", "position_error_ned", "run_errors",
-    "sample_intervals", "score_key", "score_platforms", "score_run", "score_table",
+    "sample_intervals", "score_key", "score_platforms", "score_run", "score_table", "scored_rows",
     "share_inside_3sigma", "sigma_consistency", "state_errors", "truth_at",
 ]

@@ -7,7 +7,8 @@ from __future__ import annotations
 import numpy as np
 import pandas as pd
 
-from testbed.scoring.errors import _interp_solution, _solution_rows, nav_errors, state_errors, truth_at
+from testbed.scoring.errors import (_interp_solution, _solution_rows, nav_errors, scored_rows,
+                                    state_errors, truth_at)
 
 
 def nees(err_vec, cov) -> np.ndarray:
@@ -91,8 +92,8 @@ def covariance_nees(truth: pd.DataFrame, run, name: str, dof: int = 9) -> dict |
     """Consistency of a platform's recorded covariance ``run.covariances[name]`` =
     {"t_s": (m,), "P": (m, 9, 9)} over [dr NED m, dv NED m/s, eps NED rad].
 
-    The platform's solution and the truth are interpolated to the covariance epochs
-    (linear; attitude by normalized quaternion interpolation); the error-state vector is
+    The epochs inside the scored rows' span (:func:`~testbed.scoring.errors.scored_rows`)
+    count; the platform's solution and the truth are interpolated to them (linear; attitude by normalized quaternion interpolation); the error-state vector is
     :func:`state_errors`.  Returns :func:`nees_stats` (``anees`` the mean NEES, chi-square
     band for the effective number of independent epochs, :func:`effective_sample_count`) plus ``inside_3sigma`` {component: share of epochs with
     |error| <= 3 sqrt(P_ii)} (components dr_n, dr_e, dr_d, dv_n, dv_e, dv_d, eps_n, eps_e,
@@ -107,7 +108,9 @@ def covariance_nees(truth: pd.DataFrame, run, name: str, dof: int = 9) -> dict |
         return None
     t_nav = np.asarray(run.t_s, dtype=float)
     r0 = int(run.row0)
-    keep = (tc >= t_nav[r0]) & (tc <= t_nav[-1])
+    # the epochs inside the scored rows' span: after row0, none past the truth's end
+    rows = scored_rows(truth, run)
+    keep = (tc >= t_nav[rows.start]) & (tc <= t_nav[rows.stop - 1])
     tc, P = tc[keep], P[keep]
     if tc.size == 0:
         return None

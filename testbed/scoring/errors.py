@@ -156,6 +156,29 @@ def _truth_rows(truth: pd.DataFrame, t_nav: np.ndarray):
     return None
 
 
+def scored_rows(truth: pd.DataFrame, run) -> slice:
+    """The rows of ``run`` (a :class:`~testbed.nav.navigator.NavRun`, times ascending) a score
+    compares with ``truth``: from ``run.row0`` on (before it the navigator has no solution),
+    those whose time lies inside the truth's span [first, last truth time] [s].  A navigation
+    that starts before its truth or runs on past its end (another navigator's output scored
+    against a shorter flight, timestamps a fraction of a step late) is scored as if it had
+    stopped at the truth's end: outside the span there is no truth to compare with, not an
+    error to count (the NEES and the fault scores already kept to the span).  ValueError
+    when no row is left."""
+    t = np.asarray(run.t_s, dtype=float)
+    tt = truth["t_s"].to_numpy(float)
+    r0 = int(run.row0)
+    lo = hi = r0
+    if tt.size and t.size:
+        lo = max(r0, int(np.searchsorted(t, tt[0], side="left")))
+        hi = max(lo, int(np.searchsorted(t, tt[-1], side="right")))
+    if hi <= lo:
+        span = f"[{tt[0]:g}, {tt[-1]:g}] s" if tt.size else "empty"
+        raise ValueError(f"no navigation row from row0 ({r0}) on lies inside the truth's time "
+                         f"span ({span})")
+    return slice(lo, hi)
+
+
 def _scored_truth(truth: pd.DataFrame, t_nav: np.ndarray) -> pd.DataFrame:
     """Truth on the navigation rows: the truth rows themselves when the times agree."""
     k = _truth_rows(truth, t_nav)

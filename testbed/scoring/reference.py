@@ -11,7 +11,7 @@ import pandas as pd
 
 from testbed.scoring.contract import score_platforms
 from testbed.scoring.errors import (NavErrors, _scored_truth, _solution_rows, component_errors,
-                                    error_series, nav_errors)
+                                    error_series, nav_errors, scored_rows)
 from testbed.scoring.modes import (DEFAULT_MODE_MAPPING, _mode_labels, _ModeGroups, _ordered_modes,
                                    sample_intervals)
 from testbed.scoring.stats import OUTAGE_AFTER_S, _abs_stats, _drift_rows, _inside_shares
@@ -107,8 +107,9 @@ def mode_confusion(true_modes, est_modes, mapping: dict[str, str] | None = DEFAU
 def run_errors(truth: pd.DataFrame, run) -> tuple[pd.DataFrame, dict[str, NavErrors]]:
     """(truth on the scored rows, {platform: :class:`NavErrors`}) of a
     :class:`~testbed.nav.navigator.NavRun`: rows ``run.row0`` on (before it the navigator
-    has no solution), truth interpolated to the run's times if they are not the truth's."""
-    rows = slice(int(run.row0), None)
+    has no solution) inside the truth's time span (:func:`scored_rows`), truth interpolated
+    to the run's times if they are not the truth's."""
+    rows = scored_rows(truth, run)
     t_nav = np.asarray(run.t_s, dtype=float)[rows]
     T = _scored_truth(truth, t_nav)
     return T, {p: nav_errors(T, *_solution_rows(run.solutions[p], rows)) for p in score_platforms(run)}

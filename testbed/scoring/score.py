@@ -10,7 +10,7 @@ import pandas as pd
 from testbed.scoring.consistency import covariance_nees
 from testbed.scoring.contract import (SCORE_METRICS, SCORE_STATS, json_ready, score_key,
                                       score_platforms)
-from testbed.scoring.errors import _solution_rows, _truth_rows, truth_at
+from testbed.scoring.errors import _solution_rows, _truth_rows, scored_rows, truth_at
 from testbed.scoring.modes import MASTER_MODE_MAPPING, _ModeGroups, sample_intervals
 from testbed.scoring.stats import OUTAGE_AFTER_S, _abs_stats, _drift_rows, _inside_shares
 
@@ -39,7 +39,7 @@ def error_magnitudes(truth: pd.DataFrame, run):
     platform's computed when asked for, in the score's compiled pass (48 bytes per row), so
     that errors.png holds one platform's series at a time.  The values are those of
     :func:`run_errors` to rounding (|wrapped angle| in degrees, the norms)."""
-    rows = slice(int(run.row0), None)
+    rows = scored_rows(truth, run)
     t_nav = np.asarray(run.t_s, dtype=float)[rows]
     tc, codes, names = _scored_columns(truth, t_nav)
     labels = pd.Categorical.from_codes(codes, categories=names)      # names are distinct
@@ -153,7 +153,9 @@ def score_run(truth: pd.DataFrame, run, outages, mission: str, aircraft: str, im
     ((start_s, duration_s) pairs, s); mission, aircraft, imu, seed : recorded as given;
     mapping : truth label -> the master's detected class, for the detection accuracy.
 
-    Rows from ``run.row0`` on are scored.  Returns (JSON-ready: numpy as Python, NaN as None)::
+    Rows from ``run.row0`` on whose times lie inside the truth's time span are scored
+    (:func:`~testbed.scoring.errors.scored_rows`: a navigation that runs on past its truth is
+    scored as if it had stopped at the truth's end).  Returns (JSON-ready: numpy as Python, NaN as None)::
 
         {"mission", "aircraft", "imu", "seed",
          "platforms": [names in SCORE_PLATFORMS order, those that ran],
@@ -187,7 +189,7 @@ def score_run(truth: pd.DataFrame, run, outages, mission: str, aircraft: str, im
     where :func:`mode_confusion`'s crosstab sums with compensation (equal within the
     rounding of numpy's pairwise sum, 1 ulp measured).
     """
-    rows = slice(int(run.row0), None)
+    rows = scored_rows(truth, run)
     tc, codes, names = _scored_columns(truth, np.asarray(run.t_s, dtype=float)[rows])
     groups = _ModeGroups(codes, names)      # the mode masks, once for every platform
     modes = groups.modes[:-1]
@@ -202,7 +204,7 @@ def score_run(truth: pd.DataFrame, run, outages, mission: str, aircraft: str, im
     for p in platforms:
         sg = (run.sigmas or {}).get(p)
         per[p], pos, counts[p] = _platform_score(
-            tc, run.solutions[p], rows, None if sg is None else np.asarray(sg, float)[int(run.row0):],
+            tc, run.solutions[p], rows, None if sg is None else np.asarray(sg, float)[rows],
             groups)
         drift[p] = _drift_rows(t, pos, outages, OUTAGE_AFTER_S, handovers.get(p))
         del pos
@@ -214,7 +216,7 @@ def score_run(truth: pd.DataFrame, run, outages, mission: str, aircraft: str, im
              "modes": {m: {p: entry(p, g) for p in platforms} for g, m in enumerate(modes)},
              "overall": {p: entry(p, len(modes)) for p in platforms}}
     # mode detection
-    det = None if run.mode is None else np.asarray(run.mode)[int(run.row0):].astype(str)
+    det = None if run.mode is None else np.asarray(run.mode)[rows].astype(str)
     if det is None or det.shape != codes.shape:
         score["mode_detection"] = None
     else:
