@@ -9,8 +9,8 @@ import pytest
 
 from testbed.errors import InputError
 from testbed.flight import generator as G
-from testbed.flight._segments import spiral_climb_limit_mps, sustained_bank_limit_deg
-from testbed.flight.airframes import list_airframes, load_airframe
+from testbed.flight._segments import climb_bound_mps, spiral_climb_limit_mps, sustained_bank_limit_deg
+from testbed.flight.airframes import climb_limit_mps, list_airframes, load_airframe
 from testbed.flight.guidance import FlightError, planned_duration_s
 from testbed.flight.missions import (ENDURANCE_USABLE_SHARE, Spiral, load_mission,
                                      mission_from_text)
@@ -54,8 +54,11 @@ def test_spiral_parses_with_defaults():
     m = mission_from_text(_spiral_text("c172x", 30.0, 1800.0), "sp.toml")
     s = m.segments[1]
     assert isinstance(s, Spiral) and s.type == "spiral"
-    limit = spiral_climb_limit_mps(4.4, 30.0)
-    assert limit == pytest.approx(4.4 * 0.75)
+    assert spiral_climb_limit_mps(4.4, 30.0) == pytest.approx(4.4 * 0.75)
+    # the banked limit at the spiral's top: c172x's 4.4 m/s at 1500 m less 3.89 m/s per
+    # 2462 m up to its ceiling, x cos^2(30 deg), rounded down to 0.01 m/s
+    limit = climb_bound_mps(load_airframe("c172x"), 1800.0, 30.0)
+    assert limit == math.floor(100 * 0.75 * (4.4 - (4.4 - 0.508) * 300 / 2462)) / 100 == 2.94
     assert s.rate_mps == pytest.approx(0.6 * limit) and s.direction == "left"
     assert (s.entry_alt_m, s.exit_alt_m) == (1500.0, 1800.0)
     d = mission_from_text(_spiral_text("c172x", 30.0, 1200.0), "sp.toml").segments[1]
@@ -64,7 +67,8 @@ def test_spiral_parses_with_defaults():
 
 @pytest.mark.parametrize("args, field, pattern", [
     (("c172x", 65.0, 1800.0), "bank_deg", r"<= 60.*max_bank_deg of c172x"),
-    (("c172x", 60.0, 1800.0, 1.2), "rate_mps", r"<= 1\.1, .*cos\^2"),      # 4.4 * cos^2(60)
+    # 3.93 m/s at 1800 m x cos^2(60)
+    (("c172x", 60.0, 1800.0, 1.2), "rate_mps", r"<= 0\.98, cos\^2.*at 1800 m"),
     (("c172x", 30.0, 1200.0, 16.0), "rate_mps", r"<= 15"),
     (("c172x", 30.0, 1500.0), "to_alt_m", r"climbs or descends"),
     (("c172x", 30.0, 420.0), "to_alt_m", r"below ground"),
@@ -109,7 +113,7 @@ def test_spiral_flies_as_commanded(ac, bank, dh, rate, bank_tol, mode):
     from testbed.flight.fly import fly
     af = load_airframe(ac)
     if rate is None:
-        rate = round(spiral_climb_limit_mps(af.max_climb_rate_mps, bank), 2)   # at the limit
+        rate = climb_bound_mps(af, 1500.0 + dh, bank)                          # at the limit
     m = mission_from_text(_spiral_text(ac, bank, 1500.0 + dh, rate), "sp.toml")
     fl = fly(m)
     seg, st = _steady(fl.truth, 1)
@@ -160,8 +164,11 @@ def test_generated_missions_load_inside_the_envelope(ac):
             if m.wind.turbulence != "none":     # no pitch maneuvers, gentle climbs
                 assert not {s.type for s in m.segments} & set(G.TURBULENT_EXCLUDED)
                 for s in m.segments:
-                    if s.type == "climb" and s.rate_mps is not None:
-                        assert s.rate_mps <= G.TURBULENT_CLIMB_SHARE * af.max_climb_rate_mps + 0.01
+                    if s.type == "climb":       # climb power: the airspeed protected
+                        assert s.rate_mps is None
+                    if s.type == "spiral" and s.exit_alt_m > s.entry_alt_m:
+                        assert s.rate_mps <= G.TURBULENT_CLIMB_SHARE * climb_bound_mps(
+                            af, s.exit_alt_m, s.bank_deg) + 0.01
     grammar = {"straight", "turn", "orbit", "s_turns", "spiral", "climb", "descent", "pullup",
                "pushover"} | ({"roll"} if af.aerobatic else set())
     assert types == grammar
@@ -274,3 +281,91 @@ duration_s = 120.0
     t = float(msg.split("t = ")[1].split(" s")[0])
     assert 25.0 < t < 45.0
     assert "stall" not in msg
+
+
+def _climb_rate_bounds(m):
+    """[(segment, commanded climb rate, highest allowed)] of m's climbing climbs and spirals
+    with a rate: CLIMB_SHARE / SPIRAL_SHARE of the airframe's climb performance at the
+    segment's top altitude (x cos^2(bank) in a spiral)."""
+    af = m.aircraft
+    out = []
+    for s in m.segments:
+        if s.type == "climb" and s.rate_mps is not None:
+            lim = G.CLIMB_SHARE * climb_limit_mps(af, s.exit_alt_m)
+        elif s.type == "spiral" and s.exit_alt_m > s.entry_alt_m:
+            lim = G.SPIRAL_SHARE * spiral_climb_limit_mps(climb_limit_mps(af, s.exit_alt_m), s.bank_deg)
+        else:
+            continue
+        out.append((s, s.rate_mps, lim))
+    return out
+
+
+@pytest.mark.parametrize("ac", AIRFRAMES)
+def test_generated_climbs_are_inside_the_climb_performance_at_their_altitude(ac):
+    """200 generated missions per airframe: every commanded climb rate is at most 70 % (a
+    spiral's 80 % of its banked limit) of what the airframe can climb at the segment's top
+    altitude, which falls linearly from max_climb_rate_mps at climb_rate_alt_m to
+    ceiling_climb_rate_mps at the ceiling (the generator used to draw up to 0.7 x the
+    1500 m figure at any altitude: c172x at 2275 m was drawn 1.58 m/s in turbulence and
+    stalled)."""
+    af = load_airframe(ac)
+    n_climbs, worst = 0, 0.0
+    for seed in range(200):
+        m = load_mission(f"random-{seed}", ac)
+        for s, rate, lim in _climb_rate_bounds(m):
+            n_climbs += 1
+            assert rate <= lim + 0.005, (seed, s.name, rate, lim)
+            worst = max(worst, rate / lim)
+    assert n_climbs > 100 and worst > 0.9        # the draws reach toward the bound
+    # the bound itself falls with altitude: at the ceiling only the 100 ft/min of a service
+    # ceiling (c172x) or the measured figure is left
+    assert climb_limit_mps(af, af.climb_rate_alt_m) == af.max_climb_rate_mps
+    assert climb_limit_mps(af, af.ceiling_m) == af.ceiling_climb_rate_mps < af.max_climb_rate_mps
+    assert climb_limit_mps(af, 0.5 * (af.climb_rate_alt_m + af.ceiling_m)) == pytest.approx(
+        0.5 * (af.max_climb_rate_mps + af.ceiling_climb_rate_mps))
+
+
+def test_c172x_ceiling_is_a_service_ceiling():
+    af = load_airframe("c172x")
+    assert af.ceiling_climb_rate_mps == pytest.approx(0.508, abs=1e-3)     # 100 ft/min
+    assert climb_limit_mps(af, 2275.0) == pytest.approx(4.4 - 3.892 * 775 / 2462, abs=1e-3)
+
+
+def test_hand_written_climb_beyond_the_envelope_at_its_altitude_is_refused():
+    """A climb the airframe cannot make at its altitude is refused, naming the file, the
+    segment's field and what is allowed there; the same rate lower down passes."""
+    text = HEAD.format(name="high", ac="c172x") + """
+[[segments]]
+type = "climb"
+to_alt_m = 3600.0
+rate_mps = 2.0
+"""
+    with pytest.raises(InputError) as e:
+        mission_from_text(text, "high.toml")
+    line = str(e.value).splitlines()[0]
+    assert line.startswith("high.toml: segments[0].rate_mps: 2 is out of range (allowed: "
+                           "0 < rate_mps <= 1.08, c172x's climb performance at 3600 m"), line
+    assert "4.4 at 1500 m falling linearly to 0.51 at its 3962 m ceiling" in line
+    ok = mission_from_text(text.replace("3600.0", "1800.0"), "low.toml")
+    assert ok.segments[0].rate_mps == 2.0
+
+
+def test_the_climb_that_stalled_flies_now():
+    """random-2899202685 on c172x (battery base seed 31) stalled in its first climb: 1.58 m/s
+    held over the ground from 2042 m in light turbulence (a 1.7 m/s downdraft 36 s long). The
+    generator now gives that climb climb power in turbulence; flown alone (the mission's
+    start, wind and turbulence, seed 0, its first two segments) it keeps its airspeed."""
+    from testbed.flight.fly import fly
+    full = load_mission("random-2899202685", "c172x")
+    assert full.wind.turbulence == "light"
+    climb = full.segments[1]
+    assert climb.type == "climb" and climb.rate_mps is None and climb.exit_alt_m == 2275.0
+    text = G.generate_mission(2899202685, "c172x")
+    head, rest = text.split("[[segments]]", 1)
+    two = "[[segments]]".join([head] + rest.split("[[segments]]")[:2])
+    m = mission_from_text(two, "random-2899202685-climb.toml")
+    assert [s.type for s in m.segments] == ["straight", "climb"]
+    fl = fly(m, seed=0)
+    seg = fl.truth[fl.truth["segment"] == 1]
+    assert seg["alt_m"].iloc[-1] == pytest.approx(2275.0, abs=3.5)
+    assert seg["tas_mps"].min() > 1.2 * m.aircraft.stall_mps        # measured 33.8 m/s = 1.29 stall

@@ -53,6 +53,7 @@ def airframe_toml(name, source, aerobatic, stall, cruise, vmax, bank, nmax, nmin
         min_load_factor = {nmin}
         max_roll_rate_dps = {roll}
         max_climb_rate_mps = {climb}
+        climb_rate_alt_m = 1500.0
         ceiling_m = {ceiling}
         aerobatic = {str(aerobatic).lower()}
         [trim]

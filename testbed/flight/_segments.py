@@ -15,7 +15,8 @@ from dataclasses import dataclass, field
 
 from testbed.earth import G0_MPS2
 from testbed.tomlcheck import Table, fmt, is_finite, show
-from testbed.flight.airframes import Airframe, AirframeError, list_airframes, load_airframe
+from testbed.flight.airframes import (Airframe, AirframeError, climb_limit_mps, list_airframes,
+                                      load_airframe)
 
 #: Lowest commanded height above ground, m.
 MIN_AGL_M = 50.0
@@ -107,10 +108,28 @@ def _takeoff(t: Table, c: SegmentCheckContext) -> dict:
     return dict(to_alt_m=to)
 
 
+def climb_bound_mps(af: Airframe, alt_m: float, bank_deg: float = 0.0) -> float:
+    """The highest climb rate a mission may command of ``af`` up to ``alt_m`` at ``bank_deg``,
+    m/s: :func:`climb_limit_mps` at that altitude (x cos^2(bank) in a turn,
+    :func:`spiral_climb_limit_mps`), rounded down to 0.01 m/s."""
+    return math.floor(100.0 * spiral_climb_limit_mps(climb_limit_mps(af, alt_m), bank_deg)) / 100.0
+
+
+def climb_envelope_text(af: Airframe, alt_m: float) -> str:
+    """Why a climb at ``alt_m`` is limited to :func:`climb_limit_mps` (for messages)."""
+    return (f"{af.name}'s climb performance at {fmt(round(alt_m))} m: max_climb_rate_mps "
+            f"{fmt(af.max_climb_rate_mps)} at {fmt(af.climb_rate_alt_m)} m falling linearly to "
+            f"{af.ceiling_climb_rate_mps:.2f} at its {fmt(af.ceiling_m)} m ceiling")
+
+
 def _climb(t: Table, c: SegmentCheckContext) -> dict:
-    hi, why = c.limit("max_climb_rate_mps")
-    rate = t.number("rate_mps", lo=0.0, lo_open=True, hi=hi, why=why)
     to = c.altitude(t, "to_alt_m")
+    af = c.airframe
+    if af is None or to is None:    # the altitude unknown: the type only
+        rate = t.number("rate_mps", lo=0.0, lo_open=True)
+    else:   # at the top of the climb, where the engine has the least excess power
+        rate = t.number("rate_mps", lo=0.0, lo_open=True, hi=climb_bound_mps(af, to),
+                        why=climb_envelope_text(af, to))
     if to is not None and c.alt_m is not None and to <= c.alt_m:
         t.add("to_alt_m", f"{fmt(to)} m is not above the altitude the previous segment ends at "
                           f"({fmt(c.alt_m)} m)", f"> {fmt(c.alt_m)}")
@@ -131,11 +150,12 @@ def _descent(t: Table, c: SegmentCheckContext) -> dict:
 
 
 def spiral_climb_limit_mps(max_climb_rate_mps: float, bank_deg: float) -> float:
-    """Highest climb rate a spiral may command at ``bank_deg``, m/s.
+    """Highest climb rate a spiral may command at ``bank_deg``, m/s, given the wings-level
+    climb limit ``max_climb_rate_mps`` at its altitude (:func:`climb_limit_mps`).
 
     A banked turn at load factor n = 1/cos(bank) costs induced drag ~ n^2, so the excess
     power left for climbing falls fast with bank; cos^2(bank) of the wings-level
-    ``max_climb_rate_mps`` is a conservative rule (60 deg: a quarter), checked by flying
+    limit is a conservative rule (60 deg: a quarter), checked by flying
     spirals at the limit on c172x and tb-uav (tests/test_flight.py).
     """
     return max_climb_rate_mps * math.cos(math.radians(bank_deg)) ** 2
@@ -181,10 +201,10 @@ def _spiral(t: Table, c: SegmentCheckContext) -> dict:
         to = None
     climbing = None if to is None or c.alt_m is None else to > c.alt_m
     if climbing and af is not None and bank is not None:
-        hi = spiral_climb_limit_mps(af.max_climb_rate_mps, bank)
+        hi = climb_bound_mps(af, to, bank)
         rate = t.number("rate_mps", default=SPIRAL_CLIMB_SHARE * hi, lo=0.0, lo_open=True,
-                        hi=hi, why=f"max_climb_rate_mps of {af.name} x cos^2(bank_deg), the "
-                                   f"climb it has left in a {fmt(bank)} deg turn")
+                        hi=hi, why=f"cos^2(bank_deg) x {climb_envelope_text(af, to)}: "
+                                             f"the climb it has left in a {fmt(bank)} deg turn")
     elif climbing is False:
         rate = t.number("rate_mps", default=SPIRAL_DESCENT_RATE_MPS, lo=0.0, lo_open=True,
                         hi=MAX_DESCENT_RATE_MPS)

@@ -9,7 +9,10 @@ how to start it (trim).  It is read from the repository's top-level
                 wingspan_m, engine ("electric"|"piston")
     [speeds]    stall_mps, rotate_mps, approach_mps, climb_mps, cruise_mps, max_mps
     [limits]    max_bank_deg, max_load_factor, min_load_factor, max_roll_rate_dps,
-                max_climb_rate_mps, ceiling_m, aerobatic (bool)
+                max_climb_rate_mps, ceiling_m, aerobatic (bool); optional:
+                climb_rate_alt_m (where max_climb_rate_mps holds, default 0: sea level),
+                ceiling_climb_rate_mps (best climb rate at ceiling_m, default 0.508 m/s =
+                100 ft/min, the definition of a service ceiling): see :func:`climb_limit_mps`
     [trim]      cruise_throttle, gear_agl_m
     [fuel]      fuel_kg (on board at the start), cruise_fuel_flow_kgph (at cruise_mps,
                 1500 m, level); optional: without it a mission's duration is not checked
@@ -28,12 +31,19 @@ from pathlib import Path
 from testbed.errors import InputError
 from testbed.tomlcheck import Problems, Table, read_toml
 
-__all__ = ["Airframe", "AirframeError", "UnknownAirframeError", "aircraft_dir", "list_airframes", "load_airframe",
-           "METADATA_FILE", "MIN_AIRSPEED_STALL_RATIO"]
+__all__ = ["Airframe", "AirframeError", "UnknownAirframeError", "aircraft_dir", "climb_limit_mps",
+           "list_airframes", "load_airframe", "METADATA_FILE", "MIN_AIRSPEED_STALL_RATIO",
+           "SERVICE_CEILING_CLIMB_MPS", "CLIMB_ENVELOPE_FIELDS"]
 
 METADATA_FILE = "testbed.toml"
 #: Commanded airspeeds must be at least this multiple of the stall speed.
 MIN_AIRSPEED_STALL_RATIO = 1.3
+#: Best climb rate at a service ceiling, m/s: 100 ft/min, the definition of the service ceiling.
+SERVICE_CEILING_CLIMB_MPS = 100 * 0.3048 / 60.0
+#: Airframe fields that only check and generate missions (not flown: a mission that passes
+#: the check flies the same), left out of a mission's content hash so that adding them kept
+#: every cached truth.
+CLIMB_ENVELOPE_FIELDS = ("climb_rate_alt_m", "ceiling_climb_rate_mps")
 
 
 class AirframeError(InputError):
@@ -74,6 +84,8 @@ class Airframe:
     jsbsim_xml_dir: Path | None
     fuel_kg: float | None = None                # fuel on board at the start, kg
     cruise_fuel_flow_kgph: float | None = None  # fuel flow in level flight at cruise, kg/h
+    climb_rate_alt_m: float = 0.0               # altitude max_climb_rate_mps holds at, m
+    ceiling_climb_rate_mps: float = SERVICE_CEILING_CLIMB_MPS  # best climb rate at ceiling_m, m/s
 
     @property
     def endurance_s(self) -> float | None:
@@ -94,6 +106,21 @@ class Airframe:
     @property
     def max_roll_rate_radps(self) -> float:
         return math.radians(self.max_roll_rate_dps)
+
+
+def climb_limit_mps(airframe: Airframe, alt_m: float) -> float:
+    """The best wings-level climb rate ``airframe`` has at ``alt_m`` (ISA: the density
+    altitude), m/s: ``max_climb_rate_mps`` up to ``climb_rate_alt_m``, then falling linearly to
+    ``ceiling_climb_rate_mps`` at ``ceiling_m`` (the excess power of a piston engine falls
+    about linearly with density altitude; the service ceiling is where 100 ft/min is left).
+    Held at the end values outside that range.  Measured on the airframes (full throttle at
+    ``climb_mps``, ISA, the autopilot holding the airspeed): the line is within 10 % of
+    tb-uav's and tb-aero's climb at 2-6 km and below c172x's (the bundled model out-climbs the
+    POH above 2 km: 2.5 m/s at 3.6 km against the line's 1.0)."""
+    a = airframe
+    h0, h1 = a.climb_rate_alt_m, a.ceiling_m
+    x = 0.0 if h1 <= h0 else min(max((float(alt_m) - h0) / (h1 - h0), 0.0), 1.0)
+    return a.max_climb_rate_mps + x * (a.ceiling_climb_rate_mps - a.max_climb_rate_mps)
 
 
 #: Share of an airframe's endurance at cruise a mission may plan to fly: the rest is a
@@ -183,6 +210,11 @@ def _parse(top: Table, dirname: str) -> dict:
         v["max_climb_rate_mps"] = t.number("max_climb_rate_mps", required=True, **pos)
         v["ceiling_m"] = t.number("ceiling_m", required=True, **pos)
         v["aerobatic"] = t.boolean("aerobatic", required=True)
+        v["climb_rate_alt_m"] = t.number("climb_rate_alt_m", default=0.0, lo=-500.0,
+                                         hi=v["ceiling_m"], hi_open=True, why="below ceiling_m")
+        v["ceiling_climb_rate_mps"] = t.number(
+            "ceiling_climb_rate_mps", default=SERVICE_CEILING_CLIMB_MPS, lo=0.0, lo_open=True,
+            hi=v["max_climb_rate_mps"], why="up to max_climb_rate_mps")
         t.finish()
     if (t := sec["trim"]) is not None:
         v["cruise_throttle"] = t.number("cruise_throttle", required=True, lo=0.0, hi=1.0, lo_open=True)

@@ -12,13 +12,15 @@ byte.  The grammar (one step draws one element, weights in :data:`WEIGHTS`):
 - ``racetrack`` two 180 deg turns with straights of 30-240 s between (four segments);
 - ``orbit``     0.5-2.5 turns;  ``s_turns``  1-4 reversals of 30-90 deg;
 - ``spiral``    climbing or descending 100-600 m, the climb rate a share of the airframe's
-  banked-turn limit (:func:`~testbed.flight._segments.spiral_climb_limit_mps`);
-- ``climb`` / ``descent``  100-600 m at a drawn rate or guidance's default;
+  banked-turn limit at the spiral's top (:func:`~testbed.flight._segments.climb_bound_mps`);
+- ``climb`` / ``descent``  100-600 m at a drawn rate or guidance's default; a climb's rate
+  at most :data:`CLIMB_SHARE` of the airframe's climb performance at its top altitude
+  (:func:`~testbed.flight.airframes.climb_limit_mps`: it falls with density altitude);
 - ``pullup`` / ``pushover``  within a share of the load-factor limits;
 - ``roll``      aerobatic airframes only;
 - wind: a mean wind in 60 % of the missions, light turbulence in a quarter of those (then
-  no pull-ups, push-overs or rolls, and climbs at lower rates: :data:`TURBULENT_EXCLUDED`,
-  :data:`TURBULENT_CLIMB_SHARE`).
+  no pull-ups, push-overs or rolls, climbs with climb power, spirals at lower rates:
+  :data:`TURBULENT_EXCLUDED`, :data:`TURBULENT_CLIMB_SHARE`).
 
 Every commanded altitude stays in a band (:func:`altitude_band`) well inside ground ..
 ceiling, bank within the airframe's limit, airspeed within 1.3 stall (at the bank's load
@@ -58,10 +60,18 @@ WEIGHTS = {"straight": 3.0, "turn": 2.0, "racetrack": 1.0, "orbit": 1.0, "s_turn
 #: in light turbulence stalled tb-uav in the following orbit; without the push-over, or
 #: without the turbulence, the same mission flies).
 TURBULENT_EXCLUDED = ("pullup", "pushover", "roll")
-#: Highest share of the climb limit a commanded climb rate takes in turbulence: the
+#: Highest share of the climb limit (at the segment's top altitude) a commanded climb rate
+#: takes in calm air; a spiral's 0.8 of its banked limit (itself cos^2(bank) of it).
+CLIMB_SHARE = 0.7
+SPIRAL_SHARE = 0.8
+#: Highest share of the climb limit a spiral's commanded climb rate takes in turbulence: the
 #: autopilot holds the climb rate over the ground, so a downdraft of the turbulence (sigma
-#: ~1.5 m/s, tens of seconds long) adds to the climb through the air (a 3 m/s spiral at 0.7
-#: of tb-uav's limit stalled in one).
+#: ~2 m/s at 2 km, 2.5 m/s for 30 s in 15 min of c172x's light turbulence) adds to the climb
+#: through the air (a 3 m/s spiral at 0.7 of tb-uav's limit stalled in one).  Wings-level
+#: climbs in turbulence take climb power instead (no rate: guidance gives up climb rate for
+#: airspeed): c172x climbing at a held 1.58 m/s from 2042 m (random-2899202685 before the
+#: altitude bound) stalled in a 1.7 m/s downdraft 36 s long, and at 1.18 m/s fell to
+#: 27.8 m/s (1.06 stall); with climb power it kept 33.8 m/s.
 TURBULENT_CLIMB_SHARE = 0.4
 #: Share of the segments with an airspeed other than cruise.
 OFF_CRUISE_SHARE = 0.25
@@ -211,9 +221,8 @@ class _Builder:
             return self.orbit(steep)
         b = self.bank(steep)
         if up:
-            hi = TURBULENT_CLIMB_SHARE if self.turbulent else 0.8
-            rate = self.u(0.3 * hi / 0.8, hi, 2) * _segments.spiral_climb_limit_mps(
-                self.af.max_climb_rate_mps, b)
+            hi = TURBULENT_CLIMB_SHARE if self.turbulent else SPIRAL_SHARE
+            rate = self.u(0.3 * hi / SPIRAL_SHARE, hi, 2) * _segments.climb_bound_mps(self.af, to, b)
         else:
             rate = self.u(1.5, 6.0, 1)
         self.add(dict(type="spiral", bank_deg=b, to_alt_m=to, rate_mps=round(max(rate, 0.2), 2),
@@ -226,10 +235,10 @@ class _Builder:
         if to is None:
             return self.straight()
         if up:
-            hi = TURBULENT_CLIMB_SHARE if self.turbulent else 0.7
-            rate = (None if self.rng.random() < 0.3
-                    else round(self.u(0.3 * hi / 0.7, hi, 2) * self.af.max_climb_rate_mps, 2))
-            self.add(dict(type="climb", to_alt_m=to, rate_mps=rate))
+            # the draw is made in turbulence too (the same stream of draws), its rate dropped
+            rate = (None if self.rng.random() < 0.3 else round(
+                self.u(0.3, CLIMB_SHARE, 2) * _segments.climb_bound_mps(self.af, to), 2))
+            self.add(dict(type="climb", to_alt_m=to, rate_mps=None if self.turbulent else rate))
         else:
             rate = None if self.rng.random() < 0.3 else self.u(1.5, 8.0)
             self.add(dict(type="descent", to_alt_m=to, rate_mps=rate))
