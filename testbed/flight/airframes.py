@@ -33,17 +33,13 @@ from testbed.tomlcheck import Problems, Table, read_toml
 
 __all__ = ["Airframe", "AirframeError", "UnknownAirframeError", "aircraft_dir", "climb_limit_mps",
            "list_airframes", "load_airframe", "METADATA_FILE", "MIN_AIRSPEED_STALL_RATIO",
-           "SERVICE_CEILING_CLIMB_MPS", "CLIMB_ENVELOPE_FIELDS"]
+           "SERVICE_CEILING_CLIMB_MPS"]
 
 METADATA_FILE = "testbed.toml"
 #: Commanded airspeeds must be at least this multiple of the stall speed.
 MIN_AIRSPEED_STALL_RATIO = 1.3
 #: Best climb rate at a service ceiling, m/s: 100 ft/min, the definition of the service ceiling.
 SERVICE_CEILING_CLIMB_MPS = 100 * 0.3048 / 60.0
-#: Airframe fields that only check and generate missions (not flown: a mission that passes
-#: the check flies the same), left out of a mission's content hash so that adding them kept
-#: every cached truth.
-CLIMB_ENVELOPE_FIELDS = ("climb_rate_alt_m", "ceiling_climb_rate_mps")
 
 
 class AirframeError(InputError):

@@ -44,8 +44,7 @@ from testbed.errors import InputError, format_problem
 from testbed.flight import _segments
 from testbed.tomlcheck import Problems, Table, fmt, read_top
 from testbed.flight import generator
-from testbed.flight.airframes import (CLIMB_ENVELOPE_FIELDS, ENDURANCE_USABLE_SHARE, Airframe, AirframeError,
-                                      UnknownAirframeError,
+from testbed.flight.airframes import (ENDURANCE_USABLE_SHARE, Airframe, AirframeError, UnknownAirframeError,
                                       list_airframes, load_airframe, usable_endurance_s)
 
 __all__ = [
@@ -283,7 +282,7 @@ class Mission:
     def content_hash(self) -> str:
         """sha256 hex of everything that changes the flown truth (not path/description)."""
         af = {f.name: getattr(self.aircraft, f.name) for f in dataclasses.fields(self.aircraft)
-              if f.name not in ("dir", "jsbsim_xml_dir", "description", *CLIMB_ENVELOPE_FIELDS)}
+              if f.name not in ("dir", "jsbsim_xml_dir", "description")}
         doc = {
             "hash_version": HASH_VERSION,
             "name": self.name,
