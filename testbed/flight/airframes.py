@@ -28,6 +28,7 @@ import os
 from dataclasses import dataclass
 from pathlib import Path
 
+from testbed.earth import FT_M
 from testbed.errors import InputError
 from testbed.tomlcheck import Problems, Table, read_toml
 
@@ -39,7 +40,7 @@ METADATA_FILE = "testbed.toml"
 #: Commanded airspeeds must be at least this multiple of the stall speed.
 MIN_AIRSPEED_STALL_RATIO = 1.3
 #: Best climb rate at a service ceiling, m/s: 100 ft/min, the definition of the service ceiling.
-SERVICE_CEILING_CLIMB_MPS = 100 * 0.3048 / 60.0
+SERVICE_CEILING_CLIMB_MPS = 100 * FT_M / 60.0
 
 
 class AirframeError(InputError):
