@@ -303,13 +303,15 @@ def pyins_rms(result, traj, t1_s: float | None = None) -> dict:
 def compare_run(mission: str, imu: str, seed: int, outages=(), sensor_model: str = "bias",
                 time_step_s: float = TIME_STEP_S) -> dict:
     """One run's record: {"mission", "imu", "seed", "outages", "status" ("ok"/"failed"),
-    "error", "wall_s": {"testbed", "pyins"}, "rms": {platform: {METRICS}}, "score_check"}."""
+    "stage" (what failed: None, "testbed" or "pyins"), "error", "wall_s": {"testbed",
+    "pyins"}, "rms": {platform: {METRICS}}, "score_check"}.  A run whose pyins filter fails
+    (diverged to NaN, say) keeps the ekf's and master's figures."""
     from testbed.pipeline import run_mission
 
     object_strings()
     rec = {"mission": mission, "imu": imu, "seed": int(seed), "outages": list(outages),
-           "sensor_model": sensor_model, "status": "failed", "error": None, "wall_s": {},
-           "rms": {}, "score_check": None}
+           "sensor_model": sensor_model, "status": "failed", "stage": "testbed", "error": None,
+           "wall_s": {}, "rms": {}, "score_check": None}
     try:
         t0 = time.perf_counter()
         r = run_mission(mission, imu=imu, seed=int(seed), outages=list(outages))
@@ -323,11 +325,12 @@ def compare_run(mission: str, imu: str, seed: int, outages=(), sensor_model: str
         rec["score_check"] = rel
         if not rel <= SCORE_CHECK_REL:
             raise RuntimeError(f"error computation differs from score.json's by {rel:.2g} (relative)")
+        rec["stage"] = "pyins"
         t0 = time.perf_counter()
         traj = run_pyins(r, sensor_model=sensor_model, time_step_s=time_step_s)
         rec["wall_s"]["pyins"] = round(time.perf_counter() - t0, 2)
         rec["rms"]["pyins"] = pyins_rms(r, traj)
-        rec["status"] = "ok"
+        rec["status"], rec["stage"] = "ok", None
     except Exception as e:           # recorded; the bench goes on
         rec["error"] = f"{type(e).__name__}: {e}"
         rec["traceback"] = traceback.format_exc(limit=6)
@@ -344,15 +347,27 @@ def ekf_at_most_pyins(rec: dict) -> dict:
             "velocity": bool(e["vel_rms_mps"] <= p["vel_rms_mps"])}
 
 
+def pyins_failed(rec: dict) -> bool:
+    """The project's platforms ran and scored, pyins's filter did not (records of an older
+    bench without "stage" told by their figures)."""
+    return rec["status"] != "ok" and "ekf" in rec["rms"] and "pyins" not in rec["rms"]
+
+
 def summarize(records: list[dict]) -> dict:
-    """Counts over the runs: ok, failed, the ekf's level and velocity at most pyins's."""
+    """Counts over the runs: ok (both ran), failed, of which pyins alone failed; the ekf's
+    level and velocity at most pyins's over the runs where both ran (``ekf_*_le_pyins``) and
+    with pyins's failures counted as the ekf's (``..._or_pyins_failed``)."""
     ok = [r for r in records if r["status"] == "ok"]
     w = [ekf_at_most_pyins(r) for r in ok]
+    n_pf = sum(pyins_failed(r) for r in records)
     walls = [r["wall_s"].get("testbed", 0.0) + r["wall_s"].get("pyins", 0.0) for r in ok]
+    level, vel = sum(x["level"] for x in w), sum(x["velocity"] for x in w)
     return {"runs": len(records), "ok": len(ok), "failed": len(records) - len(ok),
-            "ekf_level_le_pyins": sum(x["level"] for x in w),
-            "ekf_vel_le_pyins": sum(x["velocity"] for x in w),
+            "pyins_failed": n_pf,
+            "ekf_level_le_pyins": level, "ekf_vel_le_pyins": vel,
             "ekf_level_and_vel_le_pyins": sum(x["level"] and x["velocity"] for x in w),
+            "ekf_level_le_pyins_or_pyins_failed": level + n_pf,
+            "ekf_vel_le_pyins_or_pyins_failed": vel + n_pf,
             "mean_wall_s_per_run": (round(float(np.mean(walls)), 1) if walls else None),
             "mean_pyins_wall_s": (round(float(np.mean([r["wall_s"]["pyins"] for r in ok])), 1)
                                   if ok else None)}
@@ -366,7 +381,11 @@ def format_run(rec: dict) -> str:
     out = (f"{rec['mission']} {rec['imu']} seed {rec['seed']}"
            + (f" outages {','.join(rec['outages'])}" if rec["outages"] else ""))
     if rec["status"] != "ok":
-        return out + f": FAILED {rec['error']}"
+        out += f": {'pyins ' if pyins_failed(rec) else ''}FAILED {rec['error']}"
+        if pyins_failed(rec):
+            out += "\n" + "\n".join("  " + f"{p:>11}" + " ".join(f"{rec['rms'][p][m]:>12.4g}"
+                                                                for m in METRICS) for p in PROJECT)
+        return out
     w = rec["wall_s"]
     lines = [out + f" (testbed {w['testbed']:.1f} s, pyins {w['pyins']:.1f} s)"]
     lines.append("  " + " ".join(f"{h:>11}" for h in _HEAD))
@@ -386,7 +405,8 @@ def format_table(records: list[dict]) -> str:
     for r in records:
         row = f"{r['mission']:<14} {r['imu']:<16} {r['seed']:>4}  "
         if r["status"] != "ok":
-            lines.append(row + f"FAILED {r['error'][:80]}")
+            what = "pyins FAILED" if pyins_failed(r) else "FAILED"
+            lines.append(row + f"{what} {r['error'][:80]}")
             continue
         row += "  ".join(f"{'/'.join(_fmt(r['rms'][p][m]) for p in ('ekf', 'master', 'pyins')):>22}"
                          for m in METRICS)
@@ -400,10 +420,12 @@ def _fmt(x: float) -> str:
 
 
 def format_summary(s: dict) -> str:
-    n = s["ok"]
-    return (f"runs {s['runs']}: ok {s['ok']}, failed {s['failed']}\n"
-            f"ekf level (roll and pitch RMS) at most pyins's: {s['ekf_level_le_pyins']} of {n}\n"
-            f"ekf velocity RMS at most pyins's: {s['ekf_vel_le_pyins']} of {n}\n"
+    n, m = s["ok"], s["ok"] + s["pyins_failed"]
+    return (f"runs {s['runs']}: ok {s['ok']}, failed {s['failed']} (pyins alone: {s['pyins_failed']})\n"
+            f"ekf level (roll and pitch RMS) at most pyins's: {s['ekf_level_le_pyins']} of {n} "
+            f"({s['ekf_level_le_pyins_or_pyins_failed']} of {m} counting pyins's failures)\n"
+            f"ekf velocity RMS at most pyins's: {s['ekf_vel_le_pyins']} of {n} "
+            f"({s['ekf_vel_le_pyins_or_pyins_failed']} of {m})\n"
             f"both: {s['ekf_level_and_vel_le_pyins']} of {n}\n"
             f"wall time per run: {s['mean_wall_s_per_run']} s (pyins {s['mean_pyins_wall_s']} s)")
 
@@ -462,7 +484,7 @@ def main(argv=None) -> int:
                     records[j] = f.result()
                 except Exception as e:      # the worker itself died
                     records[j] = {"mission": j[0], "imu": j[1], "seed": j[2], "outages": list(j[3]),
-                                  "sensor_model": j[4], "status": "failed",
+                                  "sensor_model": j[4], "status": "failed", "stage": "worker",
                                   "error": f"{type(e).__name__}: {e}", "wall_s": {}, "rms": {},
                                   "score_check": None}
                 print(format_run(records[j]), flush=True)

@@ -78,3 +78,28 @@ def test_error_computation_is_the_scores(perfect_run):
     mine = pc.platform_rms(r, "ekf")
     for m in pc.METRICS:
         assert mine[m] == pytest.approx(r.score["overall"]["ekf"][m], rel=pc.SCORE_CHECK_REL, abs=0.0)
+
+
+def test_summary_counts_the_ekf_against_pyins():
+    """The summary's counts: a run where pyins alone failed keeps the ekf's figures and is
+    counted apart; a run whose testbed stage failed counts nowhere."""
+    pc = _bench()
+
+    def rec(ekf, pyins, status="ok", stage=None):
+        keys = ("roll_rms_deg", "pitch_rms_deg", "heading_rms_deg", "vel_rms_mps", "pos_h_rms_m")
+        rms = {"ekf": dict(zip(keys, ekf)), "master": dict(zip(keys, ekf))}
+        if pyins is not None:
+            rms["pyins"] = dict(zip(keys, pyins))
+        return {"mission": "m", "imu": "g", "seed": 1, "outages": [], "status": status,
+                "stage": stage, "error": None if status == "ok" else "E", "rms": rms,
+                "wall_s": {"testbed": 1.0, "pyins": 2.0}}
+    runs = [rec((0.1, 0.1, 1, 0.1, 2), (0.2, 0.2, 1, 0.2, 2)),      # ekf better in both
+            rec((0.3, 0.1, 1, 0.1, 2), (0.2, 0.2, 1, 0.2, 2)),      # roll worse: level no
+            rec((0.1, 0.1, 1, 0.3, 2), (0.2, 0.2, 1, 0.2, 2)),      # velocity worse
+            rec((0.1, 0.1, 1, 0.1, 2), None, "failed", "pyins"),
+            {**rec((0, 0, 0, 0, 0), None, "failed", "testbed"), "rms": {}}]
+    s = pc.summarize(runs)
+    assert (s["runs"], s["ok"], s["failed"], s["pyins_failed"]) == (5, 3, 2, 1)
+    assert (s["ekf_level_le_pyins"], s["ekf_vel_le_pyins"], s["ekf_level_and_vel_le_pyins"]) == (2, 2, 1)
+    assert (s["ekf_level_le_pyins_or_pyins_failed"], s["ekf_vel_le_pyins_or_pyins_failed"]) == (3, 3)
+    assert "pyins FAILED" in pc.format_table(runs)
