@@ -56,6 +56,7 @@ solution must give score.json's figures: each run checks it (``score_check``).
 from __future__ import annotations
 
 import argparse
+import contextlib
 import json
 import math
 import os
@@ -199,20 +200,33 @@ def initial_pva(run, platform: str = "ekf"):
     return pva, sds
 
 
-def object_strings() -> None:
-    """Make this process's pandas keep column labels as Python strings (pandas 3 makes them
+@contextlib.contextmanager
+def object_strings():
+    """A context in which pandas keeps column labels as Python strings (pandas 3 makes them
     Arrow strings, whose label look-ups are what pyins's per-step loop spends most of its time
-    in: ~35 % less CPU, bit-identical trajectories measured).  A deprecated option: where it is
-    gone, nothing changes."""
+    in: ~35 % less CPU, bit-identical trajectories measured).  Only pyins runs in it: the
+    testbed's own stages and tables keep the default.  A deprecated option: where it is gone,
+    nothing changes."""
     import warnings
 
     import pandas as pd
-    with warnings.catch_warnings():
-        warnings.simplefilter("ignore")
-        try:
-            pd.set_option("future.infer_string", False)
-        except (KeyError, ValueError, pd.errors.OptionError):
-            pass
+
+    def put(value):
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore")
+            pd.set_option("future.infer_string", value)
+    try:
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore")
+            old = pd.get_option("future.infer_string")
+        put(False)
+    except (KeyError, ValueError, pd.errors.OptionError):
+        old = None
+    try:
+        yield
+    finally:
+        if old is not None:
+            put(old)
 
 
 def run_pyins(result, t_end_s: float | None = None, sensor_model: str = "bias",
@@ -308,7 +322,6 @@ def compare_run(mission: str, imu: str, seed: int, outages=(), sensor_model: str
     (diverged to NaN, say) keeps the ekf's and master's figures."""
     from testbed.pipeline import run_mission
 
-    object_strings()
     rec = {"mission": mission, "imu": imu, "seed": int(seed), "outages": list(outages),
            "sensor_model": sensor_model, "status": "failed", "stage": "testbed", "error": None,
            "wall_s": {}, "rms": {}, "score_check": None}
@@ -327,7 +340,8 @@ def compare_run(mission: str, imu: str, seed: int, outages=(), sensor_model: str
             raise RuntimeError(f"error computation differs from score.json's by {rel:.2g} (relative)")
         rec["stage"] = "pyins"
         t0 = time.perf_counter()
-        traj = run_pyins(r, sensor_model=sensor_model, time_step_s=time_step_s)
+        with object_strings():
+            traj = run_pyins(r, sensor_model=sensor_model, time_step_s=time_step_s)
         rec["wall_s"]["pyins"] = round(time.perf_counter() - t0, 2)
         rec["rms"]["pyins"] = pyins_rms(r, traj)
         rec["status"], rec["stage"] = "ok", None

@@ -30,10 +30,22 @@ def _bench():
 def perfect_run():
     from testbed.pipeline import run_mission
     pc = _bench()
-    pc.object_strings()
     r = run_mission("maneuvering", imu="perfect", seed=1)
     t1 = float(r.run.t_s[int(r.run.row0)]) + STRETCH_S
-    return pc, r, pc.run_pyins(r, t_end_s=t1), t1
+    with pc.object_strings():
+        traj = pc.run_pyins(r, t_end_s=t1)
+    return pc, r, traj, t1
+
+
+def test_object_strings_is_scoped():
+    """The pandas option pyins runs under is put back: the tests after this module (in the same
+    worker) compare tables with the default string columns."""
+    import pandas as pd
+    pc = _bench()
+    before = pd.DataFrame(columns=["a"]).columns.dtype
+    with pc.object_strings():
+        assert pd.DataFrame(columns=["a"]).columns.dtype == object
+    assert pd.DataFrame(columns=["a"]).columns.dtype == before
 
 
 def test_pyins_starts_on_the_ekf_state(perfect_run):
