@@ -781,8 +781,7 @@ class EkfPlatform(Platform):
                                 else "airspeed readmitted: reading moves again"))
             self._tas_frozen = now
         if now:
-            self.info["airspeed_rejected"] += 1
-            self.rejected_t.setdefault("airspeed", []).append(t_tick)
+            self._count_rejection("airspeed", t_tick)
         return now
 
     def _mag_rows(self, blk: Block, t_tick: float):
@@ -870,7 +869,7 @@ class EkfPlatform(Platform):
         dof = len(z)
         if kind in self._rej_since:
             self._nis.append((t_tick, nis, dof))
-        rej_key, use_key = _INFO_KEYS[kind]
+        use_key = _INFO_KEYS[kind][1]
         if math.isfinite(nis) and nis <= self._gates[dof]:
             acc = np.zeros(dof, dtype=np.bool_)
             K.update(self.x, self.P, H, z, r, math.inf, acc, self._est_now(t_tick))
@@ -878,8 +877,7 @@ class EkfPlatform(Platform):
             if kind in self._rej_since:
                 self._rej_since[kind] = None
             return
-        self.info[rej_key] += 1
-        self.rejected_t.setdefault(kind, []).append(t_tick)
+        self._count_rejection(kind, t_tick)
         if kind == "gnss_vel":
             self._last_vel_reject_t = t_tick
         if kind not in self._rej_since or not math.isfinite(nis):
@@ -910,9 +908,14 @@ class EkfPlatform(Platform):
         if was is None:
             self.events.append((t_tick, f"{kind} refused: innovations {mon.ratio(nu, hph):.0f}x "
                                         "their usual power"))
+        self._count_rejection(kind, t_tick)
+        return False
+
+    def _count_rejection(self, kind, t_tick) -> None:
+        """One refused measurement of ``kind`` at ``t_tick`` [s]: the info counter and the
+        record of rejection times (the gate's and the source monitors' alike)."""
         self.info[_INFO_KEYS[kind][0]] += 1
         self.rejected_t.setdefault(kind, []).append(t_tick)
-        return False
 
     def _relearn_source(self, kind, t_tick) -> None:
         """A source refused for long is not passing: its own error states start again
