@@ -10,7 +10,8 @@ import pytest
 
 from testbed.errors import InputError
 from testbed.io.schema import DTHETA_COLS, DV_COLS, FORCE_COLS, RATE_COLS
-from testbed.sensors.grades import GM_PEAK, list_grades, load_grade
+from testbed.sensors.allan import GM_PEAK
+from testbed.sensors.grades import list_grades, load_grade
 from testbed.sensors.imu import TERMS, simulate_imu
 from testbed.sensors.static import static_truth
 

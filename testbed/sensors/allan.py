@@ -17,8 +17,8 @@ Q      3 Q^2 / tau^2                          quantization   rad / m/s
 
 Constants (computed in this module's tests, see ``tests/test_allan.py``)
     * Gauss-Markov peak: max_tau ADEV_GM = :data:`GM_PEAK` sigma_b = 0.617364 sigma_b, at
-      tau = :data:`GM_PEAK_TAU` T = 1.892618 T (from the closed form; simulation agrees;
-      ``testbed.sensors.grades.GM_PEAK`` = 0.6174 is the same constant rounded).
+      tau = :data:`GM_PEAK_TAU` T = 1.892618 T (from the closed form; simulation agrees).
+      The sensor model's grades realize their in-run bias with these constants.
     * Bias instability B (datasheet, flicker convention) = ADEV floor / :data:`BI_FACTOR`
       (0.664).  A spec B is realized by a GM process with
       ``sigma_b = 0.664 B / GM_PEAK`` (:func:`gm_sigma_from_bias_instability`), so its

@@ -30,12 +30,15 @@ from pathlib import Path
 from testbed.earth import G0_MPS2
 from testbed.errors import InputError
 from testbed.rotations import DEG
+from testbed.sensors.allan import GM_PEAK, gm_sigma_from_bias_instability  # noqa: F401 (GM_PEAK re-exported)
 from testbed.tomlcheck import Table, read_top
 
 GRADES_DIR = Path(__file__).resolve().parent / "grades"
-#: ADEV peak of a first-order Gauss-Markov process is GM_PEAK x its sigma (at tau = 1.89 T):
-#: a spec bias instability B (flat-region ADEV / 0.664) is realized with sigma = 0.664 B / GM_PEAK.
-GM_PEAK = 0.6174
+# The ADEV peak of a first-order Gauss-Markov process is GM_PEAK x its sigma (at tau = 1.89 T):
+# a spec bias instability B (flat-region ADEV / 0.664) is realized with sigma 0.664 B / GM_PEAK.
+# Both constants live in testbed.sensors.allan, whose tests check GM_PEAK against the closed
+# form; this module held GM_PEAK rounded to 0.6174 until 2026-12 (the realized in-run bias
+# sigmas were then 5.8e-5 relatively smaller).
 BIAS_MODELS = ("gauss-markov", "random-walk")
 
 
@@ -45,7 +48,8 @@ class SensorSpec:
 
     All sigmas are 1-sigma per axis.  ``bias_instability`` is the datasheet figure B (unit/s):
     with bias_model "gauss-markov" the in-run bias is first-order Gauss-Markov with
-    correlation time ``bias_tau_s`` and sigma 0.664 B / GM_PEAK; with "random-walk" it is a
+    correlation time ``bias_tau_s`` and sigma 0.664 B / GM_PEAK
+    (:func:`testbed.sensors.allan.gm_sigma_from_bias_instability`); with "random-walk" it is a
     random walk whose rate random walk coefficient is ``bias_instability / sqrt(bias_tau_s)``.
     """
     range: float = math.inf                 # rad/s or m/s^2
@@ -64,7 +68,7 @@ class SensorSpec:
     @property
     def gm_sigma(self) -> float:
         """Stationary sigma of the Gauss-Markov in-run bias."""
-        return 0.664 * self.bias_instability / GM_PEAK
+        return gm_sigma_from_bias_instability(self.bias_instability)
 
 
 @dataclass(frozen=True)
