@@ -639,6 +639,22 @@ ROUND_TRIP_FREE = {"kfgins": {p: ("f32", 4 * 1.3e-13, 4 * 1.4e-8, "f32") for p i
                    {"gnss_damped": ("f32", 4 * 1.8e-14, 4 * 4.2e-9, "f32")}}
 
 
+def _round_trip_tol(fmt: str, platform: str) -> tuple:
+    """A platform's round-trip bounds; the master's are the largest of the platforms it blends
+    (its output is a convex combination of theirs, so its difference is bounded by the widest
+    of their differences, plus what a float32 sigma's rounding moves the weights: 4 x 2^-24
+    relative under sigma^-4 weights times the platforms' spread; 7e-9 m measured on the
+    master's altitude, gnss_damped's own up to 4.2e-9 m)."""
+    free = ROUND_TRIP_FREE.get(fmt, {})
+    if platform != "master" or not free:
+        return free.get(platform, ROUND_TRIP[fmt])
+    # with GNSS its position and velocity come from the aided platforms (MasterConfig's
+    # policy): ekf, scalar and gnss_damped; the free-inertial ones only in outages (none here)
+    rows = [ROUND_TRIP[fmt]] + [free[p] for p in ("gnss_damped",) if p in free]
+    return tuple("f32" if any(r[i] == "f32" for r in rows) else max(r[i] for r in rows)
+                 for i in range(4))
+
+
 #: formats without an airspeed channel: their replays navigate as testbed run --no-air-data
 NO_AIRSPEED = ("kfgins",)
 
@@ -657,7 +673,7 @@ def test_round_trip_gives_testbed_runs_navigation(flown, replays, fmt):
     for c in a.columns:
         if c == "t_s" or c not in b or a[c].dtype.kind != "f" or ".sigma" in c:
             continue
-        tol_att, tol_ll, tol_alt, tol_v = ROUND_TRIP_FREE.get(fmt, {}).get(c.split(".")[0], ROUND_TRIP[fmt])
+        tol_att, tol_ll, tol_alt, tol_v = _round_trip_tol(fmt, c.split(".")[0])
         x, y = a[c].to_numpy(float)[ia], b[c].to_numpy(float)[ib]
         ok = np.isfinite(x) & np.isfinite(y)
         assert (np.isfinite(x) == np.isfinite(y)).all(), c
