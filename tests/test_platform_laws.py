@@ -145,6 +145,61 @@ def test_self_damped_absorbs_gyro_drift():
     assert abs(eps[-1, 1]) < 0.02 * peak
 
 
+def _p1_filter(**params):
+    """A P1 whose channel filter starts at its smooth-flight steady state (e = 0)."""
+    p = drive("self_damped", 2.0, **params)[3]
+    p.e[:] = 0.0
+    p.P[:] = p.P_smooth
+    p.m[:] = 0.0
+    p.xi[:] = 0.0
+    p.held_s[:] = 0.0
+    return p
+
+
+def _turn_z(e_true, A=2.6, T=30.0, ramp=3.0, pre=120.0, post=120.0):
+    """1 s apparent accelerations of one channel [m/s^2]: the acceleration error e_true plus
+    the centripetal acceleration of a 90-degree turn in T s at 2.6 m/s^2 (a 15-degree bank),
+    rolled in and out over ``ramp`` s, between two straight legs."""
+    t = np.arange(0.0, pre + T + post)
+    u = t - pre
+    amp = A * np.clip(np.minimum(u / ramp, (T - u) / ramp), 0.0, 1.0)
+    return t, e_true + amp * np.cos(0.5 * np.pi * np.clip(u, 0.0, T) / T)
+
+
+def test_self_damped_gate_holds_the_acceleration_error_through_a_turn():
+    """The maneuver gate keeps a turn's true acceleration out of e: after the turn e is
+    within 0.015 m/s^2 of the acceleration error (measured 0.007; a 1.5 mrad tilt) where the
+    adaptive R alone (gate_sigma=0) lets 0.062 m/s^2 in (a 6 mrad tilt to settle)."""
+    err = {}
+    for gate in (3.0, 0.0):
+        p = _p1_filter(gate_sigma=gate)
+        t, z = _turn_z(0.02)
+        e = np.array([(p._smooth(0, zk, 1.0), p.e[0])[1] for zk in z])
+        err[gate] = float(np.max(np.abs(e[(t > 150.0) & (t < 270.0)] - 0.02)))
+        assert np.max(np.abs(e[60:120] - 0.02)) < 1e-4        # converged before the turn
+    assert err[3.0] < 0.015
+    assert err[0.0] > 0.04
+
+
+def test_self_damped_gate_takes_up_a_lasting_error():
+    """An acceleration error step beyond the gate (0.5 m/s^2, a 50 mrad tilt) is held for
+    hold_max_s, then taken up: within 10 % before hold_max_s + 15 s (measured 67 s), not
+    before hold_max_s; while held, e follows the loop's model under the held command,
+    e(t) = e0 exp(-g kp t)."""
+    p = _p1_filter()
+    z = np.r_[np.zeros(60), np.full(300, 0.5)]
+    e = np.array([(p._smooth(0, zk, 1.0), p.e[0])[1] for zk in z])
+    k = int(np.flatnonzero(np.abs(e - 0.5) < 0.05)[0]) - 59      # seconds after the step
+    assert p.hold_max_s <= k < p.hold_max_s + 15.0
+    # the held model: from a known e0, ten gated ticks
+    p = _p1_filter()
+    p.e[0] = 0.1
+    for _ in range(10):
+        assert p._smooth(0, 0.1 + 3.0, 1.0) == 0.0
+    assert p.e[0] == pytest.approx(0.1 * math.exp(-p.g * p.kp * 10.0), rel=1e-12)
+    assert p.held_s[0] == 10.0
+
+
 # --- P2 -------------------------------------------------------------------------------
 
 @pytest.fixture(scope="module")

@@ -13,8 +13,11 @@ q) from z with a noise variance that adapts to the detected maneuver level:
     R_k = r_min + m_k,    m_k = max(nu_k^2, a m_{k-1} + (1 - a) nu_k^2),  a = exp(-dt/tau_m)
 
 (nu = z - e_prior: fast attack, slow release), so in smooth flight the filter is a
-first-order lag of ``smoothing_tau_s`` on a~ and in a turn its gain collapses and e
-holds: the platform coasts as P0 instead of erecting to the apparent vertical.  The
+first-order lag of ``smoothing_tau_s`` on a~ and in a turn its gain collapses.  Collapsed
+is not zero: a 15-degree-bank turn of 30 s still leaked 0.17 m/s^2 into e (a 17 mrad tilt
+after the turn), so an innovation beyond 3 smooth-flight sigmas is gated out and e holds
+(:meth:`SelfDampedPlatform._smooth`): the platform coasts as P0 instead of erecting to the
+apparent vertical, and takes an innovation that outlasts ``hold_max_s`` as an error.  The
 damping law is the PI of :func:`testbed.nav.damping.self_damped` on e:
 
     w_c = kp e + ki xi,   xi' = min(1, K_k / K_smooth) e
@@ -23,6 +26,13 @@ placing the tilt loop at omega_n = 1/(zeta tau_s).  ``q`` follows from the lag w
 the steady gain K of the random-walk filter at R = r_min satisfies K^2/(1-K) = q dt / r_min,
 K = 1 - exp(-dt / smoothing_tau_s).
 
+The accelerometer bias B that P1 levels against is what the shared compensation leaves of
+the part's: the compensation carries the ``ekf``'s bias estimates, learned while GNSS aids
+it (:class:`testbed.nav.navigator.Compensation`), so P1's smooth-flight floor is the
+residual's B/g, not the raw part's (``bench/p1_level_floor.py`` measures both).  Through
+turns the ``ekf`` separates the horizontal bias from the tilt only as far as the gyro's
+scale factor and misalignment (not estimated into the compensation) let it.
+
 At the start of a GNSS outage P1 is re-seeded from the ``ekf`` (:meth:`aiding_lost`): the
 multiplatform hand-over, so that the self-damped loop starts from the best level there is.
 
@@ -30,10 +40,11 @@ The velocity is slaved (see the damping model): P1 is a level reference; it clai
 velocity or position accuracy (NaN sigma).  Predicted level 1-sigma:
 sqrt((B/g)^2 + sigma_noise^2 + (P_e - P_smooth)/g^2 + sigma_drift^2 + (psi a / g)^2), with B
 the shared accelerometer bias uncertainty, sigma_noise the loop's response to smooth-flight
-acceleration noise (:func:`_noise_tilt_sigma`), P_e - P_smooth what a maneuver left unfollowed,
-sigma_drift the loop's steady response to the gyro's in-run drift (:meth:`_drift_tilt_sigma`)
-and psi a / g the heading-error coupling
-(:meth:`~testbed.nav.platforms.base.Platform.track_heading`).
+acceleration noise (:func:`_noise_tilt_sigma`), P_e - P_smooth what a maneuver left unfollowed
+(and what a gated coast added), sigma_drift the loop's steady response to the gyro's in-run
+drift (:meth:`_drift_tilt_sigma`) and psi a / g the heading-error coupling
+(:meth:`~testbed.nav.platforms.base.Platform.track_heading`), a no larger than the gate's
+edge (a gated acceleration does not reach e).
 """
 
 from __future__ import annotations
@@ -54,12 +65,15 @@ class SelfDampedPlatform(Platform):
     """P1.  tau_s [s], zeta [-]: the PI loop; smoothing_tau_s [s]: the smooth-flight lag;
     accel_floor_mps2: sqrt(r_min), the true acceleration's floor in smooth flight
     (turbulence); release_tau_s: how fast the maneuver level decays; nominal_dt_s: the
-    tick the filter is tuned for."""
+    tick the filter is tuned for; gate_sigma: the maneuver gate, in smooth-flight sigmas of
+    the innovation (0 or None: no gate, the adaptive R alone); hold_max_s [s]: the longest
+    the gate holds before the innovation counts as an error to take up (:meth:`_smooth`)."""
 
     name = "self_damped"
 
     def __init__(self, init, t_s, ctx, tau_s=60.0, zeta=0.7, smoothing_tau_s=5.0,
-                 accel_floor_mps2=0.1, release_tau_s=10.0, nominal_dt_s=1.0, reseed=True):
+                 accel_floor_mps2=0.1, release_tau_s=10.0, nominal_dt_s=1.0, reseed=True,
+                 gate_sigma=3.0, hold_max_s=60.0):
         super().__init__(init, t_s, ctx)
         self.smoothing_tau_s = float(smoothing_tau_s)
         #: the lag the python-control model carries: the filter's own plus one tick, the
@@ -95,6 +109,10 @@ class SelfDampedPlatform(Platform):
         #: the filter's gain per tick (both channels), for the record
         self.gain_history = []
         self.reseed = bool(reseed)
+        self.gate_sigma = float(gate_sigma or 0.0)
+        self.hold_max_s = float(hold_max_s)
+        #: per channel, how long the maneuver gate has held [s]
+        self.held_s = np.zeros(2)
         #: times [s] P1 was re-seeded from the ekf (outage starts)
         self.reseeds = []
 
@@ -137,23 +155,56 @@ class SelfDampedPlatform(Platform):
             return
         v = self.sol.v_n_mps
         a_app = (v[blk.b] - v[blk.a]) / dt
-        decay = math.exp(-dt / self.release_tau_s)
+        # what a coast adds to e = -g Phi + B per tick: the gyro drift's tilt grows as
+        # g sigma_w T, the gyro scale/misalignment tilts the platform by sigma_sm per radian
+        # turned (neither is in the shared compensation)
+        sg, _ = ctx_bias_sigma(self.ctx)
+        sm = float(getattr(self.ctx.prior, "gyro_scale_misalignment", 0.0) or 0.0)
+        turned = float(np.linalg.norm(blk.dtheta_rad[1:].sum(axis=0)))
+        coast = ((self.g * sg) ** 2, (self.g * sm * turned) ** 2)
         gains = np.empty(2)
         c = self.sd.corr
         for ch, (iv, it, s) in enumerate(CHANNELS):
-            Pp = self.P[ch] + self.q * dt
-            nu = a_app[iv] - self.e[ch]
-            self.m[ch] = max(nu * nu, decay * self.m[ch] + (1.0 - decay) * nu * nu)
-            R = self.r_min + self.m[ch]
-            K = Pp / (Pp + R)
-            self.e[ch] += K * nu
-            self.P[ch] = (1.0 - K) * Pp
-            gains[ch] = K
-            # integrate e only as far as the filter currently believes it (K / K_smooth): a
-            # held estimate in a maneuver must not ramp the command up
-            self.xi[ch] += min(K / self.K_smooth, 1.0) * self.e[ch] * dt
+            gains[ch] = self._smooth(ch, float(a_app[iv]), dt, coast)
             c[it] = s * (self.kp * self.e[ch] + self.ki * self.xi[ch])
         self.gain_history.append((float(blk.t_s[-1]), gains))
+
+    def _smooth(self, ch: int, z_mps2: float, dt: float, coast=(0.0, 0.0)) -> float:
+        """One tick of channel ``ch``'s adaptive filter on the apparent acceleration z [m/s^2]
+        over dt [s]; updates e, P, m and the integral xi, returns the gain.
+
+        The maneuver gate: an innovation beyond ``gate_sigma`` smooth-flight sigmas
+        (sqrt(P + r_min)) is true acceleration, not the acceleration error; the filter then
+        holds (gain 0) instead of taking a little of it (the adaptive R alone let a 30 s,
+        15-degree-bank turn into e: a 17 mrad tilt afterwards, settling over 4 minutes).
+        While it holds, e follows its own model under the held command (the loop keeps
+        levelling the error it knew: de/dt = -g kp e) and P grows by what the coast adds
+        (``coast``: (g sigma_w)^2 per s^2 of the hold, (g sigma_sm turned)^2 per tick), so a
+        coast long enough to matter opens the gate again.  After ``hold_max_s`` of holding the
+        innovation is an error, not a maneuver: P is raised to it and the filter takes it
+        up (no lock-out)."""
+        e, P = self.e, self.P
+        nu = z_mps2 - e[ch]
+        decay = math.exp(-dt / self.release_tau_s)
+        self.m[ch] = max(nu * nu, decay * self.m[ch] + (1.0 - decay) * nu * nu)
+        R = self.r_min + self.m[ch]
+        Pp = P[ch] + self.q * dt
+        if self.gate_sigma and nu * nu > self.gate_sigma ** 2 * (Pp + self.r_min):
+            if self.held_s[ch] < self.hold_max_s:
+                T0 = self.held_s[ch]
+                self.held_s[ch] = T0 + dt
+                P[ch] = Pp + coast[0] * ((T0 + dt) ** 2 - T0 ** 2) + coast[1]
+                e[ch] *= math.exp(-self.g * self.kp * dt)
+                return 0.0
+            Pp = max(Pp, nu * nu)
+        self.held_s[ch] = 0.0
+        K = Pp / (Pp + R)
+        e[ch] += K * nu
+        P[ch] = (1.0 - K) * Pp
+        # integrate e only as far as the filter currently believes it (K / K_smooth): a
+        # held estimate in a maneuver must not ramp the command up
+        self.xi[ch] += min(K / self.K_smooth, 1.0) * e[ch] * dt
+        return K
 
     def aiding_lost(self, platforms: dict, blk: Block) -> None:
         """Take over from the aided solution: at the start of an outage P1 is re-seeded with
@@ -173,6 +224,7 @@ class SelfDampedPlatform(Platform):
         self.e[:] = 0.0
         self.m[:] = 0.0
         self.P[:] = self.P_smooth
+        self.held_s[:] = 0.0
         # the heading is now the ekf's, and so is its uncertainty
         ys = src.sigma[blk.b, YAW]
         if np.isfinite(ys):
@@ -182,6 +234,10 @@ class SelfDampedPlatform(Platform):
     def report(self, blk: Block) -> None:
         sg, sa = ctx_bias_sigma(self.ctx)
         yaw, acc = self.track_heading(blk)
+        if self.gate_sigma:
+            # the heading error couples into the level only through the accelerations the
+            # gate lets into e: at most the gate's edge
+            acc = min(acc, self.gate_sigma * math.sqrt(self.P_smooth + self.r_min))
         # P_e above its smooth-flight value: the acceleration error the filter has not been
         # able to follow (held through a maneuver), as a tilt
         held = max(float(np.max(self.P)) - self.P_smooth, 0.0) / self.g ** 2
