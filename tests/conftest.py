@@ -44,10 +44,12 @@ def flights() -> Flights:
     return Flights()
 
 
-def navigate_flight(flights: Flights, mission: str, grade_name: str, seed: int = 1, outages=()):
+def navigate_flight(flights: Flights, mission: str, grade_name: str, seed: int = 1, outages=(),
+                    air_data: bool = False):
     """(truth, NavRun, score_run object) of the default navigator (every platform and the
     master) on a session flight: sensed with ``grade_name`` and standalone GNSS ("single")
-    at sensor seed ``seed``, GNSS outages ``outages`` ((start_s, duration_s) pairs)."""
+    at sensor seed ``seed``, GNSS outages ``outages`` ((start_s, duration_s) pairs); with
+    ``air_data`` the navigator also gets the sensed airspeed stream (as ``testbed run``)."""
     from testbed.nav.alignment import ImuPrior
     from testbed.nav.navigator import NavConfig, navigate
     from testbed.scoring import score_run
@@ -60,7 +62,8 @@ def navigate_flight(flights: Flights, mission: str, grade_name: str, seed: int =
     streams, _ = sense(truth, SensorSuite(imu=grade, gnss=GNSS_SPECS["single"]), seed=seed,
                        outages=list(outages))
     run = navigate(streams["imu"], streams["gnss"], streams["baro"],
-                   NavConfig(prior=ImuPrior.from_grade(grade), grade=grade))
+                   NavConfig(prior=ImuPrior.from_grade(grade), grade=grade),
+                   airspeed=streams.get("airspeed") if air_data else None)
     applied = [(float(s), float(d)) for s, d in streams["gnss"].attrs.get("outages", [])]
     score = score_run(truth, run, applied, mission=mission, aircraft="c172x", imu=grade_name,
                       seed=seed)
@@ -76,10 +79,12 @@ class Navigated:
         self._flights = flights
         self._memo = {}
 
-    def get(self, mission: str, grade_name: str, seed: int = 1, outages=()):
-        key = (mission, grade_name, seed, tuple((float(s), float(d)) for s, d in outages))
+    def get(self, mission: str, grade_name: str, seed: int = 1, outages=(), air_data: bool = False):
+        key = (mission, grade_name, seed, tuple((float(s), float(d)) for s, d in outages),
+               bool(air_data))
         if key not in self._memo:
-            self._memo[key] = navigate_flight(self._flights, mission, grade_name, seed, outages)
+            self._memo[key] = navigate_flight(self._flights, mission, grade_name, seed, outages,
+                                              air_data)
         return self._memo[key]
 
 

@@ -21,7 +21,7 @@ from testbed.scoring import format_score, score_run, truth_at
 #: the score.json contract, spelled out (not imported: the test is the contract's second copy)
 TOP_KEYS = {"mission", "aircraft", "imu", "seed", "platforms", "modes", "overall",
             "mode_detection", "outages", "nees"}
-OPTIONAL_TOP_KEYS = {"consistency", "fault_detection"}
+OPTIONAL_TOP_KEYS = {"consistency", "fault_detection", "wind"}
 ENTRY_KEYS = {"duration_s",
               "roll_rms_deg", "roll_p95_deg", "roll_max_deg",
               "pitch_rms_deg", "pitch_p95_deg", "pitch_max_deg",

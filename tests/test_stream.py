@@ -358,10 +358,16 @@ def test_ground_station_status(run, tmp_path):
     assert np.array_equal(np.array([[m.wind_x, m.wind_y, m.wind_z] for m in tw]), wt.astype(np.float32))
     agl = run.truth["agl_m"].to_numpy(float)
     assert of("ALTITUDE", 2)[0].altitude_terrain == pytest.approx(agl[0], abs=1e-3)
-    # the navigation vehicles' wind from their wind triangle once aligned (7 s on): near calm
+    # the navigation vehicles send the ekf's wind estimate (nav.parquet's ekf.wind_*) from its
+    # first tick on (the wind triangle only for a run without one): near calm
     w1 = of("WIND_COV", 1)
-    assert [m.time_usec for m in w1] == [k * 1_000_000 for k in range(7, 31)]
+    t_w = run.nav["t_s"].to_numpy(float)[np.isfinite(run.nav["ekf.wind_n_mps"].to_numpy(float))]
+    assert [m.time_usec for m in w1] == [k * 1_000_000 for k in range(math.ceil(t_w[0]), 31)]
     assert all(math.hypot(m.wind_x, m.wind_y) < 3.0 for m in w1)
+    k20 = int(np.searchsorted(run.nav["t_s"].to_numpy(float), 20.0 + 1e-9, side="right") - 1)
+    m20 = next(m for m in w1 if m.time_usec == 20_000_000)
+    assert (m20.wind_x, m20.wind_y) == (np.float32(run.nav["ekf.wind_n_mps"].iloc[k20]),
+                                        np.float32(run.nav["ekf.wind_e_mps"].iloc[k20]))
 
     # innovation test ratios of the ekf vehicle against the fix of 15 s (delivered at 15.11 s),
     # recomputed: dp^2 / (25 (s_ins^2 + s_fix^2)), horizontal and vertical, and the velocity's

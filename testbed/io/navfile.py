@@ -1,6 +1,7 @@
 """The ``nav.parquet`` file of a run directory: one row per ``stride`` IMU samples of every
 platform's solution and sigmas and the master's (``<platform>.<column>``: t_s and geodetic
-positions float64, the rest float32, ``master.mode`` categorical), written atomically with
+positions float64, the rest float32, ``master.mode`` categorical; a wind-estimating filter's
+``wind_n_mps``, ``wind_e_mps`` and their ``sigma_wind_*``, held from its last tick), written atomically with
 its schema metadata (:func:`write_nav_parquet`); the rate rule of ``--nav-rate``
 (:func:`nav_stride`).  ``testbed run`` and ``testbed replay`` write it; the stream reads it."""
 
@@ -71,6 +72,16 @@ def nav_table(run, stride: int = 1) -> pd.DataFrame:
         sg = np.full((n, 9), np.nan) if sg is None else np.asarray(sg, dtype=float)[rows]
         for i, c in enumerate(SIGMA_COLS):
             put(f"{p}.sigma_{c}", sg[:, i])
+        w = (getattr(run, "winds", None) or {}).get(p)
+        if w is not None:
+            # the estimate of the last tick at or before each row (NaN before the first)
+            k = np.searchsorted(np.asarray(w["t_s"], float), t, side="right") - 1
+            have = k >= 0
+            for key, prefix in (("wind_ne_mps", "wind"), ("sigma_ne_mps", "sigma_wind")):
+                for j, ax in enumerate(("n", "e")):
+                    x = np.full(n, np.nan)
+                    x[have] = np.asarray(w[key], float)[k[have], j]
+                    put(f"{p}.{prefix}_{ax}_mps", x)
     if run.mode is not None:
         cols["master.mode"] = pd.Categorical(np.asarray(run.mode)[rows].astype(str))
     return pd.DataFrame(cols, copy=False)

@@ -413,6 +413,9 @@ def navigate(imu, gnss, baro=None, config: NavConfig | None = None, progress=Non
                        "faults": [f.record() for f in cfg.faults]})
     run.yaw_ref = gsf
     run.health = {k: p.health for k, p in plats.items()}
+    #: each wind-estimating filter's wind per tick: {platform: EkfPlatform.wind_record()}
+    run.winds = {k: w for k, w in ((k, p.wind_record()) for k, p in plats.items()
+                                   if hasattr(p, "wind_record")) if w is not None}
     #: when each filter's gates rejected what: {platform: {kind: tick times [s]}}
     run.rejections = {k: {kind: np.asarray(v) for kind, v in p.rejected_t.items()}
                       for k, p in plats.items() if getattr(p, "rejected_t", None)}

@@ -25,8 +25,8 @@ def score_key(metric: str, stat: str) -> str:
 #: Keys of every {MODE: {PLATFORM: ...}} and "overall" entry of a score, in order.
 SCORE_KEYS = ("duration_s",) + tuple(score_key(m, s) for m in SCORE_METRICS for s in SCORE_STATS)
 
-#: Top-level keys of a score (the contract); ``"consistency"`` and ``"fault_detection"`` are
-#: optional extras.
+#: Top-level keys of a score (the contract); ``"consistency"``, ``"fault_detection"`` and
+#: ``"wind"`` are optional extras.
 SCORE_TOP_KEYS = ("mission", "aircraft", "imu", "seed", "platforms", "modes", "overall",
                   "mode_detection", "outages", "nees")
 

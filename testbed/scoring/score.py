@@ -16,9 +16,11 @@ from testbed.scoring.stats import OUTAGE_AFTER_S, _abs_stats, _drift_rows, _insi
 
 
 #: Every truth column :func:`score_run` and :func:`error_magnitudes` read (the NEES
-#: interpolates the quaternion too): a truth table of these alone scores a run as the whole.
+#: interpolates the quaternion too, the wind score the wind): a truth table of these alone
+#: scores a run as the whole (in the truth table's column order).
 SCORED_TRUTH_COLS = ("t_s", "lat_rad", "lon_rad", "alt_m", "vn_mps", "ve_mps", "vd_mps",
-                     "qw", "qx", "qy", "qz", "roll_rad", "pitch_rad", "yaw_rad", "mode")
+                     "qw", "qx", "qy", "qz", "roll_rad", "pitch_rad", "yaw_rad",
+                     "wind_n_mps", "wind_e_mps", "mode")
 
 #: Truth columns a score reads (:func:`nav_errors`'s, less the quaternion).
 _SCORE_TRUTH_COLS = ("t_s", "lat_rad", "lon_rad", "alt_m", "vn_mps", "ve_mps", "vd_mps",
@@ -168,7 +170,8 @@ def score_run(truth: pd.DataFrame, run, outages, mission: str, aircraft: str, im
          "nees": {platform: mean NEES (dof 9)}                  # platforms with a covariance
          "consistency": {"inside_3sigma": {label or "all": {platform: {component: share}}},
                          "nees": {platform: nees_stats + inside_3sigma per state}},
-         "fault_detection": testbed.scoring.faults.fault_scores (None without a master)}
+         "fault_detection": testbed.scoring.faults.fault_scores (None without a master),
+         "wind": testbed.scoring.wind.wind_scores (only where a filter estimates the wind)}
 
     Statistics (:func:`per_mode_metrics`): roll/pitch/heading [deg] are signed component
     errors (RMS of the signed error, p95/max of |error|; roll and heading wrapped), vel the
@@ -238,4 +241,7 @@ def score_run(truth: pd.DataFrame, run, outages, mission: str, aircraft: str, im
     score["consistency"] = {"inside_3sigma": inside, "nees": nees_detail}
     from testbed.scoring.faults import fault_scores
     score["fault_detection"] = fault_scores(truth, run)
+    from testbed.scoring.wind import wind_scores
+    if (w := wind_scores(truth, run)) is not None:
+        score["wind"] = w
     return json_ready(score)

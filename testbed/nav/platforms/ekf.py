@@ -318,6 +318,7 @@ class EkfPlatform(Platform):
         #: wind estimate N, E [m/s] (the wind states' closed loop) and whether the vehicle
         #: has been airborne (a ground start: 10 m above the start height)
         self.wind = np.zeros(2)
+        self._wind_rec = []                      # (t_s, wind N, E, sigma N, E) per tick
         self._airborne = init.v_n_mps is not None and float(np.hypot(*init.v_n_mps[:2])) > 2 * sideslip_min_speed_mps
         self._ground_h = float(init.alt_m)
         self._has_lever = None
@@ -1081,6 +1082,19 @@ class EkfPlatform(Platform):
         self.health[blk.a + 1:blk.b + 1] = h
         # the next block starts from the state after this tick's update (x, P unchanged since)
         self._m2_start = self._m2_post
+        if self.i_w >= 0:
+            i = self.i_w
+            self._wind_rec.append((t, self.wind[0] - self.x[i], self.wind[1] - self.x[i + 1],
+                                   math.sqrt(self.P[i, i]), math.sqrt(self.P[i + 1, i + 1])))
+
+    def wind_record(self) -> dict | None:
+        """The wind estimate at every tick, or None without wind states: {"t_s": (m,) tick
+        times [s], "wind_ne_mps": (m, 2) the mean horizontal wind N, E it blows toward
+        [m/s], "sigma_ne_mps": (m, 2) their 1-sigma [m/s]}."""
+        if self.i_w < 0:
+            return None
+        r = np.array(self._wind_rec, dtype=float).reshape(-1, 5)
+        return {"t_s": r[:, 0], "wind_ne_mps": r[:, 1:3], "sigma_ne_mps": r[:, 3:5]}
 
     def covariance_record(self) -> dict:
         """{"t_s": (m,) tick times, "P": (m, 9, 9)}: second moment (P + x x^T) of the error
