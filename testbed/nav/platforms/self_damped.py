@@ -43,8 +43,7 @@ the shared accelerometer bias uncertainty, sigma_noise the loop's response to sm
 acceleration noise (:func:`_noise_tilt_sigma`), P_e - P_smooth what a maneuver left unfollowed
 (and what a gated coast added), sigma_drift the loop's steady response to the gyro's in-run
 drift (:meth:`_drift_tilt_sigma`) and psi a / g the heading-error coupling
-(:meth:`~testbed.nav.platforms.base.Platform.track_heading`), a no larger than the gate's
-edge (a gated acceleration does not reach e).
+(:meth:`~testbed.nav.platforms.base.Platform.track_heading`).
 """
 
 from __future__ import annotations
@@ -233,11 +232,11 @@ class SelfDampedPlatform(Platform):
 
     def report(self, blk: Block) -> None:
         sg, sa = ctx_bias_sigma(self.ctx)
+        # the full acceleration, not only what the gate lets into e: a hold that runs out
+        # takes up a long maneuver's acceleration, heading error and all (capped at the
+        # gate's edge the sigma was overconfident: 83 % inside 3 sigma on a book-mems
+        # battery run, and the master took P1's 10-degree maneuver level)
         yaw, acc = self.track_heading(blk)
-        if self.gate_sigma:
-            # the heading error couples into the level only through the accelerations the
-            # gate lets into e: at most the gate's edge
-            acc = min(acc, self.gate_sigma * math.sqrt(self.P_smooth + self.r_min))
         # P_e above its smooth-flight value: the acceleration error the filter has not been
         # able to follow (held through a maneuver), as a tilt
         held = max(float(np.max(self.P)) - self.P_smooth, 0.0) / self.g ** 2
