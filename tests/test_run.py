@@ -335,6 +335,20 @@ def test_nav_stride():
         nav_stride(200.0, 30.0)
 
 
+def test_climb_outage_air_data_holds_the_lateral_velocity(end_to_end):
+    """The end-to-end run's 60 s outage (300:60) falls in maneuvering's climb, where the ekf
+    takes no zero-sideslip update with GNSS (P-factor sideslip) but does in the outage, its
+    claim widened (EkfPlatform sideslip_climb_sigma_mps, _tau_s): book-mems seed 1, the ekf's
+    drift at 60 s 17 m (443 m without it), and the wind it keeps through the outage's end
+    0.19 m/s RMS in steady flight, all inside 3 sigma (1.54 m/s, 77 %, without it: the
+    velocity error went into the wind at GNSS return)."""
+    s = json.loads(end_to_end[1])
+    assert s["outages"][0]["drift_h_m"]["ekf"]["60"] < 35.0
+    w = s["wind"]["ekf"]
+    assert w["rms_mps"] < 0.4 and w["inside_3sigma"] > 0.95
+    assert s["nees"]["ekf"] < 12.0
+
+
 def test_nav_parquet_rate(end_to_end):
     """testbed run writes nav.parquet at 10 Hz by default: every 20th IMU row of 200 Hz from
     the first, the rate and stride in its schema metadata; the stream reads it."""

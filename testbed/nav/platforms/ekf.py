@@ -110,7 +110,7 @@ import numpy as np
 
 from testbed.earth import G0_MPS2
 from testbed.kernels import ekf as K
-from testbed.nav.platforms.base import Block, Platform, sigma_row
+from testbed.nav.platforms.base import GNSS_TIMEOUT_S, Block, Platform, sigma_row
 from testbed.nav.source_health import InnovationMonitor, frozen
 from testbed.rotations import DEG, cross3, wrap_pi_remainder
 
@@ -196,6 +196,12 @@ class EkfPlatform(Platform):
     baro_drift_m, baro_drift_tau_s : the baro error's random walk, sigma over tau
     q_scale : factor on every process-noise density (tuning)
     bias_process : "random-walk" (default) or "gauss-markov" (see the module docstring)
+    sideslip_max_vz_mps : no zero-sideslip update beyond this vertical speed [m/s] (a climb's
+        P-factor sideslip) ... except in a GNSS outage (no fix for ``GNSS_TIMEOUT_S``), where
+        it holds the lateral velocity with its claim widened by ``sideslip_climb_sigma_mps``
+        [m/s], a bias counted once per ``sideslip_climb_tau_s`` [s] (0: the old rule; tuned on
+        seeds 100-104, 60 s climb outages: book-mems 60 s drift median 123 -> 60 m, max 275 ->
+        155, industrial-mems 19 -> 18 m)
     """
 
     name = "ekf"
@@ -219,7 +225,9 @@ class EkfPlatform(Platform):
                  sideslip_sigma_mps: float = 1.0, wind_sigma_mps: float = 10.0,
                  wind_walk_mps_per_sqrt_s: float = 0.05, sideslip_min_speed_mps: float = 10.0,
                  yaw_accel_floor_mps2: float = 0.5, sideslip_adapt_s: float = 30.0,
-                 sideslip_max_vz_mps: float = 1.5, yaw_lost_rad: float = 15.0 * DEG,
+                 sideslip_max_vz_mps: float = 1.5, sideslip_climb_sigma_mps: float = 2.0,
+                 sideslip_climb_tau_s: float = 30.0,
+                 yaw_lost_rad: float = 15.0 * DEG,
                  yaw_lost_ratio: float = 3.0, airspeed_sigma_mps: float = 0.5,
                  airspeed_scale_sigma: float = 0.05, airspeed_bias_sigma_mps: float = 1.0,
                  airspeed_window_s: float = 0.25, mag_sigma_uT: float = 8.0,
@@ -290,6 +298,8 @@ class EkfPlatform(Platform):
         self.sideslip_r = float(sideslip_sigma_mps) ** 2
         self.sideslip_adapt_s = float(sideslip_adapt_s)
         self.sideslip_max_vz = float(sideslip_max_vz_mps)
+        self.sideslip_climb_sigma = float(sideslip_climb_sigma_mps or 0.0)
+        self.sideslip_climb_tau = float(sideslip_climb_tau_s)
         self._slip_e = self.sideslip_r
         self.tas_r = float(airspeed_sigma_mps) ** 2
         self._tas_e = self.tas_r
@@ -699,8 +709,13 @@ class EkfPlatform(Platform):
         # a propeller aircraft climbing at full power flies with its P-factor sideslip (c172x:
         # 0.9 deg in a climb, 0.1-0.4 in level flight): no zero-sideslip claim while the
         # vertical speed says the power is far from cruise
-        if abs(float(v[2])) > self.sideslip_max_vz:
-            return None
+        climbing = abs(float(v[2])) > self.sideslip_max_vz
+        if climbing:
+            # ... except in a GNSS outage, where the sideslip is what holds the lateral
+            # velocity: there its claim is widened by the P-factor sideslip instead
+            t_last = self._last_vel[0] if self._last_vel is not None else -math.inf
+            if not self.sideslip_climb_sigma or float(blk.t_s[-1]) - t_last <= GNSS_TIMEOUT_S:
+                return None
         q = self.sol.q_nb[b]
         C = np.empty((3, 3))
         K.dcm_into(q[0], q[1], q[2], q[3], C)
@@ -713,6 +728,11 @@ class EkfPlatform(Platform):
         # turbulence: the lateral gusts make the sideslip noisier (and correlated) than in
         # calm air
         self._slip_e, r = self._adapted_r(H[0], z, blk.dt_s, self._slip_e, self.sideslip_r)
+        if climbing:
+            # the P-factor sideslip is a bias over the climb, not noise: an update per tick
+            # with its variance would average it away, so its variance counts once per
+            # ``sideslip_climb_tau_s``
+            r += self.sideslip_climb_sigma ** 2 * max(self.sideslip_climb_tau / max(blk.dt_s, 1e-3), 1.0)
         return ("sideslip", H, np.array([z]), np.array([r]), None)
 
     def _adapted_r(self, h, z, dt_s, e, r_calm):
