@@ -170,7 +170,6 @@ def main():
         return report(json.loads(Path(a.table).read_text()))
     with tempfile.TemporaryDirectory() as d:
         m = str(windy_mission(Path(d)))
-        from testbed.pipeline import run_mission
         from testbed.flight.missions import load_mission
         from testbed.pipeline import fly_truth
         fly_truth(load_mission(m), None, 0)          # flown once, before the workers read it
