@@ -67,21 +67,20 @@ def parse_seeds(s: str) -> list[int]:
 
 
 def _drift_level(truth, run, start_s, dur_s, after_s, platforms):
-    """{platform: {"drift_<T>": horizontal drift [m] T s after the outage start, "level_rms_deg":
-    sqrt(mean(droll^2 + dpitch^2)) over the outage}} from the run's errors."""
+    """{platform: {"drift_<T>": horizontal drift [m] T s after the outage start (the score's
+    :func:`~testbed.scoring.reference.outage_drift`), "level_rms_deg": sqrt(mean(droll^2 +
+    dpitch^2)) over the outage}} from the run's errors."""
     from testbed.scoring.errors import component_errors
-    from testbed.scoring.reference import run_errors
+    from testbed.scoring.reference import outage_drift, run_errors
     T, E = run_errors(truth, run)
     t = T["t_s"].to_numpy(float)
+    s = (t >= start_s) & (t < start_s + dur_s)
     out = {}
     for p in platforms:
+        dr = outage_drift(E[p], [(start_s, dur_s)], after_s=after_s)
+        d = {f"drift_{a:g}": (None if not np.isfinite(h) else float(h))
+             for a, h in zip(dr["after_s"], dr["drift_h_m"])}
         ce = component_errors(E[p])
-        k0 = int(np.searchsorted(t, start_s))
-        d = {}
-        for a in after_s:
-            k = int(np.searchsorted(t, start_s + a))
-            d[f"drift_{a:g}"] = float(np.hypot(*(ce[k, 6:8] - ce[k0, 6:8]))) if k < len(t) else None
-        s = (t >= start_s) & (t < start_s + dur_s)
         d["level_rms_deg"] = math.degrees(math.sqrt(float(np.mean(ce[s, 0] ** 2 + ce[s, 1] ** 2))))
         out[p] = d
     return out

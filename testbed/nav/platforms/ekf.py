@@ -197,7 +197,7 @@ class EkfPlatform(Platform):
     q_scale : factor on every process-noise density (tuning)
     bias_process : "random-walk" (default) or "gauss-markov" (see the module docstring)
     sideslip_max_vz_mps : no zero-sideslip update beyond this vertical speed [m/s] (a climb's
-        P-factor sideslip) ... except in a GNSS outage (no fix for ``GNSS_TIMEOUT_S``), where
+        P-factor sideslip) ... except in a GNSS outage (no fix for ``NavConfig.gnss_timeout_s``), where
         it holds the lateral velocity with its claim widened by ``sideslip_climb_sigma_mps``
         [m/s], a bias counted once per ``sideslip_climb_tau_s`` [s] (0: the old rule; tuned on
         seeds 100-104, 60 s climb outages: book-mems 60 s drift median 123 -> 60 m, max 275 ->
@@ -300,6 +300,8 @@ class EkfPlatform(Platform):
         self.sideslip_max_vz = float(sideslip_max_vz_mps)
         self.sideslip_climb_sigma = float(sideslip_climb_sigma_mps or 0.0)
         self.sideslip_climb_tau = float(sideslip_climb_tau_s)
+        # the navigator's rule for "aiding lost" (NavConfig.gnss_timeout_s), one home
+        self.gnss_timeout_s = float(getattr(ctx.config, "gnss_timeout_s", GNSS_TIMEOUT_S))
         self._slip_e = self.sideslip_r
         self.tas_r = float(airspeed_sigma_mps) ** 2
         self._tas_e = self.tas_r
@@ -714,7 +716,7 @@ class EkfPlatform(Platform):
             # ... except in a GNSS outage, where the sideslip is what holds the lateral
             # velocity: there its claim is widened by the P-factor sideslip instead
             t_last = self._last_vel[0] if self._last_vel is not None else -math.inf
-            if not self.sideslip_climb_sigma or float(blk.t_s[-1]) - t_last <= GNSS_TIMEOUT_S:
+            if not self.sideslip_climb_sigma or float(blk.t_s[-1]) - t_last <= self.gnss_timeout_s:
                 return None
         q = self.sol.q_nb[b]
         C = np.empty((3, 3))

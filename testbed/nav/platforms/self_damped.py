@@ -109,6 +109,8 @@ class SelfDampedPlatform(Platform):
         self.gain_history = []
         self.reseed = bool(reseed)
         self.gate_sigma = float(gate_sigma or 0.0)
+        #: the gyro scale-factor/misalignment the compensation leaves (the prior's) [-]
+        self.gyro_sm = float(getattr(ctx.prior, "gyro_scale_misalignment", 0.0) or 0.0)
         self.hold_max_s = float(hold_max_s)
         #: per channel, how long the maneuver gate has held [s]
         self.held_s = np.zeros(2)
@@ -158,9 +160,8 @@ class SelfDampedPlatform(Platform):
         # g sigma_w T, the gyro scale/misalignment tilts the platform by sigma_sm per radian
         # turned (neither is in the shared compensation)
         sg, _ = ctx_bias_sigma(self.ctx)
-        sm = float(getattr(self.ctx.prior, "gyro_scale_misalignment", 0.0) or 0.0)
         turned = float(np.linalg.norm(blk.dtheta_rad[1:].sum(axis=0)))
-        coast = ((self.g * sg) ** 2, (self.g * sm * turned) ** 2)
+        coast = ((self.g * sg) ** 2, (self.g * self.gyro_sm * turned) ** 2)
         gains = np.empty(2)
         c = self.sd.corr
         for ch, (iv, it, s) in enumerate(CHANNELS):
