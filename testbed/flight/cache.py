@@ -30,7 +30,8 @@ from pathlib import Path
 from testbed.errors import InputError
 from testbed.io.rundir import META_FILE, TRUTH_FILE, read_truth, write_truth
 
-TRUTH_VERSION = 1
+#: 2: the climb/descent labels hold with hysteresis (:mod:`testbed.flight.modes`)
+TRUTH_VERSION = 2
 CHECK_FILE = "check.json"
 
 

@@ -10,7 +10,12 @@ Rules, in priority order, per sample (the master filter never sees these):
    |bank| > 35 deg, |roll rate| > 30 deg/s, or load factor off the level-turn
    value 1/cos(bank) by more than 0.3 g;
 5. ``turn``     |bank| > 10 deg or |turn rate| > 3 deg/s;
-6. ``climb`` / ``descent``  vertical speed beyond +/-1.5 m/s;
+6. ``climb`` / ``descent``  vertical speed beyond +/-1.5 m/s, held until it falls
+   below 0.75 m/s (hysteresis); inside a climb or descent segment the 0.75 m/s
+   figure also enters it (the segment says what is commanded, the kinematics
+   confirm the sense: a 1.5 m/s commanded climb whose phugoid crossed the single
+   1.5 m/s threshold was labelled in 2 s fragments, 175 of smooth-cruise's 185
+   label runs shorter than 20 s);
 7. ``cruise``   everything else.
 
 A run of kinematic labels (4-7) shorter than ``MIN_RUN_S`` is merged into the
@@ -32,6 +37,7 @@ MANEUVER_DN_G = 0.3
 TURN_BANK_DEG = 10.0
 TURN_RATE_DPS = 3.0
 VERTICAL_MPS = 1.5
+VERTICAL_EXIT_MPS = 0.75
 MIN_RUN_S = 1.0
 
 
@@ -57,8 +63,10 @@ def label_mode_codes(df, wow: np.ndarray, segment_types: list[str]) -> np.ndarra
     gs = np.hypot(df["vn_mps"].to_numpy(), df["ve_mps"].to_numpy())
 
     code = np.full(len(t), MODES.index("cruise"), dtype=np.int8)
-    code[hdot > VERTICAL_MPS] = MODES.index("climb")
-    code[hdot < -VERTICAL_MPS] = MODES.index("descent")
+    code[_hysteresis(hdot, np.where(seg_type == "climb", VERTICAL_EXIT_MPS, VERTICAL_MPS),
+                     VERTICAL_EXIT_MPS)] = MODES.index("climb")
+    code[_hysteresis(-hdot, np.where(seg_type == "descent", VERTICAL_EXIT_MPS, VERTICAL_MPS),
+                     VERTICAL_EXIT_MPS)] = MODES.index("descent")
     turn = (np.abs(roll) > np.radians(TURN_BANK_DEG)) | (np.abs(turn_rate) > np.radians(TURN_RATE_DPS))
     code[turn] = MODES.index("turn")
     cphi = np.maximum(np.cos(roll), 0.2)
@@ -74,6 +82,16 @@ def label_mode_codes(df, wow: np.ndarray, segment_types: list[str]) -> np.ndarra
     landing = (seg_type == "landing") & (agl < LANDING_AGL_M) & ~(wow & (gs < 1.0))
     code[landing] = MODES.index("landing")
     return code
+
+
+def _hysteresis(x: np.ndarray, enter, leave: float) -> np.ndarray:
+    """Per sample: True from a sample where x > ``enter`` (scalar or per sample) until the
+    next where x < ``leave`` (< enter), False before the first entry."""
+    on = x > enter
+    off = x < leave
+    idx = np.arange(len(x))
+    last = np.maximum.accumulate(np.where(on | off, idx, -1))
+    return (last >= 0) & on[np.maximum(last, 0)]
 
 
 def _merge_short_runs(code: np.ndarray, t: np.ndarray, min_run_s: float) -> np.ndarray:
