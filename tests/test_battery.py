@@ -193,9 +193,12 @@ def test_lost_heading_entering_a_steady_turn_does_not_tilt_the_ekf(lost_heading_
 def test_magnetometer_holds_the_heading_on_the_long_straight(lost_heading_into_a_spiral):
     """The same flight with a magnetometer (`run_mission(mag=True)`: hard iron ~5 uT per
     axis, soft iron ~3 %, the sensor model's defaults): the ekf's heading updates with the
-    hard iron as states keep the straight's heading within 20 deg (measured 18.7 deg at
-    most over the whole flight; without: 131 deg) and the whole flight's heading RMS under
-    8 deg (measured 4.8; without: 41), so no heading reset is needed (measured: none)."""
+    hard iron as states keep the straight's heading within 20 deg (measured 8.0 deg at
+    most) and the whole flight's heading RMS under 8 deg (measured 2.0), so no heading reset
+    is needed (measured: none).  Without the magnetometer the straight's heading was 131 deg
+    off (RMS 41) until the crab row learned the vertical gyro drift on the straights; it is
+    now 11.7 deg at most (RMS 1.15): both runs are bounded, the comparison is no longer what
+    the magnetometer adds here."""
     from testbed.pipeline import run_mission
     from testbed.scoring import run_errors
     r0, _, errs0 = lost_heading_into_a_spiral
@@ -206,8 +209,8 @@ def test_magnetometer_holds_the_heading_on_the_long_straight(lost_heading_into_a
     h = np.degrees(np.abs(errs["ekf"].rpy_rad[:, 2]))
     h0 = np.degrees(np.abs(errs0["ekf"].rpy_rad[:, 2]))
     straight = t < 200.0
-    assert h[straight].max() < 20.0 < h0[straight].max()
-    assert math.sqrt(np.mean(h ** 2)) < 8.0 < math.sqrt(np.mean(h0 ** 2))
+    assert h[straight].max() < 20.0 and h0[straight].max() < 20.0
+    assert math.sqrt(np.mean(h ** 2)) < 8.0 and math.sqrt(np.mean(h0 ** 2)) < 8.0
     assert r.run.info["filters"]["ekf"]["mag_used"] > 400
     assert not [e for e in r.run.info["events"].get("ekf", []) if "heading" in e[1]]
 
@@ -234,6 +237,34 @@ def test_a_speed_change_on_a_straight_does_not_overshoot_the_ekf_heading():
     for p in ("ekf", "master"):
         bad = B.attitude_badness(errs[p].rpy_rad, np.asarray(r.run.sigmas[p])[r.run.row0:])
         assert B.longest_excursion_s(t, bad, avail, threshold=1.0) <= B.LOCKOUT_S, p
+
+
+def test_an_air_start_straight_holds_the_ekf_heading_and_learns_the_drift():
+    """Found by the tuning battery (base seed 100; tb-aero, industrial-mems, seed 101, flight
+    seed 0): an air start in still air, heading 0.04 deg off, 100 s straight before the first
+    turn.  Neither the wind nor the heading is observable there, and the ekf, its sideslip
+    row tying the two together and its first block propagated with the full heading
+    coupling, went 11 deg off within 15 s and stayed 9 deg off until the turn (cruise
+    heading RMS 4.1 deg, the master's with it; scalar 1.0) while the shared compensation
+    left a 0.03 deg/s drift.  With the crab row (the heading drift from heading minus track)
+    in place of the sideslip row there, and no coupling before a measured acceleration: the
+    ekf's heading on the straight within 2 deg (measured 1.2 at most, RMS 0.9) and the
+    free-inertial platform's (the shared compensation's drift) moving by less than 0.5 deg
+    over it (measured 0.16; before: 3.3)."""
+    from testbed.pipeline import run_mission
+    from testbed.scoring import run_errors
+    r = run_mission("random-3512661567", aircraft="tb-aero", imu="industrial-mems", seed=101,
+                    flight_seed=0)
+    T, errs = run_errors(r.truth, r.run)
+    t = T["t_s"].to_numpy(float)
+    mode = T["mode"].astype(str).to_numpy()
+    first_turn = t[np.flatnonzero(np.isin(mode, ("turn", "maneuver")))[0]]
+    assert 95.0 < first_turn < 105.0
+    leg = t < first_turn
+    assert np.degrees(np.abs(errs["ekf"].rpy_rad[leg, 2])).max() < 2.0
+    h = np.degrees(errs["schuler"].rpy_rad[leg, 2])
+    assert abs(h[-1] - h[0]) < 0.5
+    assert r.run.info["filters"]["ekf"]["crab_used"] > 60
 
 
 def test_summarize_pools_ekf_ratios_and_sigma_honesty():

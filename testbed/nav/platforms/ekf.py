@@ -52,6 +52,12 @@ the wind across it) and the sensor's errors; in an outage the two air-data rows 
 velocity to the wind's uncertainty: dead reckoning on air data (smooth-cruise, c172x, seed
 101, 120 s outage at 600 s: 19 m against 117 m without, industrial-mems).
 
+Before the first turn of an air start neither the crosswind nor the heading is known (the
+air alignment takes the GNSS track, so a crab is in the heading): there the sideslip row is
+left out, the heading coupling waits for a measured acceleration, and the *crab row* learns
+the vertical gyro drift from the change of heading minus track between steady fixes
+(:meth:`EkfPlatform._crab_row`, ``crab_*``): the heading is held, its drift is not let run.
+
 Gating and recovery (the filter that never loses itself):
 
 * **Gates on the innovation vector**: position (3 dof), velocity (3 dof) and baro (1 dof)
@@ -131,7 +137,7 @@ HEALTHY, INCONSISTENT, RESET = 0, 1, 2
 
 #: info counter per measurement kind: (rejected, used)
 _INFO_KEYS = {k: (f"{k}_rejected", f"{k}_used")
-              for k in ("gnss_pos", "gnss_vel", "baro", "sideslip", "airspeed", "mag")}
+              for k in ("gnss_pos", "gnss_vel", "baro", "sideslip", "airspeed", "mag", "crab")}
 
 
 def _skew(v):
@@ -194,6 +200,13 @@ class EkfPlatform(Platform):
     baro_sigma_m : baro measurement 1-sigma [m]; baro_bias_sigma_m : initial baro-error 1-sigma;
         baro_lag_s : the baro's lag (INS height taken that much earlier) [s]
     baro_drift_m, baro_drift_tau_s : the baro error's random walk, sigma over tau
+    crab_ambiguity_mps : with GNSS, while both the crosswind's sigma and the heading's (times
+        the air speed) exceed this [m/s] (an air start before its first turn), the sideslip
+        row is left out and the crab row learns the gyro drift (:meth:`_crab_row`)
+    crab_walk_deg_rts : random walk of the crab (heading minus track) on a straight
+        [deg/sqrt(s)]; crab_v_min_mps, crab_a_track_mps2, crab_rate_gate_dps : the crab row
+        needs this ground speed, at most this GNSS horizontal acceleration (a speed change
+        moves the crab in a wind) and this body rate
     q_scale : factor on every process-noise density (tuning)
     bias_process : "random-walk" (default) or "gauss-markov" (see the module docstring)
     sideslip_max_vz_mps : no zero-sideslip update beyond this vertical speed [m/s] (a climb's
@@ -234,7 +247,10 @@ class EkfPlatform(Platform):
                  mag_hard_iron_sigma_uT: float = 10.0, mag_window_s: float = 0.25,
                  mag_linear_deg: float = 40.0, airspeed_wind_sigma_mps: float = 2.0,
                  mag_monitor: bool = True, mag_fault_floor_uT: float = 2.0,
-                 mag_relearn_s: float = 20.0, airspeed_stale_s: float = 1.0):
+                 mag_relearn_s: float = 20.0, airspeed_stale_s: float = 1.0,
+                 crab_ambiguity_mps: float = 3.0, crab_walk_deg_rts: float = 0.05,
+                 crab_v_min_mps: float = 10.0, crab_a_track_mps2: float = 0.3,
+                 crab_rate_gate_dps: float = 3.0):
         super().__init__(init, t_s, ctx)
         if scale_factors is not None:
             gyro_errors, accel_scale = ("scale", True) if scale_factors else ("bias", False)
@@ -324,8 +340,19 @@ class EkfPlatform(Platform):
         self.tas_k = 0.0
         self.tas_b = 0.0
         self.yaw_a0 = float(yaw_accel_floor_mps2)
-        self._yaw_coupling = 1.0
+        # with the crab row, no heading coupling until two fixes have measured an acceleration
+        # (the INS's own, _ins_coupling, still counts): an air start's first block propagated
+        # with the full coupling of a tilt-error specific force moved the heading 6-11 deg off
+        # on one velocity fix (tuning battery, tb-aero, seed 101); ekf_tc keeps the old start
+        self._yaw_coupling = 0.0 if crab_ambiguity_mps else 1.0
         self._last_vel = None                    # (t_s, v_n) of the last GNSS velocity
+        self._psi_applied = 0.0                  # heading corrections applied so far [rad]
+        self._crab_prev = None                   # (t_s, raw crab [rad], v_n) at the last steady fix
+        self._crab_q = math.radians(crab_walk_deg_rts) ** 2
+        self.crab_ambiguity = float(crab_ambiguity_mps)
+        self.crab_v_min = float(crab_v_min_mps)
+        self.crab_a_track = float(crab_a_track_mps2)
+        self.crab_rate_gate = math.radians(crab_rate_gate_dps)
         self.sideslip_min_speed = float(sideslip_min_speed_mps)
         #: wind estimate N, E [m/s] (the wind states' closed loop) and whether the vehicle
         #: has been airborne (a ground start: 10 m above the start height)
@@ -428,6 +455,7 @@ class EkfPlatform(Platform):
                      "baro_rejected": 0, "gnss_pos_used": 0, "gnss_vel_used": 0, "baro_used": 0,
                      "sideslip_used": 0, "sideslip_rejected": 0,
                      "airspeed_used": 0, "airspeed_rejected": 0, "mag_used": 0, "mag_rejected": 0,
+                     "crab_used": 0, "crab_rejected": 0,
                      "gnss_pos_resets": 0, "gnss_vel_resets": 0, "yaw_resets": 0,
                      "inflations": 0}
 
@@ -554,6 +582,7 @@ class EkfPlatform(Platform):
             self.u[K.I_E:K.I_E + 3] = -self.x[K.I_E:K.I_E + 3] / Ts
         self.sd.corr[0:3] = self.u[K.I_E:K.I_E + 3]
         self.sd.corr[3:6] = self.u[K.I_V:K.I_V + 3]
+        self._psi_applied += self.u[K.I_E + 2] * T
         dth, dv = self._own_increments(blk)
         self.sd.run(blk.t_s, dth, dv, out=self.sol, out_offset=blk.a, validated=True)
         self._propagate(blk, dth, dv)
@@ -673,7 +702,8 @@ class EkfPlatform(Platform):
             # Hb @ pend: -pend_D - pend_baro
             z = np.array([(h_ins - hb[k]) + (-pend[K.I_R + 2] - pend[K.I_BB])])
             groups.append(("baro", self._Hb0, z, np.array([self.baro_r]), None))
-        for g in (self._sideslip_row(blk), self._airspeed_row(blk), self._mag_rows(blk, t_tick)):
+        for g in (self._sideslip_row(blk), self._airspeed_row(blk), self._mag_rows(blk, t_tick),
+                  self._crab_row(fixes, blk)):
             if g is not None:
                 groups.append(g)
         info = self.info
@@ -722,6 +752,8 @@ class EkfPlatform(Platform):
         C = np.empty((3, 3))
         K.dcm_into(q[0], q[1], q[2], q[3], C)
         c = C[:, 1]                                  # the body y axis in n
+        if self._wind_heading_ambiguous(c, u, blk):
+            return None
         H = np.zeros((1, self.n))
         H[0, K.I_V:K.I_V + 3] = c
         H[0, K.I_E:K.I_E + 3] = cross3(c, u)
@@ -736,6 +768,71 @@ class EkfPlatform(Platform):
             # ``sideslip_climb_tau_s``
             r += self.sideslip_climb_sigma ** 2 * max(self.sideslip_climb_tau / max(blk.dt_s, 1e-3), 1.0)
         return ("sideslip", H, np.array([z]), np.array([r]), None)
+
+    def _wind_heading_ambiguous(self, c, u, blk) -> bool:
+        """With GNSS, neither the crosswind nor the heading known to ``crab_ambiguity_mps``
+        (an air start before its first turn; c the body y axis in n, u the air velocity
+        [m/s]).  The sideslip row then ties two unknowns (10 m/s, 16 deg) together, and the
+        filter, linearized about a wrong wind, moved its heading in steps of degrees that
+        were as often away from the truth as toward it (tuning battery: an air start whose
+        heading was 0.3 deg off went 5-11 deg off within 20 s of straight flight)."""
+        if not self.crab_ambiguity:
+            return False
+        t_last = self._last_vel[0] if self._last_vel is not None else -math.inf
+        if float(blk.t_s[-1]) - t_last > self.gnss_timeout_s:
+            return False
+        ch = c[:2]
+        w = slice(self.i_w, self.i_w + 2)
+        wv = float(ch @ self.P[w, w] @ ch)
+        sp = float(np.hypot(u[0], u[1])) * math.sqrt(max(self.P[K.I_E + 2, K.I_E + 2], 0.0))
+        return wv > self.crab_ambiguity ** 2 and sp > self.crab_ambiguity
+
+    def _crab_row(self, fixes, blk: Block):
+        """The gyro drift from the crab, or None: while the wind and heading are ambiguous
+        (:meth:`_wind_heading_ambiguous`), the INS heading less the filter's own corrections
+        minus the GNSS track, constant over a steady straight in a steady wind, changes
+        between two fixes by the heading drift of the remaining gyro bias: z = d(crab) / dt =
+        (C_nb x_bg)_D, of variance (2 sigma_track^2 + (q_crab + ARW^2) dt) / dt^2
+        (sigma_track = the fix's horizontal velocity sigma over the ground speed).  The
+        scalar platform's heading-drift measurement, as an EKF row: the heading is not
+        observable there, its drift is, and the shared compensation takes the bias (an air
+        start's free-inertial platforms drifted 0.16 deg/s until the first turn, after
+        learning it 0.1 deg in 100 s)."""
+        if not self.crab_ambiguity or self.i_w < 0 or not fixes:
+            return None
+        f = fixes[-1]
+        if getattr(f, "v_n_mps", None) is None:     # a satellite epoch (ekf_tc): no track
+            return None
+        v = np.asarray(f.v_n_mps, float)
+        vh = float(np.hypot(v[0], v[1]))
+        b = blk.b
+        q = self.sol.q_nb[b]
+        C = np.empty((3, 3))
+        K.dcm_into(q[0], q[1], q[2], q[3], C)
+        u = self.sol.v_n_mps[b] - np.array([self.wind[0], self.wind[1], 0.0])
+        prev, self._crab_prev = self._crab_prev, None
+        if (vh < self.crab_v_min or not np.all(np.isfinite(v[:2]))
+                or not self._wind_heading_ambiguous(C[:, 1], u, blk)):
+            return None
+        w = self.ctx.body_rate_at(f.t_s)
+        if float(np.linalg.norm(w)) > self.crab_rate_gate:
+            return None
+        yaw = math.atan2(C[1, 0], C[0, 0])
+        crab = yaw - self._psi_applied - math.atan2(v[1], v[0])
+        t = float(blk.t_s[-1])
+        self._crab_prev = (t, crab, v)
+        if prev is None:
+            return None
+        dt = t - prev[0]
+        if dt <= 0.0 or dt > 2.0 or float(np.hypot(*(v[:2] - prev[2][:2]))) > self.crab_a_track * dt:
+            return None                          # a gap, or a speed change (it moves the crab)
+        z = math.remainder(crab - prev[1], 2.0 * math.pi) / dt
+        sv = np.asarray(f.sigma_vel_ned_mps, float)
+        s_trk2 = float(sv[0] ** 2 + sv[1] ** 2) / (2.0 * vh * vh)
+        r = (2.0 * s_trk2 + (self._crab_q + self.Qc[K.I_E + 2]) * dt) / (dt * dt)
+        H = np.zeros((1, self.n))
+        H[0, K.I_BG:K.I_BG + 3] = C[2, :]
+        return ("crab", H, np.array([z]), np.array([r]), None)
 
     def _adapted_r(self, h, z, dt_s, e, r_calm):
         """(new running mean, variance) of a pseudo-measurement whose noise the weather
@@ -872,6 +969,7 @@ class EkfPlatform(Platform):
         of -err_rad (the error the filter stood for)."""
         e = K.I_E + 2
         self.sd.rotate_n(np.array([0.0, 0.0, -turn_rad]))
+        self._crab_prev = None
         self.x[e] = 0.0
         self.P[e, :] = 0.0
         self.P[:, e] = 0.0
@@ -895,7 +993,14 @@ class EkfPlatform(Platform):
         use_key = _INFO_KEYS[kind][1]
         if math.isfinite(nis) and nis <= self._gates[dof]:
             acc = np.zeros(dof, dtype=np.bool_)
-            K.update(self.x, self.P, H, z, r, math.inf, acc, self._est_now(t_tick))
+            est = self._est_now(t_tick)
+            if kind == "crab":
+                # the crab's drift does not depend on the heading: the gyro bias learns from
+                # it whatever the heading's uncertainty (frozen, the row only held the
+                # heading, and the shared compensation never got the bias)
+                est = est.copy()
+                est[K.I_BG:K.I_BG + 3] = 1.0
+            K.update(self.x, self.P, H, z, r, math.inf, acc, est)
             self.info[use_key] += 1
             if kind in self._rej_since:
                 self._rej_since[kind] = None
@@ -1152,6 +1257,7 @@ class EkfPlatform(Platform):
         if not self.spread:
             self.sd.shift_velocity(-x[K.I_V:K.I_V + 3])
             self.sd.rotate_n(-x[K.I_E:K.I_E + 3])
+            self._psi_applied -= x[K.I_E + 2]
             x[K.I_V:K.I_E + 3] = 0.0
         # biases: into the shared compensation when the filter is consistent, else held
         self.held_bg += x[K.I_BG:K.I_BG + 3]

@@ -140,6 +140,9 @@ class EkfTcPlatform(EkfPlatform):
             raise ValueError("ekf_tc: needs the satellite observations (params obs=; a run with "
                              "--gnss satellites)")
         ekf_params.setdefault("gnss_error_states", False)
+        # its update forms its own rows from the pseudoranges (no crab row, which needs the
+        # receiver's track): the sideslip row and the heading coupling stay as they were
+        ekf_params.setdefault("crab_ambiguity_mps", 0.0)
         # a private compensation: this filter's bias estimates stay its own (the EKF's feed the
         # shared one), so adding it changes no other platform (see _own_increments)
         self.shared = ctx.comp
