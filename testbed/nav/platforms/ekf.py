@@ -341,9 +341,10 @@ class EkfPlatform(Platform):
         self.tas_b = 0.0
         self.yaw_a0 = float(yaw_accel_floor_mps2)
         # with the crab row, no heading coupling until two fixes have measured an acceleration
-        # (the INS's own, _ins_coupling, still counts): an air start's first block propagated
-        # with the full coupling of a tilt-error specific force moved the heading 6-11 deg off
-        # on one velocity fix (tuning battery, tb-aero, seed 101); ekf_tc keeps the old start
+        # (the INS's own, _ins_coupling, still counts): after an air start's first block,
+        # propagated with the full coupling of a tilt-error specific force, the next 7 velocity
+        # fixes moved the heading 8.5 deg (3 deg on the first; 6 deg with the crab row on:
+        # tuning battery, tb-aero, seed 101); ekf_tc keeps the old start
         self._yaw_coupling = 0.0 if crab_ambiguity_mps else 1.0
         self._last_vel = None                    # (t_s, v_n) of the last GNSS velocity
         self._psi_applied = 0.0                  # heading corrections applied so far [rad]
