@@ -703,8 +703,9 @@ class EkfPlatform(Platform):
             # Hb @ pend: -pend_D - pend_baro
             z = np.array([(h_ins - hb[k]) + (-pend[K.I_R + 2] - pend[K.I_BB])])
             groups.append(("baro", self._Hb0, z, np.array([self.baro_r]), None))
-        for g in (self._sideslip_row(blk), self._airspeed_row(blk), self._mag_rows(blk, t_tick),
-                  self._crab_row(fixes, blk)):
+        air = self._air_at(blk)
+        for g in (self._sideslip_row(blk, air), self._airspeed_row(blk), self._mag_rows(blk, t_tick),
+                  self._crab_row(fixes, blk, air)):
             if g is not None:
                 groups.append(g)
         info = self.info
@@ -721,22 +722,39 @@ class EkfPlatform(Platform):
         self._m2_post = self._second_moment()
         self._rec_P.append(self._m2_post[:9, :9].copy())
 
-    def _sideslip_row(self, blk: Block):
+    def _air_at(self, blk: Block):
+        """(C_nb, the INS's air velocity v - w [m/s], whether wind and heading are ambiguous)
+        at the tick, shared by the sideslip and crab rows; None without wind states."""
+        if self.i_w < 0:
+            return None
+        b = blk.b
+        q = self.sol.q_nb[b]
+        C = np.empty((3, 3))
+        K.dcm_into(q[0], q[1], q[2], q[3], C)
+        u = self.sol.v_n_mps[b] - np.array([self.wind[0], self.wind[1], 0.0])
+        return C, u, self._wind_heading_ambiguous(C[:, 1], u, blk)
+
+    def _gnss_lost(self, t_s: float) -> bool:
+        """No GNSS velocity within the navigator's aiding timeout before ``t_s``."""
+        t_last = self._last_vel[0] if self._last_vel is not None else -math.inf
+        return t_s - t_last > self.gnss_timeout_s
+
+    def _sideslip_row(self, blk: Block, air):
         """The synthetic sideslip measurement at the tick, or None: a fixed wing in flight
         moves through the air along its x axis, so the body-y component of the air velocity
         C_bn (v - w) is zero to within ``sideslip_sigma_mps`` (sideslip, turbulence).  With the
         wind states that makes the heading observable on a straight once a turn has fixed
         the wind: the GNSS-velocity yaw alignment of a fixed wing."""
-        if self.i_w < 0:
+        if air is None:
             return None
         b = blk.b
+        C, u, ambiguous = air
         v = self.sol.v_n_mps[b]
         if not self._airborne:
             if self.sol.alt_m[b] - self._ground_h > 10.0:
                 self._airborne = True
             else:
                 return None
-        u = v - np.array([self.wind[0], self.wind[1], 0.0])
         if float(np.hypot(u[0], u[1])) < self.sideslip_min_speed:
             return None
         # a propeller aircraft climbing at full power flies with its P-factor sideslip (c172x:
@@ -746,14 +764,10 @@ class EkfPlatform(Platform):
         if climbing:
             # ... except in a GNSS outage, where the sideslip is what holds the lateral
             # velocity: there its claim is widened by the P-factor sideslip instead
-            t_last = self._last_vel[0] if self._last_vel is not None else -math.inf
-            if not self.sideslip_climb_sigma or float(blk.t_s[-1]) - t_last <= self.gnss_timeout_s:
+            if not self.sideslip_climb_sigma or not self._gnss_lost(float(blk.t_s[-1])):
                 return None
-        q = self.sol.q_nb[b]
-        C = np.empty((3, 3))
-        K.dcm_into(q[0], q[1], q[2], q[3], C)
         c = C[:, 1]                                  # the body y axis in n
-        if self._wind_heading_ambiguous(c, u, blk):
+        if ambiguous:
             return None
         H = np.zeros((1, self.n))
         H[0, K.I_V:K.I_V + 3] = c
@@ -777,10 +791,7 @@ class EkfPlatform(Platform):
         filter, linearized about a wrong wind, moved its heading in steps of degrees that
         were as often away from the truth as toward it (tuning battery: an air start whose
         heading was 0.3 deg off went 5-11 deg off within 20 s of straight flight)."""
-        if not self.crab_ambiguity:
-            return False
-        t_last = self._last_vel[0] if self._last_vel is not None else -math.inf
-        if float(blk.t_s[-1]) - t_last > self.gnss_timeout_s:
+        if not self.crab_ambiguity or self._gnss_lost(float(blk.t_s[-1])):
             return False
         ch = c[:2]
         w = slice(self.i_w, self.i_w + 2)
@@ -788,7 +799,7 @@ class EkfPlatform(Platform):
         sp = float(np.hypot(u[0], u[1])) * math.sqrt(max(self.P[K.I_E + 2, K.I_E + 2], 0.0))
         return wv > self.crab_ambiguity ** 2 and sp > self.crab_ambiguity
 
-    def _crab_row(self, fixes, blk: Block):
+    def _crab_row(self, fixes, blk: Block, air):
         """The gyro drift from the crab, or None: while the wind and heading are ambiguous
         (:meth:`_wind_heading_ambiguous`), the INS heading less the filter's own corrections
         minus the GNSS track, constant over a steady straight in a steady wind, changes
@@ -799,21 +810,16 @@ class EkfPlatform(Platform):
         observable there, its drift is, and the shared compensation takes the bias (an air
         start's free-inertial platforms drifted 0.16 deg/s until the first turn, after
         learning it 0.1 deg in 100 s)."""
-        if not self.crab_ambiguity or self.i_w < 0 or not fixes:
+        if air is None or not fixes:
             return None
         f = fixes[-1]
         if getattr(f, "v_n_mps", None) is None:     # a satellite epoch (ekf_tc): no track
             return None
         v = np.asarray(f.v_n_mps, float)
         vh = float(np.hypot(v[0], v[1]))
-        b = blk.b
-        q = self.sol.q_nb[b]
-        C = np.empty((3, 3))
-        K.dcm_into(q[0], q[1], q[2], q[3], C)
-        u = self.sol.v_n_mps[b] - np.array([self.wind[0], self.wind[1], 0.0])
+        C, _, ambiguous = air
         prev, self._crab_prev = self._crab_prev, None
-        if (vh < self.crab_v_min or not np.all(np.isfinite(v[:2]))
-                or not self._wind_heading_ambiguous(C[:, 1], u, blk)):
+        if not ambiguous or vh < self.crab_v_min or not np.all(np.isfinite(v[:2])):
             return None
         w = self.ctx.body_rate_at(f.t_s)
         if float(np.linalg.norm(w)) > self.crab_rate_gate:
