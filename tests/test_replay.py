@@ -948,8 +948,8 @@ def test_replay_takes_heading_from_the_magnetometer(flown_mag):
     assert abs(h_on - ref) < 0.1 + 0.1 * ref
     # the magnetometer reaches the filter (58 updates) and moves its solution.  Its heading
     # was the better one (0.59 deg with, 0.66 without) until the crab row learned the gyro
-    # drift before the first turn: now 0.49 with, 0.31 without (with the magnetometer the
-    # heading is not ambiguous there, so the crab row does not run)
+    # drift before the first turn: now 0.49 with, 0.31 without (the crab row runs in both,
+    # 22 updates each: the magnetometer's own updates cost it, not yet investigated)
     assert on.run.info["filters"]["ekf"]["mag_used"] >= 50
     assert off.run.info["filters"]["ekf"]["mag_used"] == 0 and abs(h_on - h_off) > 0.01
     given = replay_log(log, reference=run_dir, mag_declination_deg=10.0)
