@@ -70,6 +70,37 @@ def drive(name, T_s, rate_hz=10.0, accel_bias_b=(0, 0, 0), gyro_drift_b=(0, 0, 0
     return np.array(out_t), np.array(eps), np.array(vel), p
 
 
+def test_schuler_heading_sigma_keeps_the_error_already_made():
+    """P0's heading integrates the residual z gyro bias of every block: a drift of 1e-4
+    rad/s for 100 s that the shared compensation then learns (its sigma falls from 1e-4 to
+    1e-6 rad/s and the drift leaves the increments) leaves a heading error of 0.01 rad for
+    good.  The predicted heading sigma is the alignment's plus the sum of sigma_g dt:
+    1e-3 + 1e-4 x 100 + 1e-6 x 100 = 0.0111 rad at 200 s, above the error; the former
+    figure, today's sigma times the whole run (hypot(1e-3, 1e-6 x 200)), was 10x below it
+    (tuning seed 100, c172x, book-mems: 13.6 deg claimed, 47 deg off)."""
+    rate, T = 10.0, 200.0
+    n = int(round(T * rate)) + 1
+    t = np.arange(n) / rate
+    dth, dv = stationary_increments(LAT, H, Q0, n, 1.0 / rate)
+    dth[1:, 2] += np.where(t[1:] <= 100.0, 1e-4, 0.0) / rate
+    ctx = Context(t, dth, dv, Compensation(), NavConfig(), np.zeros(3), "j2",
+                  np.full(3, 0.05), ImuPrior(accel_bias_mps2=1e-3, gyro_bias_radps=1e-4))
+    init = InitState(0, LAT, LON, H, np.zeros(3), Q0, np.full(3, 1e-3), np.full(3, 0.1),
+                     np.full(3, 1.0))
+    p = make_platform("schuler", init, t, ctx)
+    baro = np.full(n, H)
+    for a in range(0, n - 1, 10):
+        b = a + 10
+        ctx.bias_sigma = (1e-4 if t[b] <= 100.0 else 1e-6, 1e-4)
+        blk = Block(a, b, t[a:b + 1], dth[a:b + 1], dv[a:b + 1], baro[a:b + 1])
+        p.advance(blk)
+        p.report(blk)
+    err = quat_to_rotvec(quat_mult(p.sol.q_nb[-1], quat_conj(Q0)))[2]
+    assert abs(err) == pytest.approx(0.01, rel=0.02)
+    assert p.sigma[-1, 2] == pytest.approx(1e-3 + 1e-4 * 100.0 + 1e-6 * 100.0, rel=1e-3)
+    assert p.sigma[-1, 2] > abs(err)
+
+
 def _fit(model_of, x0, t, y, input_name, amplitude):
     """Parameters of ``model_of(*x)`` whose step response on ``input_name`` fits y(t)."""
     tt = np.concatenate([[0.0], t])

@@ -7,7 +7,7 @@ solution and the coast reference in outages.
 
 Predicted accuracy: level 1-sigma sqrt(tilt0^2 + (B/g)^2 + (sigma_w min(t, 1/nu))^2) with
 tilt0 the alignment's, sigma_w and B the shared estimates' uncertainty (the EKF's when it
-runs, else the prior); heading grows with sigma_w t; velocity and position with the
+runs, else the prior); heading grows by sigma_w dt each block; velocity and position with the
 level error (g tilt t, g tilt t^2/2) on top of the alignment's, capped at the Schuler bound.
 """
 
@@ -17,7 +17,7 @@ import math
 
 import numpy as np
 
-from testbed.nav.platforms.base import Block, Platform, sigma_row
+from testbed.nav.platforms.base import YAW, Block, Platform, sigma_row
 
 NU_RADPS = math.sqrt(9.81 / 6.371e6)
 
@@ -32,7 +32,14 @@ class SchulerPlatform(Platform):
         self.t0 = float(t_s[init.row])
 
     def report(self, blk: Block) -> None:
-        self.fill_sigma(blk, free_inertial_sigma(self.init, self.ctx, float(blk.t_s[-1]) - self.t0))
+        sig = free_inertial_sigma(self.init, self.ctx, float(blk.t_s[-1]) - self.t0)
+        # the heading integrates every block's residual z bias: the sum of the shared
+        # compensation's sigma over the run so far (track_heading), as self_damped's, not
+        # today's sigma times the whole run, which the compensation's learning shrinks under
+        # an error already made (13.6 deg claimed, 47 deg off, after 217 s of a book-mems
+        # air start: tuning seed 100, c172x)
+        sig[YAW], _ = self.track_heading(blk)
+        self.fill_sigma(blk, sig)
 
 
 def free_inertial_sigma(init, ctx, dt_s: float, tilt0=None, yaw0=None, vel0=None, pos0=None):
