@@ -220,10 +220,12 @@ def test_run_rejects_a_bad_fault_with_exit_2(flights, tmp_path, capsys, fault, w
 
 def test_the_master_leaves_an_ekf_whose_heading_drifts(flights):
     """A 10x bias-instability z gyro step in the ekf's increments (book-mems: 0.3 deg/s) from
-    300 s, maneuvering, seed 1, no air data (measured: convicted after 30 s, longest exposure
-    5 s): the drift detector convicts the ekf within 40 s, and the master leans on it for at
-    most 15 s at a stretch while it is beyond its 3 sigma (58 s without the detector, tuning
-    seeds)."""
+    300 s, maneuvering, seed 1, no air data (measured: convicted after 38 s, longest exposure
+    13.5 s; 30 s and 5.5 s while one accuser sufficed): the drift detector convicts the ekf
+    within 40 s, and the master leans on it for at most 15 s at a stretch while it is beyond
+    its 3 sigma (58 s without the detector, tuning seeds).  Its accusers are scalar and the
+    free-inertial heading's change over 60 s (the rate witness): the free-inertial platforms'
+    own sigma, tens of degrees after 300 s, lets them accuse nobody by value."""
     from testbed.nav.alignment import ImuPrior
     from testbed.nav.navigator import NavConfig, navigate
     from testbed.scoring import score_run

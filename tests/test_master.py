@@ -177,6 +177,62 @@ def test_fault_exclusion_needs_accusers_that_know_better():
 
 
 
+def test_sources_that_share_one_error_are_one_witness():
+    """Heading figures of tuning seed 100 (c172x, book-mems, random-2049873757, 67 s into a
+    wobbly cruise; deg, offsets from the ekf): the three free-inertial platforms integrate one
+    gyro (30 deg off together, sigma 44), scalar and the GNSS-velocity reference see the
+    heading through the same GNSS velocity (89 and 107 deg off, sigmas 6.4 and 14.7).
+    Counted as six witnesses they convict the ekf (0 at a 2.4 deg sigma, truly 5 deg off);
+    as the three witnesses they are, the ekf stands.  A convicted group convicts each
+    member."""
+    from testbed.nav.master import WITNESS_GROUPS, _collapse, _expand, _fault_exclusion, _witnesses
+    d = np.radians
+    names = ["ekf", "schuler", "self_damped", "gnss_damped", "scalar", "gnss_velocity_heading"]
+    vals, sigs = [0.0, -29.8, -30.1, -30.1, -89.3, -107.1], [2.4, 43.9, 43.9, 43.9, 6.4, 14.7]
+    x = d(np.array(vals))[:, None, None]
+    s = d(np.array(sigs))[:, None]
+    v = np.ones_like(s, bool)
+    args = (4.0, d(5.0), 2.0, 8.0, 2.5)
+    assert _fault_exclusion(x, s, v, *args)[0, 0]                   # counted apart: convicted
+    wit = _witnesses(names, WITNESS_GROUPS["heading"])
+    assert sorted(map(len, wit)) == [1, 2, 3]
+    assert not _expand(_fault_exclusion(*_collapse(x, s, v, wit), *args), wit, v).any()
+    # the members speak through the most precise one, and share its conviction
+    xw, sw, vw = _collapse(x, s, v, wit)
+    k = next(i for i, m in enumerate(wit) if names.index("scalar") in m)
+    assert sw[k, 0] == pytest.approx(d(6.4)) and xw[k, 0, 0] == pytest.approx(d(-89.3))
+    out_w = np.zeros((len(wit), 1), bool)
+    out_w[k] = True
+    assert _expand(out_w, wit, v)[:, 0].tolist() == [False, False, False, False, True, True]
+
+
+def test_one_precise_accuser_beside_vague_ones_convicts_nobody():
+    """The fault detectors need two sources that each, on their own, see the accused off:
+    an ekf at a 0.8 deg sigma, scalar 13 deg from it at 1.1 deg, the free-inertial platforms
+    28 deg from it at 63 deg (tuning seed 100, c172x, book-mems, 1220 s).  It is scalar's word
+    against the ekf's: neither the instantaneous test (with ``accuse_gate``) nor the drift
+    detector (with 2 accusers) convicts, where before the drift detector did within 25 s; a
+    second precise source beside scalar convicts it in both."""
+    from testbed.nav.master import _drift_exclusion, _fault_exclusion
+    d = np.radians
+    t = np.arange(0.0, 120.0, 0.05)
+    m = len(t)
+    vals, sigs = [0.0, -13.0, -28.0], [0.8, 1.1, 63.0]
+    x = np.repeat(d(np.array(vals))[:, None, None], m, axis=1)
+    s = np.repeat(d(np.array(sigs))[:, None], m, axis=1)
+    v = np.ones_like(s, bool)
+    inst = dict(gate=4.0, floor=d(5.0), precision_ratio=2.0, sure_gate=8.0)
+    assert _fault_exclusion(x[:, :1], s[:, :1], v[:, :1], **inst)[:, 0].any()
+    assert not _fault_exclusion(x[:, :1], s[:, :1], v[:, :1], accuse_gate=2.5, **inst).any()
+    assert _drift_exclusion(x, s, v, t, 2.5, 25.0, d(5.0), 2.0)[0, -1]
+    assert not _drift_exclusion(x, s, v, t, 2.5, 25.0, d(5.0), 2.0, accusers=2).any()
+    x2 = np.concatenate([x, x[1:2] + d(1.0)], axis=0)              # a second precise witness
+    s2 = np.concatenate([s, s[1:2]], axis=0)
+    v2 = np.ones_like(s2, bool)
+    assert _fault_exclusion(x2[:, :1], s2[:, :1], v2[:, :1], accuse_gate=2.5, **inst)[0, 0]
+    assert _drift_exclusion(x2, s2, v2, t, 2.5, 25.0, d(5.0), 2.0, accusers=2)[0, -1]
+
+
 def test_drift_detector_sums_a_persistent_disagreement():
     """The CUSUM of the squared normalized disagreement (k = 2, h = 25 s sigma^2, cap 2h) on
     four platforms at 20 Hz, sigma 1 deg each: one sits 3 combined sigma off the others from

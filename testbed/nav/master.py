@@ -27,7 +27,11 @@ that says it is inconsistent (health 1) has its sigma tripled, and a platform th
 others, agreeing with each other, both disagree with beyond ``consensus_gate`` times the
 combined sigma (and a floor per group, :data:`CONSENSUS_FLOOR`) is a failed platform and left
 out: the fault detector, which treats the ``ekf`` like every other platform (the shared
-GNSS-velocity heading reference is a further witness for the heading).  ``self_damped``
+GNSS-velocity heading reference is a further witness for the heading).  Sources whose errors
+share one cause count as one witness (:data:`WITNESS_GROUPS`), and each accuser must see the
+accused off on its own, so one precise source beside vague ones convicts nobody; the
+free-inertial heading also witnesses through its change over ``drift_rate_window_s``
+(:data:`RATE_WITNESS`).  ``self_damped``
 also waits ``p1_recover_s`` after a maneuver or outage start before it is used again, and
 is dropped when it disagrees with the aided level by more than ``p1_max_disagree_rad``.
 If nobody is left, the healthy platform with the smallest sigma carries on.  Weights are
@@ -151,11 +155,14 @@ class MasterConfig:
     consensus_gate: float = 4.0          # sigmas of disagreement that make a platform an outlier
     consensus_precision: float = 2.0     # accusers' combined sigma at most this x the accused's,
     consensus_sure: float = 8.0          # or a disagreement beyond this many combined sigmas
+    accuse_gate: float = 2.5             # and two witnesses each this many pair sigmas off
     #: the drift detector (:func:`_drift_exclusion`) per group: a CUSUM of the squared
     #: normalized disagreement above drift_k^2, convicting past drift_h_s [s x sigma^2]
     drift_groups: tuple = ("heading",)
     drift_k: float = 2.5
     drift_h_s: float = 25.0
+    drift_accusers: int = 2              # sources that must each have seen the drift (_accusers)
+    drift_rate_window_s: float = 60.0    # RATE_WITNESS's window (0: no rate witness)
     equal_share_ratio: float = 2.0       # EQUAL_WEIGHTS share among sigmas within this x the best
     weight_tau_s: float = 2.0            # the weights' smoothing time constant
     weight_power: float = 4.0            # weights ~ sigma^-weight_power (see the module)
@@ -369,8 +376,68 @@ GROUPS = {"level": LEVEL, "heading": HEADING, "velocity": VELOCITY, "position": 
 CONSENSUS_FLOOR = {"level": math.radians(1.0), "heading": math.radians(5.0), "velocity": 1.0,
                    "position": 20.0}
 
+#: per group, the sources whose errors share one cause and so count as one witness in the
+#: fault detectors ("gnss_velocity_heading" is the shared GNSS-velocity heading reference,
+#: :mod:`testbed.nav.yaw_gsf`).  Heading: ``schuler``, ``self_damped`` and ``gnss_damped``
+#: integrate the same compensated z gyro from the same alignment (gnss_damped nudged toward
+#: the reference after turns), and ``scalar`` sees the heading only through the GNSS velocity
+#: in horizontal acceleration, as the reference does, and resets onto it.  Counted apart they
+#: outvote a platform that knows better: in a wobbly book-mems cruise (+-3 deg of roll) scalar
+#: and the reference were 90-110 deg off together at sigmas of 6-15 deg, the free-inertial
+#: three 30-48 deg off together, and they convicted an ekf 5 deg off at a sigma of 2.4 deg
+#: for 4 % of the run (tuning seed 100, c172x, random-2049873757).
+WITNESS_GROUPS = {"heading": (("schuler", "self_damped", "gnss_damped"),
+                              ("scalar", "gnss_velocity_heading"))}
+HEADING_REFERENCE = "gnss_velocity_heading"
+#: the free-inertial platform whose heading no law corrects: its heading error is vague, its
+#: change over a minute precise, so it witnesses a platform that turns away from the gyro
+#: (:func:`_accusers`; the window, ``drift_rate_window_s``, from the tuning seeds 100-102 of
+#: a 0.3 deg/s z gyro step in the ekf, maneuvering, book-mems: 30 s let the convicted ekf back
+#: in once its own sigma grew, 90 s convicted it late; 60 s convicted it as soon as a single
+#: accuser had, within 0.6 s, on two seeds of three, 5.6 s later on the third)
+RATE_WITNESS = "schuler"
 
-def _fault_exclusion(x, s, valid, gate, floor, precision_ratio=math.inf, sure_gate=math.inf):
+
+def _witnesses(names, groups):
+    """Index lists into ``names``, one per witness: each group's members present, then every
+    other source alone."""
+    idx = {p: i for i, p in enumerate(names)}
+    out, seen = [], set()
+    for grp in groups:
+        members = [idx[p] for p in grp if p in idx]
+        if members:
+            out.append(members)
+            seen.update(members)
+    return out + [[i] for i in range(len(names)) if i not in seen]
+
+
+def _collapse(x, s, valid, witnesses):
+    """(W, m, c) values, (W, m) sigmas and validity of the witnesses: per row, the valid
+    member with the smallest sigma speaks for its group (their errors are one error: an
+    average would claim a precision none of them has)."""
+    W, m = len(witnesses), x.shape[1]
+    xw = np.full((W, m, x.shape[2]), np.nan)
+    sw = np.full((W, m), np.nan)
+    for k, members in enumerate(witnesses):
+        sm = np.where(valid[members], s[members], np.inf)
+        j = np.asarray(members)[np.argmin(sm, axis=0)]
+        cols = np.arange(m)
+        xw[k], sw[k] = x[j, cols], s[j, cols]
+    vw = np.stack([valid[members].any(axis=0) for members in witnesses])
+    return xw, sw, vw
+
+
+def _expand(out_w, witnesses, valid):
+    """(P, m) convictions of the sources from their witnesses' (a convicted group convicts
+    each valid member)."""
+    out = np.zeros(valid.shape, dtype=bool)
+    for k, members in enumerate(witnesses):
+        out[members] = out_w[k][None] & valid[members]
+    return out
+
+
+def _fault_exclusion(x, s, valid, gate, floor, precision_ratio=math.inf, sure_gate=math.inf,
+                     accuse_gate=None):
     """The one platform whose removal makes the rest consistent, where they are not:
     receiver-autonomous integrity monitoring's fault detection and exclusion, on platforms.
 
@@ -430,11 +497,22 @@ def _fault_exclusion(x, s, valid, gate, floor, precision_ratio=math.inf, sure_ga
     known = ~(s_rest > precision_ratio * s_p) \
         | (dist > sure_gate * np.sqrt(c) * np.hypot(s_p, s_rest))   # NaN sigma: no claim to test
     hit = bad & rest_ok & far & known
+    if accuse_gate is not None:
+        # and two witnesses that each, on its own, disagree with it beyond accuse_gate
+        # sigmas of the pair: a vague one agrees with anything, so one precise accuser
+        # beside vague ones is one word against another, not a consensus
+        d_q = np.linalg.norm(x - x[pick, cols][None], axis=2)                # (P, m)
+        with np.errstate(invalid="ignore"):
+            accuse = valid & (d_q > np.maximum(accuse_gate * math.sqrt(c)
+                                               * np.hypot(s_p[None], s), floor))
+        accuse[pick, cols] = False
+        hit &= accuse.sum(axis=0) >= 2
     out[pick[hit], cols[hit]] = True
     return out
 
 
-def _drift_exclusion(x, s, valid, t, k, h, floor, precision_ratio=math.inf):
+def _drift_exclusion(x, s, valid, t, k, h, floor, precision_ratio=math.inf, accusers=1,
+                     rate=None):
     """The platforms whose disagreement with the rest has *persisted*: a fault that grows (a
     gyro step in one platform turns its heading at a constant rate) is outvoted by the
     instantaneous test (:func:`_fault_exclusion`) only once it is gross, while its own sigma
@@ -446,7 +524,8 @@ def _drift_exclusion(x, s, valid, t, k, h, floor, precision_ratio=math.inf):
     again within k sigma is readmitted within h / k^2 s or so).  Convicted while S > h, it
     lies more than ``floor`` from the rest (back within it: readmitted at once) and the rest
     know better (s_r at most ``precision_ratio`` x s_p, as :func:`_fault_exclusion`'s
-    accusers).  Returns (P, m) bool."""
+    accusers), and at least ``accusers`` sources have each seen it off on their own
+    (:func:`_accusers`, ``rate`` its rate witness).  Returns (P, m) bool."""
     P, m, c = x.shape
     out = np.zeros((P, m), dtype=bool)
     if P < 3 or m < 2:
@@ -468,8 +547,55 @@ def _drift_exclusion(x, s, valid, t, k, h, floor, precision_ratio=math.inf):
         z2 = dist ** 2 / (c * (s[p] ** 2 + s_r ** 2))
         inc = np.where(ok & np.isfinite(z2), (np.minimum(z2, 100.0) - k * k) * dt, -k * k * dt)
         Sv = K.capped_cusum(np.ascontiguousarray(inc, dtype=np.float64), 2.0 * h)
-        out[p] = ok & (Sv > h) & (dist > floor) & ~(s_r > precision_ratio * s[p])
+        conv = ok & (Sv > h) & (dist > floor) & ~(s_r > precision_ratio * s[p])
+        if accusers > 1 and conv.any():
+            conv &= _accusers(x, s, valid, p, dt, k, h, floor, rate) >= accusers
+        out[p] = conv
     return out
+
+
+def _accusers(x, s, valid, p, dt, k, h, floor, rate=None):
+    """(m,) how many other sources each, on its own, have seen source p beyond k sigma
+    lately: their pairwise CUSUM (as :func:`_drift_exclusion`'s, the pair's combined sigma)
+    above 0, and more than ``floor`` apart.  A vague source never accuses, so one precise
+    source beside vague ones cannot convict (an ekf 2-3 deg off at a 0.8 deg sigma, convicted
+    on the word of scalar alone, 13 deg off at 1.1 deg, beside free-inertial platforms at
+    60 deg: tuning seed 100, c172x, book-mems).
+
+    ``rate`` = (q, x_r (m, c), s_r (m,), valid_r (m,), lag (m,) row index a window earlier,
+    -1 where none, angles: wrap the change to +-pi): source q also accuses through a
+    free-inertial solution r, vague in value but precise in change: over the window, the
+    change of r - p has the 1-sigma
+    sqrt(s_p(t)^2 + s_p(t - W)^2 + (s_r(t) - s_r(t - W))^2), p's error at both ends and what
+    r's grew by (its sigma is a sum of sigma_g dt), so a platform that turns away from the gyro
+    it integrates (a gyro step of its own) is seen within the window, whatever r's error."""
+    P, m, c = x.shape
+    n = np.zeros(m, dtype=np.int64)
+
+    def seen(d, var, ok):
+        with np.errstate(invalid="ignore", divide="ignore"):
+            z2 = d ** 2 / (c * var)
+        inc = np.where(ok & np.isfinite(z2), (np.minimum(z2, 100.0) - k * k) * dt, -k * k * dt)
+        Sq = K.capped_cusum(np.ascontiguousarray(inc, dtype=np.float64), 2.0 * h)
+        return ok & (Sq > 0) & (d > floor)
+
+    for q in range(P):
+        if q == p:
+            continue
+        both = valid[p] & valid[q]
+        if not both.any():
+            continue
+        acc = seen(np.linalg.norm(x[p] - x[q], axis=1), s[p] ** 2 + s[q] ** 2, both)
+        if rate is not None and rate[0] == q:
+            _, x_r, s_r, v_r, lag, angles = rate
+            j = np.maximum(lag, 0)
+            dr = x_r - x[p]
+            ddr = _wrap(dr - dr[j]) if angles else dr - dr[j]
+            ok = (lag >= 0) & v_r & v_r[j] & valid[p] & valid[p][j]
+            acc |= seen(np.linalg.norm(ddr, axis=1),
+                        s[p] ** 2 + s[p][j] ** 2 + (s_r - s_r[j]) ** 2, ok)
+        n += acc
+    return n
 
 
 def _outage_sigma_hold(S, gnss_ok):
@@ -561,22 +687,36 @@ def _blend(sols, sigs, health, code, gnss_ok, since_calm_break, t, ref_name, cfg
                 i = idx[p]
                 sg[i] = np.where(np.isfinite(hs) & np.isfinite(sg[i]), hs, sg[i])
         valid = healthy & np.isfinite(sg) & np.isfinite(x).all(axis=2)
-        xw, sw, vw = x, sg, valid
+        srcs, xs, ss, vs = plats, x, sg, valid
         if g == "heading" and witness is not None:
             yw = np.where(np.isfinite(witness[0]), _wrap(witness[0] - e_ref[:, 2]), np.nan)
-            xw = np.concatenate([x, yw[None, :, None]], axis=0)
-            sw = np.concatenate([sg, witness[1][None]], axis=0)
-            vw = np.concatenate([valid, (np.isfinite(yw) & np.isfinite(witness[1]))[None]], axis=0)
-        out = _fault_exclusion(xw, sw, vw, cfg.consensus_gate, CONSENSUS_FLOOR[g],
-                               cfg.consensus_precision, cfg.consensus_sure)[:P]
+            srcs = plats + [HEADING_REFERENCE]
+            xs = np.concatenate([x, yw[None, :, None]], axis=0)
+            ss = np.concatenate([sg, witness[1][None]], axis=0)
+            vs = np.concatenate([valid, (np.isfinite(yw) & np.isfinite(witness[1]))[None]], axis=0)
+        wit = _witnesses(srcs, WITNESS_GROUPS.get(g, ()))
+        out = _expand(_fault_exclusion(*_collapse(xs, ss, vs, wit), cfg.consensus_gate,
+                                       CONSENSUS_FLOOR[g], cfg.consensus_precision,
+                                       cfg.consensus_sure, cfg.accuse_gate), wit, vs)[:P]
         if g in cfg.drift_groups:
             # the platforms only: the GNSS-velocity heading witness can sit 100-145 deg off
             # at a 12 deg sigma for minutes (a generated mission's book-mems cruise, tuning
             # seed 101), and a sum of evidence would convict whoever disagrees with it; nor
             # those the instantaneous test convicted (an ekf 30 deg off at a fine sigma made
             # scalar, carrying the heading without it, the odd one out)
-            out |= _drift_exclusion(x, sg, valid & ~out, t, cfg.drift_k, cfg.drift_h_s,
-                                    CONSENSUS_FLOOR[g], cfg.consensus_precision)
+            wit = _witnesses(plats, WITNESS_GROUPS.get(g, ()))
+            v_d = valid & ~out
+            rate = None
+            if g == "heading" and RATE_WITNESS in idx and cfg.drift_rate_window_s > 0:
+                # the free-inertial heading, through its change over the window
+                r = idx[RATE_WITNESS]
+                q = next(k for k, members in enumerate(wit) if r in members)
+                j = np.searchsorted(t, t - cfg.drift_rate_window_s, side="right") - 1
+                rate = (q, x[r], sg[r], valid[r], np.where(j >= 0, j, -1), True)
+            out |= _expand(_drift_exclusion(*_collapse(x, sg, v_d, wit), t, cfg.drift_k,
+                                            cfg.drift_h_s, CONSENSUS_FLOOR[g],
+                                            cfg.consensus_precision, cfg.drift_accusers, rate),
+                              wit, v_d)
         # in an outage the coasting platforms share the IMU's drift and agree with each
         # other: no witnesses against one that still has its own aiding (the coasting ekf,
         # scalar and schuler, 10-24 m/s off together, outvoted ekf_tc at 0.2 m/s on 2
