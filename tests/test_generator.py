@@ -369,3 +369,33 @@ def test_the_climb_that_stalled_flies_now():
     seg = fl.truth[fl.truth["segment"] == 1]
     assert seg["alt_m"].iloc[-1] == pytest.approx(2275.0, abs=3.5)
     assert seg["tas_mps"].min() > 1.2 * m.aircraft.stall_mps        # measured 33.8 m/s = 1.29 stall
+
+
+def test_generated_rolls_are_no_longer_than_the_roll_guidance_flies():
+    """random-823810301 on tb-aero (battery base seed 61) drew two rolls at 105 deg/s
+    (6.9 s): from a climbing spiral at full throttle the nose fell to 36 deg down, the speed
+    doubled to 50 m/s and the load-factor loop overstressed it (8.25 g).  The generator now
+    caps a roll at ROLL_MAX_S_PER_MPS x cruise (4.8 s on tb-aero: one roll first, then a
+    faster rate) with the same draws, so that mission has one roll at 105 deg/s, and over 60
+    seeds no roll is longer.  Flown to the end of the turn after the roll (seed 0), the roll
+    keeps within the airframe's load factor and under 1.8x cruise (measured 41.5 m/s,
+    19 deg nose-down)."""
+    from testbed.flight.fly import fly
+    af = load_airframe("tb-aero")
+    t_max = G.ROLL_MAX_S_PER_MPS * af.cruise_mps
+    rolls = [s for seed in range(60) for s in load_mission(f"random-{seed}", "tb-aero").segments
+             if s.type == "roll"]
+    assert rolls and max(360.0 * s.rolls / s.rate_dps for s in rolls) <= t_max
+    full = load_mission("random-823810301", "tb-aero")
+    roll = full.segments[2]
+    assert roll.type == "roll" and roll.rolls == 1.0 and roll.rate_dps == 105.0
+    text = G.generate_mission(823810301, "tb-aero")
+    head, rest = text.split("[[segments]]", 1)
+    m = mission_from_text("[[segments]]".join([head] + rest.split("[[segments]]")[:4]),
+                          "random-823810301-roll.toml")
+    assert [s.type for s in m.segments] == ["straight", "spiral", "roll", "turn"]
+    fl = fly(m, seed=0)
+    seg = fl.truth[fl.truth["segment"].isin([2, 3])]
+    nz = -seg["fz_mps2"] / 9.80665
+    assert nz.max() <= af.max_load_factor
+    assert seg["tas_mps"].max() < 1.8 * af.cruise_mps

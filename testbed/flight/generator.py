@@ -73,6 +73,14 @@ SPIRAL_SHARE = 0.8
 #: altitude bound) stalled in a 1.7 m/s downdraft 36 s long, and at 1.18 m/s fell to
 #: 27.8 m/s (1.06 stall); with climb power it kept 33.8 m/s.
 TURBULENT_CLIMB_SHARE = 0.4
+#: Longest roll the generator draws, s per m/s of cruise speed: the roll guidance holds a
+#: load factor of cos(bank) from a 10 deg nose-up entry at full throttle, so the nose falls
+#: by g/2 per second of roll and the speed builds.  Measured on tb-aero (25 m/s cruise) from
+#: level flight: rolls of 3.4-4.8 s exit 19-26 deg nose-down at 42-47 m/s, 5.5-6.5 s 33-40
+#: deg at 48-50 m/s (2x cruise); random-823810301's two rolls at 105 deg/s (6.9 s), entered
+#: from a climbing spiral, overstressed it (load factor 8.25 at 50 m/s).  The time scales
+#: with the speed (a vertical-speed budget): 4.8 s at 25 m/s.
+ROLL_MAX_S_PER_MPS = 4.8 / 25.0
 #: Share of the segments with an airspeed other than cruise.
 OFF_CRUISE_SHARE = 0.25
 #: Final straight that lets the last maneuver settle, s.
@@ -263,9 +271,16 @@ class _Builder:
 
     def roll(self) -> None:
         af = self.af
-        self.add(dict(type="roll", rolls=float(self.rng.choice([1.0, 2.0])),
-                      rate_dps=self.u(0.4 * af.max_roll_rate_dps, 0.9 * af.max_roll_rate_dps, 0),
-                      direction=self.side()))
+        rolls = float(self.rng.choice([1.0, 2.0]))
+        rate = self.u(0.4 * af.max_roll_rate_dps, 0.9 * af.max_roll_rate_dps, 0)
+        # no longer than the roll guidance flies: one roll first, then a faster rate (the
+        # draws stay as they were, so every other mission's text is unchanged)
+        t_max = ROLL_MAX_S_PER_MPS * af.cruise_mps
+        if 360.0 * rolls / rate > t_max and rolls > 1.0:
+            rolls = 1.0
+        if 360.0 * rolls / rate > t_max:
+            rate = float(min(math.ceil(360.0 * rolls / t_max), 0.9 * af.max_roll_rate_dps))
+        self.add(dict(type="roll", rolls=rolls, rate_dps=rate, direction=self.side()))
 
 
 def generate_mission(seed: int, airframe: str | Airframe, *, min_s: float = DEFAULT_MIN_S,
