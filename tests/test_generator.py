@@ -399,3 +399,26 @@ def test_generated_rolls_are_no_longer_than_the_roll_guidance_flies():
     nz = -seg["fz_mps2"] / 9.80665
     assert nz.max() <= af.max_load_factor
     assert seg["tas_mps"].max() < 1.8 * af.cruise_mps
+
+
+def test_a_climb_at_climb_power_buys_airspeed_back_with_height():
+    """random-2167540585 on tb-uav (battery base seed 71) stalled in its second climb (to
+    2500 m in light turbulence, 22.3 m/s commanded): climb power held at least +0.5 m/s, so on
+    the back of the power curve the altitude loop pitched up from 22 to 31 deg while the
+    airspeed fell from 16.6 to 12.4 m/s in a downdraft, and the wing stalled at 20 deg angle
+    of attack at 636.8 s.  With the commanded rate free to fall to CLIMB_POWER_MIN_RATE_MPS
+    (below zero) the mission flew, but slowed to 13.0 m/s (1.04x stall): the rate was held
+    over the ground, and a 3 m/s downdraft is a 3 m/s climb through the air.  Held through
+    the air, the whole mission flies (seed 0), the climb reaches its altitude and never slows
+    to 1.15x stall (measured 17.1 m/s, 1.37x)."""
+    from testbed.flight.fly import fly
+    from testbed.flight.guidance import CLIMB_POWER_MIN_RATE_MPS
+    assert CLIMB_POWER_MIN_RATE_MPS < 0.0
+    m = load_mission("random-2167540585", "tb-uav")
+    assert m.wind.turbulence == "light"
+    climb = m.segments[4]
+    assert climb.type == "climb" and climb.rate_mps is None and climb.exit_alt_m == 2500.0
+    fl = fly(m, seed=0)
+    seg = fl.truth[fl.truth["segment"] == 4]
+    assert seg["alt_m"].iloc[-1] == pytest.approx(2500.0, abs=3.5)
+    assert seg["tas_mps"].min() > 1.15 * m.aircraft.stall_mps

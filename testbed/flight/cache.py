@@ -30,8 +30,11 @@ from pathlib import Path
 from testbed.errors import InputError
 from testbed.io.rundir import META_FILE, TRUTH_FILE, read_truth, write_truth
 
-#: 2: the climb/descent labels hold with hysteresis (:mod:`testbed.flight.modes`)
-TRUTH_VERSION = 2
+#: 2: the climb/descent labels hold with hysteresis (:mod:`testbed.flight.modes`);
+#: 3: a climb at climb power may trade height for airspeed
+#: (:data:`testbed.flight.guidance.CLIMB_POWER_MIN_RATE_MPS`; climbs at a rate, as in every
+#: committed mission, fly as before)
+TRUTH_VERSION = 3
 CHECK_FILE = "check.json"
 
 

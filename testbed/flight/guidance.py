@@ -316,6 +316,17 @@ class STurnsGuidance(HeadingChange):
         return legs
 
 
+#: the lowest climb rate a climb at climb power commands, m/s: below zero, so an airspeed
+#: that keeps falling is bought back with height.  At +0.5 the altitude loop held a climb on
+#: the back of the power curve: tb-uav in light turbulence at 2380 m (random-2167540585) had
+#: 22.3 m/s commanded, 16.6 m/s flown, and pitched up from 22 to 31 deg while the airspeed
+#: fell to 12.4 m/s, a stall at 20 deg angle of attack.  The rate is through the air (the
+#: FDM's total vertical wind taken off): held over the ground, a 3 m/s downdraft is a 3 m/s
+#: climb through the air, and the same climb still slowed to 13.0 m/s (1.04x stall); through
+#: the air its slowest is 17.1 m/s.
+CLIMB_POWER_MIN_RATE_MPS = -1.0
+
+
 class AltitudeChange(SegmentGuidance):
     """climb / descent to an altitude, at a rate or at an airspeed with climb power."""
     kind = "climb"
@@ -339,11 +350,16 @@ class AltitudeChange(SegmentGuidance):
         ctx.tas_mps = tas
         rate = getattr(seg, "rate_mps", None) or self.default_rate(ctx)
         climbing = seg.to_alt_m > self.from_alt
+        long = "altitude"
         if climbing and getattr(seg, "rate_mps", None) is None:
-            # Climb power: trade climb rate for airspeed when the engine cannot give both.
-            rate = max(0.5, rate - 0.6 * max(0.0, tas - s["tas_mps"]))
+            # Climb power: trade climb rate for airspeed when the engine cannot give both, the
+            # rate through the air (a downdraft is not climbed out of at the airspeed's cost)
+            rate = max(CLIMB_POWER_MIN_RATE_MPS, rate - 0.6 * max(0.0, tas - s["tas_mps"]))
+            rate -= s.get("wind_d_mps", 0.0)
+            if rate <= 0.5:
+                long = "vspeed"
         sp = Setpoint(lateral="heading", heading_rad=ctx.heading_rad, bank_rad=math.radians(25),
-                      longitudinal="altitude", alt_m=seg.to_alt_m, vs_mps=rate,
+                      longitudinal=long, alt_m=seg.to_alt_m, vs_mps=rate,
                       speed="airspeed", tas_mps=tas)
         tr = Tracked(heading_rad=ctx.heading_rad if self.in_phase_s(s) > SETTLE_S else None,
                      tas_mps=tas if not climbing or getattr(seg, "rate_mps", None) else None)

@@ -92,6 +92,7 @@ _AP_PROPS = (
     ("lon_rad", "position/long-gc-rad", 1.0),
     ("wow", "gear/wow", 1.0),
     ("fuel_kg", "propulsion/total-fuel-lbs", LB_KG),
+    ("wind_d_mps", "atmosphere/total-wind-down-fps", FT_M),
 )
 AP_COLS = tuple(c for c, _, _ in _AP_PROPS)
 
