@@ -418,10 +418,10 @@ def _collapse(x, s, valid, witnesses):
     W, m = len(witnesses), x.shape[1]
     xw = np.full((W, m, x.shape[2]), np.nan)
     sw = np.full((W, m), np.nan)
+    cols = np.arange(m)
     for k, members in enumerate(witnesses):
         sm = np.where(valid[members], s[members], np.inf)
         j = np.asarray(members)[np.argmin(sm, axis=0)]
-        cols = np.arange(m)
         xw[k], sw[k] = x[j, cols], s[j, cols]
     vw = np.stack([valid[members].any(axis=0) for members in witnesses])
     return xw, sw, vw
@@ -544,14 +544,20 @@ def _drift_exclusion(x, s, valid, t, k, h, floor, precision_ratio=math.inf, accu
         mean = (wx - w[p][:, None] * xz[p]) / np.where(w_r > 0, w_r, 1.0)[:, None]
         s_r = 1.0 / np.sqrt(np.where(w_r > 0, w_r, np.nan))
         dist = np.linalg.norm(x[p] - mean, axis=1)
-        z2 = dist ** 2 / (c * (s[p] ** 2 + s_r ** 2))
-        inc = np.where(ok & np.isfinite(z2), (np.minimum(z2, 100.0) - k * k) * dt, -k * k * dt)
-        Sv = K.capped_cusum(np.ascontiguousarray(inc, dtype=np.float64), 2.0 * h)
+        Sv = _cusum(dist ** 2 / (c * (s[p] ** 2 + s_r ** 2)), ok, dt, k, h)
         conv = ok & (Sv > h) & (dist > floor) & ~(s_r > precision_ratio * s[p])
         if accusers > 1 and conv.any():
             conv &= _accusers(x, s, valid, p, dt, k, h, floor, rate) >= accusers
         out[p] = conv
     return out
+
+
+def _cusum(z2, ok, dt, k, h):
+    """(m,) the drift detectors' CUSUM of a squared normalized disagreement z2 (m,): S =
+    max(0, S + (min(z2, 100) - k^2) dt) where ``ok`` and z2 is finite, falling by k^2 dt
+    elsewhere, capped at 2 h."""
+    inc = np.where(ok & np.isfinite(z2), (np.minimum(z2, 100.0) - k * k) * dt, -k * k * dt)
+    return K.capped_cusum(np.ascontiguousarray(inc, dtype=np.float64), 2.0 * h)
 
 
 def _accusers(x, s, valid, p, dt, k, h, floor, rate=None):
@@ -563,8 +569,8 @@ def _accusers(x, s, valid, p, dt, k, h, floor, rate=None):
     60 deg: tuning seed 100, c172x, book-mems).
 
     ``rate`` = (q, x_r (m, c), s_r (m,), valid_r (m,), lag (m,) row index a window earlier,
-    -1 where none, angles: wrap the change to +-pi): source q also accuses through a
-    free-inertial solution r, vague in value but precise in change: over the window, the
+    -1 where none; heading only: the change is wrapped to +-pi): source q also accuses
+    through a free-inertial solution r, vague in value but precise in change: over the window, the
     change of r - p has the 1-sigma
     sqrt(s_p(t)^2 + s_p(t - W)^2 + (s_r(t) - s_r(t - W))^2), p's error at both ends and what
     r's grew by (its sigma is a sum of sigma_g dt), so a platform that turns away from the gyro
@@ -575,9 +581,7 @@ def _accusers(x, s, valid, p, dt, k, h, floor, rate=None):
     def seen(d, var, ok):
         with np.errstate(invalid="ignore", divide="ignore"):
             z2 = d ** 2 / (c * var)
-        inc = np.where(ok & np.isfinite(z2), (np.minimum(z2, 100.0) - k * k) * dt, -k * k * dt)
-        Sq = K.capped_cusum(np.ascontiguousarray(inc, dtype=np.float64), 2.0 * h)
-        return ok & (Sq > 0) & (d > floor)
+        return ok & (_cusum(z2, ok, dt, k, h) > 0) & (d > floor)
 
     for q in range(P):
         if q == p:
@@ -587,12 +591,11 @@ def _accusers(x, s, valid, p, dt, k, h, floor, rate=None):
             continue
         acc = seen(np.linalg.norm(x[p] - x[q], axis=1), s[p] ** 2 + s[q] ** 2, both)
         if rate is not None and rate[0] == q:
-            _, x_r, s_r, v_r, lag, angles = rate
+            _, x_r, s_r, v_r, lag = rate
             j = np.maximum(lag, 0)
             dr = x_r - x[p]
-            ddr = _wrap(dr - dr[j]) if angles else dr - dr[j]
             ok = (lag >= 0) & v_r & v_r[j] & valid[p] & valid[p][j]
-            acc |= seen(np.linalg.norm(ddr, axis=1),
+            acc |= seen(np.linalg.norm(_wrap(dr - dr[j]), axis=1),
                         s[p] ** 2 + s[p][j] ** 2 + (s_r - s_r[j]) ** 2, ok)
         n += acc
     return n
@@ -712,7 +715,7 @@ def _blend(sols, sigs, health, code, gnss_ok, since_calm_break, t, ref_name, cfg
                 r = idx[RATE_WITNESS]
                 q = next(k for k, members in enumerate(wit) if r in members)
                 j = np.searchsorted(t, t - cfg.drift_rate_window_s, side="right") - 1
-                rate = (q, x[r], sg[r], valid[r], np.where(j >= 0, j, -1), True)
+                rate = (q, x[r], sg[r], valid[r], j)
             out |= _expand(_drift_exclusion(*_collapse(x, sg, v_d, wit), t, cfg.drift_k,
                                             cfg.drift_h_s, CONSENSUS_FLOOR[g],
                                             cfg.consensus_precision, cfg.drift_accusers, rate),
