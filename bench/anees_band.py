@@ -1,7 +1,10 @@
 """How often a *consistent* filter's per-run ANEES falls inside the band
-:func:`testbed.scoring.consistency.nees_stats` gives it (with the effective sample count of
-:func:`~testbed.scoring.consistency.effective_sample_count`), for error processes of known
-correlation: the size of the battery's "ANEES inside the 95 % band" test.
+:func:`testbed.scoring.consistency.nees_stats` gives it, for error processes of known
+correlation: the size of the battery's "ANEES inside the 95 % band" test.  Two sample counts:
+the run's own (:func:`~testbed.scoring.consistency.effective_sample_count`, the band an
+EKF without ``nees_model`` and the ``ekf_tc`` get) and the model's
+(:func:`~testbed.scoring.consistency.model_sample_count` with the correlation the process
+has, as the EKF records it from its own transition).
 
     python bench/anees_band.py [--runs 400] [--epochs 600] [--seed 100]
 
@@ -43,23 +46,30 @@ def gauss_markov(n: int, tau_s: float, rng: np.random.Generator) -> np.ndarray:
 
 
 def main(argv=None) -> int:
-    from testbed.scoring.consistency import effective_sample_count, nees_stats
+    from testbed.scoring.consistency import effective_sample_count, model_sample_count, nees_stats
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--runs", type=int, default=400)
     ap.add_argument("--epochs", type=int, default=600)
     ap.add_argument("--seed", type=int, default=100)
     a = ap.parse_args(argv)
     rng = np.random.default_rng(a.seed)
-    print(f"{'components':36s} {'inside the 95 % band':>21s} {'median n_eff':>13s}")
+    print(f"{'components':36s} {'inside: own count':>17s} {'model count':>12s} "
+          f"{'median n_eff':>13s} {'model n_eff':>12s}")
+    lag = np.arange(1, a.epochs)
     for label, taus in CASES:
-        inside, neff = 0, []
+        rho2 = sum(np.exp(-2.0 * lag / t) for t in taus)    # the whitened lag-covariance
+        c = np.concatenate([[0.0], np.cumsum(rho2)])         # sum over the epochs before
+        inside, inside_m, neff = 0, 0, []
         for _ in range(a.runs):
             z = np.array([gauss_markov(a.epochs, t, rng) for t in taus])
             x = (z * z).sum(axis=0)
             s = nees_stats(x, len(taus), n_eff=effective_sample_count(x))
+            n_m = model_sample_count(x, c, len(taus))
             inside += s["inside"]
+            inside_m += nees_stats(x, len(taus), n_eff=n_m)["inside"]
             neff.append(s["n_eff"])
-        print(f"{label:36s} {inside / a.runs:21.3f} {np.median(neff):13.1f}")
+        print(f"{label:36s} {inside / a.runs:17.3f} {inside_m / a.runs:12.3f} "
+              f"{np.median(neff):13.1f} {n_m:12.1f}")
     return 0
 
 

@@ -206,6 +206,30 @@ def test_covariance_record_nees(base):
     assert 3.93 / 1.5 < a3 < 3.93 * 1.5
 
 
+def test_covariance_record_nees_correlation(base, mission):
+    """covariance_record()'s "nees_cov": one finite, non-negative value per tick (a sum of
+    squared norms tr(W C W C^T)); the ANEES band is the filter's model's (covariance_nees),
+    worth far fewer independent epochs than the run's own autocorrelation says (measured
+    3.0 against 19.4: the receiver's 600 s error is as slow as the run), and this run's
+    ANEES lies inside it (measured 5.82 in [4.88, 14.36]; the run's own count's band,
+    [7.21, 10.99], would call this filter pessimistic)."""
+    from testbed.scoring import covariance_nees, effective_sample_count, nees_stats
+    truth = mission[0]
+    rec = base.run.covariances["ekf"]
+    c = rec["nees_cov"]
+    assert c.shape == rec["t_s"].shape and np.all(np.isfinite(c)) and np.all(c >= 0.0)
+    r = covariance_nees(truth, base.run, "ekf")
+    assert r["n_eff_source"] == "model"
+    k = np.searchsorted(base.t_abs, rec["t_s"]) - base.r0
+    e = base.err
+    x = nees(np.hstack([e.pos_ned_m[k], e.vel_ned_mps[k], e.att_rad[k]]), rec["P"])
+    own = nees_stats(x, 9, n_eff=effective_sample_count(x))
+    print(f"ANEES {r['anees']:.2f}: model band [{r['lo']:.2f}, {r['hi']:.2f}] n_eff {r['n_eff']:.1f}; "
+          f"own band [{own['lo']:.2f}, {own['hi']:.2f}] n_eff {own['n_eff']:.1f}")
+    assert r["inside"]
+    assert r["n_eff"] < own["n_eff"] / 2
+
+
 def test_solution_continuous(base):
     """Closed-loop corrections spread over the next block: no per-sample attitude step beyond
     the truth's above 0.05 deg (the master's limit), including the first minute's convergence
@@ -293,7 +317,7 @@ def test_static_propagation_schuler_and_vertical():
     def propagate(P):
         KE.propagate(t, dth, dv, q, np.full(n, lat), np.full(n, h), np.zeros((n, 3)),
                      np.zeros(KE.NX), P, np.zeros(KE.NX), np.full(KE.NX, np.inf), np.zeros(2),
-                     np.zeros(KE.NX), 0.1, KS.GRAVITY_J2, -1, 0, -1)
+                     np.zeros(KE.NX), 0.1, KS.GRAVITY_J2, -1, 0, -1, 1.0, np.zeros((0, 0)))
         return P
 
     # separately: the tilt's Schuler velocity couples into the vertical through Coriolis

@@ -64,7 +64,8 @@ def test_propagate_matches_the_ekf_kernel_on_the_whole_state(i_sg, n_sg, i_sa, n
     k_man = np.array([2e-3, 1e-3])
     args = (t, dth, dv, q, lat, h, v)
     x_ref, P_ref = x0.copy(), P0.copy()
-    KE.propagate(*args, x_ref, P_ref, Qc, tau, k_man, u, 0.1, KS.GRAVITY_J2, i_sg, n_sg, i_sa, 0.7)
+    KE.propagate(*args, x_ref, P_ref, Qc, tau, k_man, u, 0.1, KS.GRAVITY_J2, i_sg, n_sg, i_sa, 0.7,
+                 np.zeros((0, 0)))
     x, P = x0.copy(), P0.copy()
     KT.propagate(*args, x, P, Qc, tau, k_man, u, 0.1, KS.GRAVITY_J2, i_sg, n_sg, i_sa, 0.7, n1)
     s = np.sqrt(np.diag(P_ref))

@@ -230,7 +230,7 @@ def _clipped(run, n):
     r.covariances = {}
     for p, c in (run.covariances or {}).items():
         keep = np.asarray(c["t_s"], float) <= t_end
-        r.covariances[p] = {**c, "t_s": np.asarray(c["t_s"])[keep], "P": np.asarray(c["P"])[keep]}
+        r.covariances[p] = {**c, **{k: np.asarray(c[k])[keep] for k in ("t_s", "P", "nees_cov") if k in c}}
     b = getattr(run, "master_blend", None)
     if b is not None:
         keep = np.asarray(b["t_s"], float) <= t_end

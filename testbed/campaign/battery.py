@@ -143,12 +143,13 @@ def attitude_badness(rpy_err_rad, sigma_rows=None) -> np.ndarray:
 
 
 def ekf_anees(score: dict) -> dict | None:
-    """{"anees", "lo", "hi", "inside", "n", "n_eff"} of the EKF in ``score`` (None: no
-    covariance); the band is for the effective number of independent epochs."""
+    """{"anees", "lo", "hi", "inside", "n", "n_eff", "n_eff_source"} of the EKF in ``score``
+    (None: no covariance); the band is for the effective number of independent epochs
+    ("model": the filter's own model of their correlation; "sample": the run's)."""
     r = ((score.get("consistency") or {}).get("nees") or {}).get("ekf")
     if not r:
         return None
-    return {k: r.get(k) for k in ("anees", "lo", "hi", "inside", "n", "n_eff")}
+    return {k: r.get(k) for k in ("anees", "lo", "hi", "inside", "n", "n_eff", "n_eff_source")}
 
 
 #: the components whose predicted sigma :func:`sigma_honesty` checks: (name, error getter,

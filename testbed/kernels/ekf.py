@@ -172,9 +172,10 @@ def dcm_into(q0, q1, q2, q3, C):
 
 
 @njit(cache=True)
-def _step(x, P, F, Phi, tmp, Qc, q_man, dt, u):
+def _step(x, P, F, Phi, tmp, Qc, q_man, dt, u, Psi):
     """One sub-step: Phi = I + F dt + F^2 dt^2 / 2; x <- Phi x + u dt; P <- Phi P Phi^T + Qd,
-    Qd = (Phi Qc Phi^T + Qc) dt / 2 + diag(q_man)."""
+    Qd = (Phi Qc Phi^T + Qc) dt / 2 + diag(q_man); Psi <- Phi Psi when Psi is (n, n) (the
+    estimation error's transition, see :func:`propagate`; (0, 0): not tracked)."""
     n = x.shape[0]
     FF = np.dot(F, F)
     for i in range(n):
@@ -184,6 +185,9 @@ def _step(x, P, F, Phi, tmp, Qc, q_man, dt, u):
     xn = np.dot(Phi, x)
     for i in range(n):
         x[i] = xn[i] + u[i] * dt
+    if Psi.shape[0] == n:
+        np.dot(Phi, Psi, tmp)
+        Psi[:, :] = tmp
     np.dot(Phi, P, tmp)
     np.dot(tmp, Phi.T, P)
     # + Phi Qc Phi^T dt / 2 (Qc diagonal)
@@ -213,7 +217,7 @@ def add_noise_and_symmetrize(P, Qc, q_man, dt, n_sym):
 
 @njit(cache=True)
 def propagate(t, dth, dv, q, lat, h, v, x, P, Qc, tau, k_man, u, dt_sub, gravity_model,
-              i_sg, n_sg, i_sa, yaw_coupling=1.0):
+              i_sg, n_sg, i_sa, yaw_coupling, Psi):
     """Propagate the mean x (n,) and covariance P (n, n) in place over rows 1..m-1 of a block.
 
     t (m,) row times [s]; dth, dv (m, 3) the increments the strapdown integrated (row k over
@@ -228,8 +232,11 @@ def propagate(t, dth, dv, q, lat, h, v, x, P, Qc, tau, k_man, u, dt_sub, gravity
     block (the platform commands: velocity and attitude corrections); i_sg, n_sg, i_sa the
     sensor-error states (see :func:`build_F`); yaw_coupling (0..1) scales the heading's
     coupling into the horizontal velocity (the eps_D column of -[f_n x]): the platform's
-    observability gate (see :mod:`testbed.nav.platforms.ekf`).  Rows are accumulated
-    into sub-steps of >= dt_sub."""
+    observability gate (see :mod:`testbed.nav.platforms.ekf`); Psi (n, n) is multiplied
+    on the left by each sub-step's Phi: the transition of the estimation error
+    (x - the true error), which the input u and the noise leave out, for the error's
+    correlation over time ((0, 0): not tracked).  Rows are accumulated into sub-steps of
+    >= dt_sub."""
     m = t.shape[0]
     n = x.shape[0]
     F = np.zeros((n, n))
@@ -245,7 +252,7 @@ def propagate(t, dth, dv, q, lat, h, v, x, P, Qc, tau, k_man, u, dt_sub, gravity
         k, T, th = substep(t, dth, dv, q, k, dt_sub, C, f_n, w_b, f_b)
         substep_model(F, q_man, C, f_n, w_b, f_b, lat[k], h[k], v[k, 0], v[k, 1], v[k, 2], tau,
                       gravity_model, i_sg, n_sg, i_sa, yaw_coupling, k_man, T, th)
-        _step(x, P, F, Phi, tmp, Qc, q_man, T, u)
+        _step(x, P, F, Phi, tmp, Qc, q_man, T, u, Psi)
         k += 1
 
 
@@ -311,6 +318,25 @@ def substep_model(F, q_man, C, f_n, w_b, f_b, lat, h, vn, ve, vd, tau, gravity_m
         q_man[I_V + i] = k_man[1] * k_man[1] * a2 * TAU_A_S * T
 
 
+@njit(cache=True, inline="always")
+def _cholesky(S, L):
+    """The lower Cholesky factor of S (m, m) into L; False (L partial) when S is not positive
+    definite.  By hand: numba's np.linalg needs no LAPACK here, and a failure is an answer."""
+    m = S.shape[0]
+    for i in range(m):
+        for j in range(i + 1):
+            s = S[i, j]
+            for k in range(j):
+                s -= L[i, k] * L[j, k]
+            if i == j:
+                if not (s > 0.0):
+                    return False
+                L[i, i] = math.sqrt(s)
+            else:
+                L[i, j] = s / L[j, j]
+    return True
+
+
 @njit(cache=True)
 def nis_of(x, P, H, z, r):
     """Normalized innovation squared nu^T S^-1 nu of a measurement vector (H (m, n), z (m,),
@@ -321,19 +347,9 @@ def nis_of(x, P, H, z, r):
     nu = z - np.dot(H, x)
     for i in range(m):
         S[i, i] += r[i]
-    # Cholesky by hand: numba's np.linalg needs no LAPACK here, and a failure is an answer
     L = np.zeros((m, m))
-    for i in range(m):
-        for j in range(i + 1):
-            s = S[i, j]
-            for k in range(j):
-                s -= L[i, k] * L[j, k]
-            if i == j:
-                if not (s > 0.0):
-                    return np.nan
-                L[i, i] = math.sqrt(s)
-            else:
-                L[i, j] = s / L[j, j]
+    if not _cholesky(S, L):
+        return np.nan
     y = np.zeros(m)
     for i in range(m):
         s = nu[i]
@@ -347,8 +363,10 @@ def nis_of(x, P, H, z, r):
 
 
 @njit(cache=True)
-def update(x, P, H, z, r, gate, accepted, est):
-    """Sequential scalar updates of x (n,), P (n, n) in place, Joseph form.
+def update(x, P, H, z, r, gate, accepted, est, Psi):
+    """Sequential scalar updates of x (n,), P (n, n) in place, Joseph form; Psi (n, n) <-
+    (I - K h) Psi for each row applied (the estimation error's transition, see
+    :func:`propagate`; (0, 0): not tracked).
 
     H (m, n) rows, z (m,) measurements, r (m,) their variances; a component whose innovation
     |z_i - H_i x| exceeds gate sqrt(S_i) (S_i = H_i P H_i^T + r_i, with P after the components
@@ -385,4 +403,53 @@ def update(x, P, H, z, r, gate, accepted, est):
                 v = P[a, b] - K[a] * ph[b] - ph[a] * K[b] + S * K[a] * K[b]
                 P[a, b] = v
                 P[b, a] = v
+        if Psi.shape[0] == n:
+            for b in range(n):
+                s = 0.0
+                for a in range(n):
+                    s += hi[a] * Psi[a, b]
+                ph[b] = s                  # h Psi (ph is free again)
+            for a in range(n):
+                if K[a] != 0.0:
+                    for b in range(n):
+                        Psi[a, b] -= K[a] * ph[b]
     return rej
+
+
+@njit(cache=True)
+def nees_cov_step(Psi, S, G, M, P, n_nav):
+    """One tick of the NEES correlation recursion (see
+    :meth:`testbed.nav.platforms.ekf.EkfPlatform._record_nees_cov`), in place:
+    S <- Psi (S + G) Psi^T; W = M^-1 (M (n_nav, n_nav) the recorded second moment);
+    v = tr(W S[:n_nav, :n_nav]); G <- P[:, :n_nav] W P[:n_nav, :]; Psi <- I.  Returns v,
+    NaN (and G = 0) when M is not positive definite."""
+    n = S.shape[0]
+    A = S + G
+    np.dot(Psi, A, G)                 # G is free until it is formed again below
+    np.dot(G, Psi.T, S)
+    # W = M^-1 through the Cholesky factor
+    k = n_nav
+    L = np.zeros((k, k))
+    ok = _cholesky(M, L)
+    for i in range(n):
+        for j in range(n):
+            Psi[i, j] = 1.0 if i == j else 0.0
+    if not ok:
+        G[:, :] = 0.0
+        return np.nan
+    Li = np.zeros((k, k))             # L^-1, lower triangular
+    for i in range(k):
+        Li[i, i] = 1.0 / L[i, i]
+        for j in range(i):
+            s = 0.0
+            for m in range(j, i):
+                s -= L[i, m] * Li[m, j]
+            Li[i, j] = s / L[i, i]
+    W = np.dot(Li.T, Li)
+    v = 0.0
+    for i in range(k):
+        for j in range(k):
+            v += W[i, j] * S[i, j]
+    Pn = np.ascontiguousarray(P[:, :k])
+    np.dot(np.dot(Pn, W), Pn.T, G)
+    return v

@@ -26,8 +26,8 @@ NED frame (m); the attitude error is the rotation vector of q_nav * conj(q_truth
 small angle in n by which the computed frame is off (rad).
 """
 
-from testbed.scoring.consistency import (covariance_nees, effective_sample_count, nees, nees_stats,
-                                         share_inside_3sigma)
+from testbed.scoring.consistency import (covariance_nees, effective_sample_count,
+                                         model_sample_count, nees, nees_stats, share_inside_3sigma)
 from testbed.scoring.contract import (SCORE_KEYS, SCORE_METRICS, SCORE_PLATFORMS, SCORE_STATS,
                                       SCORE_TOP_KEYS, SIGMA_NAMES, json_ready, score_key,
                                       score_platforms)
@@ -45,7 +45,8 @@ __all__ = [
     "NavErrors", "OUTAGE_AFTER_S", "RUN_TABLE_COLUMNS", "SCORED_TRUTH_COLS", "SCORE_KEYS",
     "SCORE_METRICS", "SCORE_PLATFORMS", "SCORE_STATS", "SCORE_TOP_KEYS", "SIGMA_NAMES",
     "component_errors", "covariance_nees", "effective_sample_count", "error_magnitudes",
-    "error_series", "format_score", "json_ready", "mode_confusion", "nav_errors", "nees",
+    "error_series", "format_score", "json_ready", "mode_confusion", "model_sample_count",
+    "nav_errors", "nees",
     "nees_stats", "outage_drift", "per_mode_metrics", "position_error_ned", "run_errors",
     "sample_intervals", "score_key", "score_platforms", "score_run", "score_table", "scored_rows",
     "share_inside_3sigma", "sigma_consistency", "state_errors", "truth_at",

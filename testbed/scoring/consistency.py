@@ -55,6 +55,23 @@ def effective_sample_count(x) -> float:
     return float(min(max(n / max(tau, 1.0), 1.0), n))
 
 
+def model_sample_count(nees_values, nees_cov, dof: int) -> float:
+    """How many independent samples one run's NEES epochs are worth by the filter's own
+    model of their correlation: with Var(sum_k NEES_k) = 2 dof m + 4 sum_k c_k (Gaussian
+    errors; ``nees_cov`` c_k = sum_j<k tr(W_k C_kj W_j C_kj^T), the filter's predicted
+    cross-covariance of the whitened errors, as
+    :meth:`~testbed.nav.platforms.ekf.EkfPlatform.covariance_record` records it), the count whose chi-square band has that variance, 2 dof m^2 / Var.  Over
+    the epochs whose NEES and c_k are finite; between 1 and m."""
+    x = np.asarray(nees_values, dtype=float)
+    c = np.asarray(nees_cov, dtype=float)
+    ok = np.isfinite(x) & np.isfinite(c)
+    m = int(ok.sum())
+    if m == 0:
+        return 1.0
+    var = 2.0 * dof * m + 4.0 * float(np.clip(c[ok], 0.0, None).sum())
+    return float(min(max(2.0 * dof * m * m / var, 1.0), m))
+
+
 def nees_stats(nees_values, dof: int, alpha: float = 0.05, n_eff: float | None = None) -> dict:
     """ANEES and its two-sided (1 - alpha) chi-square band.
 
@@ -106,6 +123,8 @@ def covariance_nees(truth: pd.DataFrame, run, name: str, dof: int = 9) -> dict |
     P = np.asarray(rec["P"], dtype=float)
     if tc.size == 0 or P.shape != (tc.size, dof, dof):
         return None
+    cov = rec.get("nees_cov")
+    cov = None if cov is None or np.shape(cov) != tc.shape else np.asarray(cov, dtype=float)
     t_nav = np.asarray(run.t_s, dtype=float)
     r0 = int(run.row0)
     # the epochs inside the scored rows' span: after row0, none past the truth's end
@@ -114,14 +133,23 @@ def covariance_nees(truth: pd.DataFrame, run, name: str, dof: int = 9) -> dict |
     tc, P = tc[keep], P[keep]
     if tc.size == 0:
         return None
+    if cov is not None:
+        cov = cov[keep]
     sol = run.solutions[name]
     T = truth_at(truth, tc, with_mode=False)
     nav = _interp_solution(t_nav[r0:], *_solution_rows(sol, slice(r0, None)), tc)
     e = state_errors(nav_errors(T, *nav))
     x = nees(e, P)
     # one run's epochs are correlated over the error's time scale: the band of its mean is
-    # that of the independent samples they are worth
-    out = nees_stats(x, dof, n_eff=effective_sample_count(x))
+    # that of the independent samples they are worth, by the filter's own model of the
+    # correlation where it recorded one (the run's own autocorrelation cannot show an error
+    # as slow as the run: bench/anees_band.py)
+    if cov is not None:
+        out = nees_stats(x, dof, n_eff=model_sample_count(x, cov, dof))
+        out["n_eff_source"] = "model"
+    else:
+        out = nees_stats(x, dof, n_eff=effective_sample_count(x))
+        out["n_eff_source"] = "sample"
     sig = np.sqrt(np.clip(np.diagonal(P, axis1=1, axis2=2), 0.0, None))
     ok = np.isfinite(e) & np.isfinite(sig)
     comps = ("dr_n", "dr_e", "dr_d", "dv_n", "dv_e", "dv_d", "eps_n", "eps_e", "eps_d")

@@ -215,6 +215,9 @@ class EkfPlatform(Platform):
         [m/s], a bias counted once per ``sideslip_climb_tau_s`` [s] (0: the old rule; tuned on
         seeds 100-104, 60 s climb outages: book-mems 60 s drift median 123 -> 60 m, max 275 ->
         155, industrial-mems 19 -> 18 m)
+    nees_model : carry the estimation error's transition over each tick, for the NEES
+        correlation the filter's own model predicts (:meth:`covariance_record`, "nees_cov";
+        the per-run ANEES band of :func:`testbed.scoring.covariance_nees`)
     """
 
     name = "ekf"
@@ -250,7 +253,7 @@ class EkfPlatform(Platform):
                  mag_relearn_s: float = 20.0, airspeed_stale_s: float = 1.0,
                  crab_ambiguity_mps: float = 3.0, crab_walk_deg_rts: float = 0.05,
                  crab_v_min_mps: float = 10.0, crab_a_track_mps2: float = 0.3,
-                 crab_rate_gate_dps: float = 3.0):
+                 crab_rate_gate_dps: float = 3.0, nees_model: bool = True):
         super().__init__(init, t_s, ctx)
         if scale_factors is not None:
             gyro_errors, accel_scale = ("scale", True) if scale_factors else ("bias", False)
@@ -439,6 +442,13 @@ class EkfPlatform(Platform):
         self._Hb0[0, K.I_BB] = -1.0
         self._rec_t: list[float] = []
         self._rec_P: list[np.ndarray] = []
+        # the NEES correlation of the filter's own model (_record_nees_cov): the error's
+        # transition since the last tick, and the sums it carries forward
+        self._psi = np.eye(n) if nees_model else None
+        self._psi_arg = self._psi if nees_model else np.zeros((0, 0))
+        self._corr_S = np.zeros((n, n))
+        self._corr_G = np.zeros((n, n))
+        self._rec_v: list[float] = []
         # recovery bookkeeping
         self._rej_since = {"gnss_pos": None, "gnss_vel": None}
         self._reset_next = False
@@ -595,7 +605,7 @@ class EkfPlatform(Platform):
     _propagate_kernel = staticmethod(K.propagate)
 
     def _propagate_extra(self) -> tuple:
-        return ()
+        return (self._psi_arg,)
 
     def _propagate(self, blk: Block, dth, dv) -> None:
         """The mean and covariance over the block's rows (:attr:`_propagate_kernel`,
@@ -663,6 +673,7 @@ class EkfPlatform(Platform):
             self.P[g:g + 3, :] = 0.0
             self.P[:, g:g + 3] = 0.0
             self.P[g:g + 3, g:g + 3] = np.diag(s2)
+            self._forget_error(slice(g, g + 3))
             self.Qc[g:g + 3] = 2.0 * s2 / self.gnss_tau
             self.tau[g:g + 3] = self.gnss_tau
             self._gnss_init = True
@@ -721,6 +732,27 @@ class EkfPlatform(Platform):
         # the second moment after the update: recorded, and the next block's start (report)
         self._m2_post = self._second_moment()
         self._rec_P.append(self._m2_post[:9, :9].copy())
+        if self._psi is not None:
+            self._record_nees_cov()
+
+    def _record_nees_cov(self) -> None:
+        """This tick's share of the NEES correlation the filter's model predicts, for the
+        per-run ANEES band: v_k = sum over earlier ticks j of tr(W_k C_kj W_j C_kj^T), with
+        C_kj = E[e_k e_j^T] = Psi_kj P_j the nav blocks of the estimation error's
+        cross-covariance, W the inverse of the recorded second moment; for Gaussian errors
+        Cov(NEES_k, NEES_j) = 2 tr(W_k C_kj W_j C_kj^T).  One run's epochs alone cannot show
+        a correlation as long as the run (the receiver's 600 s error), the model can.
+        Recursion: S_k = Psi (S_{k-1} + G_{k-1}) Psi^T, G_j = P_j[:, nav] W_j P_j[nav, :],
+        v_k = tr(W_k S_k[nav, nav]), Psi the transition since the last tick."""
+        self._rec_v.append(K.nees_cov_step(self._psi, self._corr_S, self._corr_G,
+                                           np.ascontiguousarray(self._m2_post[:9, :9]),
+                                           self.P, 9))
+
+    def _forget_error(self, sl) -> None:
+        """States ``sl`` were set anew (a reset, an initialization): their estimation error
+        no longer follows from the one before."""
+        if self._psi is not None:
+            self._psi[sl, :] = 0.0
 
     def _air_at(self, blk: Block):
         """(C_nb, the INS's air velocity v - w [m/s], whether wind and heading are ambiguous)
@@ -981,6 +1013,7 @@ class EkfPlatform(Platform):
         self.P[e, :] = 0.0
         self.P[:, e] = 0.0
         self.P[e, e] = var
+        self._forget_error(slice(e, e + 1))
         self._raise_heading_bias()
         self.info["yaw_resets"] += 1
         self.events.append((t_tick, f"heading reset by {math.degrees(-err_rad):+.1f} deg{why}"))
@@ -1007,7 +1040,7 @@ class EkfPlatform(Platform):
                 # heading, and the shared compensation never got the bias)
                 est = est.copy()
                 est[K.I_BG:K.I_BG + 3] = 1.0
-            K.update(self.x, self.P, H, z, r, math.inf, acc, est)
+            K.update(self.x, self.P, H, z, r, math.inf, acc, est, self._psi_arg)
             self.info[use_key] += 1
             if kind in self._rej_since:
                 self._rej_since[kind] = None
@@ -1094,12 +1127,15 @@ class EkfPlatform(Platform):
         P[sl, :] = 0.0
         P[:, sl] = 0.0
         P[sl, sl] = np.diag(r)
+        self._forget_error(sl)
         if kind == "gnss_pos" and self.i_gp >= 0:
             # the new position error is the GNSS error state's error plus the white part
             g = slice(self.i_gp, self.i_gp + 3)
             P[sl, sl] += P[g, g]
             P[sl, g] = P[g, g]
             P[g, sl] = P[g, g]
+            if self._psi is not None:
+                self._psi[sl, :] = self._psi[g, :]
         self._raise_variance(K.I_E + 2, (30.0 * DEG) ** 2)
         self._raise_heading_bias()
         if kind == "gnss_vel":
@@ -1232,9 +1268,13 @@ class EkfPlatform(Platform):
 
     def covariance_record(self) -> dict:
         """{"t_s": (m,) tick times, "P": (m, 9, 9)}: second moment (P + x x^T) of the error
-        [dr NED m, dv NED m/s, eps rad] of the stored solution at each aided tick."""
-        return {"t_s": np.array(self._rec_t),
-                "P": np.array(self._rec_P).reshape(-1, 9, 9)}
+        [dr NED m, dv NED m/s, eps rad] of the stored solution at each aided tick; with
+        ``nees_model``, "nees_cov": (m,) each tick's predicted NEES correlation with the
+        ticks before it, sum_j<k Cov(NEES_k, NEES_j) / 2 (:meth:`_record_nees_cov`)."""
+        out = {"t_s": np.array(self._rec_t), "P": np.array(self._rec_P).reshape(-1, 9, 9)}
+        if self._psi is not None:
+            out["nees_cov"] = np.array(self._rec_v)
+        return out
 
     # -- closed loop ---------------------------------------------------------------------
     def _bound_biases(self) -> None:

@@ -143,6 +143,11 @@ class EkfTcPlatform(EkfPlatform):
         # its update forms its own rows from the pseudoranges (no crab row, which needs the
         # receiver's track): the sideslip row and the heading coupling stay as they were
         ekf_params.setdefault("crab_ambiguity_mps", 0.0)
+        # the clock's transition is applied outside the propagation kernel, so the error's
+        # transition over a tick is not carried: its ANEES band is the sample count's
+        if ekf_params.get("nees_model"):
+            raise ValueError("ekf_tc: nees_model is not available (allowed: false)")
+        ekf_params["nees_model"] = False
         # a private compensation: this filter's bias estimates stay its own (the EKF's feed the
         # shared one), so adding it changes no other platform (see _own_increments)
         self.shared = ctx.comp
