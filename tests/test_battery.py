@@ -279,3 +279,42 @@ def test_summarize_pools_ekf_ratios_and_sigma_honesty():
     h = s["sigma_honesty"]["ekf"]["smooth/gnss"]["heading"]
     assert h["samples"] == 40 and h["inside_3sigma"] == pytest.approx(39 / 40)
     assert h["rms_z"] == pytest.approx(math.sqrt(60.0 / 40.0))
+
+
+def test_turbulent_gusts_do_not_make_the_ekf_sure_of_its_heading():
+    """Found by the per-run ANEES band (tuning seed 100; c172x, book-mems, random-2049873757,
+    light turbulence, a cruise with +-3 deg of roll): the sideslip row took the gusts' lateral
+    air velocity (the wind states hold its mean) for white noise at 1 Hz, while heading and
+    crosswind are told apart only by a few degrees of heading change.  The ekf's heading was
+    beyond 3 of its sigma in 19.7 % of the run (ANEES 14.2 above its band).  Counting the
+    gusts' variance as correlated over L / V (sideslip_gust_length_m, MIL-F-8785C's 533 m):
+    9.2 % (bound 12 %), heading RMS in the turns 1.84 -> 1.29 deg (bound 1.5) and in the
+    maneuvers 1.43 -> 0.84 (bound 1.0); with the old rule (length 0) the share is back above
+    15 %.  Only the ekf navigates (its figures do not depend on the other platforms)."""
+    import dataclasses
+
+    from testbed.nav.navigator import navigate
+    from testbed.pipeline import run_mission
+    from testbed.scoring import nav_errors, truth_at
+    r = run_mission("random-2049873757", aircraft="c172x", imu="book-mems", seed=100,
+                    flight_seed=0)
+    st = r.streams
+    out = {}
+    for length in (533.0, 0.0):
+        cfg = dataclasses.replace(r.config, platforms=("ekf",), master=False,
+                                  params={"ekf": {"sideslip_gust_length_m": length}})
+        run = navigate(st["imu"], st["gnss"], st["baro"], cfg, airspeed=st.get("airspeed"),
+                       mag=st.get("mag"))
+        k0 = run.row0
+        tr = truth_at(r.truth, run.t_s[k0:])
+        sol = run.solutions["ekf"]
+        e = np.abs(nav_errors(tr, sol.lat_rad[k0:], sol.lon_rad[k0:], sol.alt_m[k0:],
+                              sol.v_n_mps[k0:], sol.q_nb[k0:]).rpy_rad[:, 2])
+        s = np.asarray(run.sigmas["ekf"][k0:, 2], float)
+        mode = tr["mode"].astype(str).to_numpy()
+        rms = {m: math.degrees(math.sqrt(np.mean(e[mode == m] ** 2))) for m in ("turn", "maneuver")}
+        out[length] = (float(np.mean(e > 3.0 * s)), rms)
+    print({k: (round(v[0], 3), {m: round(x, 2) for m, x in v[1].items()}) for k, v in out.items()})
+    share, rms = out[533.0]
+    assert share < 0.12 and rms["turn"] < 1.5 and rms["maneuver"] < 1.0
+    assert out[0.0][0] > 0.15

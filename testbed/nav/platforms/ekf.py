@@ -215,6 +215,11 @@ class EkfPlatform(Platform):
         [m/s], a bias counted once per ``sideslip_climb_tau_s`` [s] (0: the old rule; tuned on
         seeds 100-104, 60 s climb outages: book-mems 60 s drift median 123 -> 60 m, max 275 ->
         155, industrial-mems 19 -> 18 m)
+    sideslip_gust_length_m : the lateral gusts' length scale [m] (MIL-F-8785C above 2000 ft,
+        1750 ft, the turbulence JSBSim flies): the sideslip row's variance beyond the calm
+        figure (what the turbulence adds, :meth:`_adapted_r`) is correlated over
+        L / airspeed, and counts as a white measurement of that variance times
+        2 L / (airspeed dt) (0: as white)
     nees_model : carry the estimation error's transition over each tick, for the NEES
         correlation the filter's own model predicts (:meth:`covariance_record`, "nees_cov";
         the per-run ANEES band of :func:`testbed.scoring.covariance_nees`)
@@ -242,7 +247,7 @@ class EkfPlatform(Platform):
                  wind_walk_mps_per_sqrt_s: float = 0.05, sideslip_min_speed_mps: float = 10.0,
                  yaw_accel_floor_mps2: float = 0.5, sideslip_adapt_s: float = 30.0,
                  sideslip_max_vz_mps: float = 1.5, sideslip_climb_sigma_mps: float = 2.0,
-                 sideslip_climb_tau_s: float = 30.0,
+                 sideslip_climb_tau_s: float = 30.0, sideslip_gust_length_m: float = 533.0,
                  yaw_lost_rad: float = 15.0 * DEG,
                  yaw_lost_ratio: float = 3.0, airspeed_sigma_mps: float = 0.5,
                  airspeed_scale_sigma: float = 0.05, airspeed_bias_sigma_mps: float = 1.0,
@@ -316,6 +321,7 @@ class EkfPlatform(Platform):
         self.bias_bound_sigma = float(bias_bound_sigma)
         self.sideslip_r = float(sideslip_sigma_mps) ** 2
         self.sideslip_adapt_s = float(sideslip_adapt_s)
+        self.sideslip_gust_l = float(sideslip_gust_length_m)
         self.sideslip_max_vz = float(sideslip_max_vz_mps)
         self.sideslip_climb_sigma = float(sideslip_climb_sigma_mps or 0.0)
         self.sideslip_climb_tau = float(sideslip_climb_tau_s)
@@ -809,6 +815,19 @@ class EkfPlatform(Platform):
         # turbulence: the lateral gusts make the sideslip noisier (and correlated) than in
         # calm air
         self._slip_e, r = self._adapted_r(H[0], z, blk.dt_s, self._slip_e, self.sideslip_r)
+        # the running mean's own 2-sigma spread over the calm figure: below it the excess is
+        # chance, not turbulence (a calm maneuver's sideslip: r within 1.22 r_calm in 90 %)
+        a = min(1.0, max(blk.dt_s, 0.0) / self.sideslip_adapt_s)
+        gust = r - self.sideslip_r * (1.0 + 2.0 * math.sqrt(2.0 * a / (2.0 - a)))
+        if self.sideslip_gust_l > 0.0 and gust > 0.0:
+            # the gusts' part is correlated over L / V: an update per tick with its variance
+            # would count each gust many times over: heading and crosswind are told apart
+            # by a few degrees of heading change, on gusts taken for white noise (c172x,
+            # random-2049873757, turbulent, book-mems seed 100: heading beyond 3 sigma in
+            # 19.7 % of the run, 9.2 % with this; RMS in turns 1.84 -> 1.29 deg,
+            # maneuvers 1.43 -> 0.84, cruise 4.56 -> 5.04)
+            tau = self.sideslip_gust_l / float(np.linalg.norm(u))
+            r += gust * max(2.0 * tau / max(blk.dt_s, 1e-3) - 1.0, 0.0)
         if climbing:
             # the P-factor sideslip is a bias over the climb, not noise: an update per tick
             # with its variance would average it away, so its variance counts once per
