@@ -188,17 +188,12 @@ def _step(x, P, F, Phi, tmp, Qc, q_man, dt, u, Psi):
     if Psi.shape[0] == n:
         np.dot(Phi, Psi, tmp)
         Psi[:, :] = tmp
+    # Phi P Phi^T + Phi Qc Phi^T dt / 2 = Phi (P + Qc dt / 2) Phi^T (Qc diagonal): two
+    # products instead of a third, element-wise one (a third of the sub-step's time)
+    for i in range(n):
+        P[i, i] += 0.5 * dt * Qc[i]
     np.dot(Phi, P, tmp)
     np.dot(tmp, Phi.T, P)
-    # + Phi Qc Phi^T dt / 2 (Qc diagonal)
-    for i in range(n):
-        for j in range(i, n):
-            s = 0.0
-            for k in range(n):
-                s += Phi[i, k] * Qc[k] * Phi[j, k]
-            P[i, j] += 0.5 * dt * s
-            if i != j:
-                P[j, i] += 0.5 * dt * s
     add_noise_and_symmetrize(P, Qc, q_man, dt, n)
 
 

@@ -85,11 +85,12 @@ def _pattern(n1, tau, gravity_model, i_sg, n_sg, i_sa, colsF, cntF, colsP, cntP)
 
 
 @njit(cache=True)
-def _step_split(x, P, F, Phi, PhiT, tmp, tT, FF, colsF, cntF, colsP, cntP, Qc, q_man, dt, u, d):
+def _step_split(x, P, F, Phi, tmp, tT, FF, colsF, cntF, colsP, cntP, Qc, q_man, dt, u, d):
     """One sub-step of the block-diagonal system (:func:`testbed.kernels.ekf._step` on the
     whole state): Phi = blockdiag(Phi_n = I + F dt + F^2 dt^2 / 2, D = diag(d)) with F (n1, n1)
     the nav block's and d (n - n1,) the other states'; x <- Phi x + u dt;
-    P <- Phi P Phi^T + Qd, Qd = (Phi Qc Phi^T + Qc) dt / 2 + diag(q_man).
+    P <- Phi P Phi^T + Qd, Qd = (Phi Qc Phi^T + Qc) dt / 2 + diag(q_man), formed as
+    Phi (P + Qc dt / 2) Phi^T + Qc dt / 2 + diag(q_man).
 
     The products skip the zeros of F and Phi_n (:func:`_pattern`: the EKF's F has ~90
     non-zeros in 32 x 32: only the position, velocity and attitude rows move, the
@@ -103,9 +104,7 @@ def _step_split(x, P, F, Phi, PhiT, tmp, tT, FF, colsF, cntF, colsP, cntP, Qc, q
     for i in range(n1):
         for j in range(n1):
             Phi[i, j] = F[i, j] * dt + 0.5 * FF[i, j] * dt * dt
-            PhiT[j, i] = Phi[i, j]
         Phi[i, i] += 1.0
-        PhiT[i, i] = Phi[i, i]
     xn = np.empty(n1)
     for i in range(n1):
         s = 0.0
@@ -117,6 +116,10 @@ def _step_split(x, P, F, Phi, PhiT, tmp, tT, FF, colsF, cntF, colsP, cntP, Qc, q
         x[i] = xn[i] + u[i] * dt
     for j in range(m):
         x[n1 + j] = d[j] * x[n1 + j] + u[n1 + j] * dt
+    # Phi P Phi^T + Phi Qc Phi^T dt / 2 = Phi (P + Qc dt / 2) Phi^T (Qc diagonal), as in
+    # testbed.kernels.ekf._step
+    for i in range(n):
+        P[i, i] += 0.5 * dt * Qc[i]
     # tmp = Phi_n [P_nn P_nx]: the nav rows of Phi P
     _sparse_mul(Phi, colsP, cntP, P, tmp)
     # P_nn = tmp_nn Phi_n^T, as its transpose Phi_n tmp_nn^T (rows contiguous; FF is free)
@@ -138,24 +141,6 @@ def _step_split(x, P, F, Phi, PhiT, tmp, tT, FF, colsF, cntF, colsP, cntP, Qc, q
             v = d[i] * P[n1 + i, n1 + j] * d[j]
             P[n1 + i, n1 + j] = v
             P[n1 + j, n1 + i] = v
-    # + Phi Qc Phi^T dt / 2 (Qc diagonal): s_ij = sum_k Phi[i, k] Qc[k] Phi[j, k], i <= j, in
-    # the nav block; the other block's is diagonal
-    row = np.empty(n1)
-    for j in range(n1):
-        for i in range(j + 1):
-            row[i] = 0.0
-        for c in range(cntP[j]):
-            k = colsP[j, c]
-            f = Phi[j, k]
-            q = Qc[k]
-            for i in range(j + 1):
-                row[i] += PhiT[k, i] * q * f
-        for i in range(j + 1):
-            P[i, j] += 0.5 * dt * row[i]
-            if i != j:
-                P[j, i] += 0.5 * dt * row[i]
-    for j in range(m):
-        P[n1 + j, n1 + j] += 0.5 * dt * (d[j] * Qc[n1 + j] * d[j])
     add_noise_and_symmetrize(P, Qc, q_man, dt, n1)       # the nav block's triangles
 
 
@@ -171,7 +156,6 @@ def propagate(t, dth, dv, q, lat, h, v, x, P, Qc, tau, k_man, u, dt_sub, gravity
     n = x.shape[0]
     F = np.zeros((n1, n1))
     Phi = np.zeros((n1, n1))
-    PhiT = np.zeros((n1, n1))
     tmp = np.zeros((n1, n))
     tT = np.zeros((n1, n1))
     FF = np.zeros((n1, n1))
@@ -196,7 +180,7 @@ def propagate(t, dth, dv, q, lat, h, v, x, P, Qc, tau, k_man, u, dt_sub, gravity
             tj = tau[n1 + j]
             f = -1.0 / tj if (tj > 0.0 and tj < 1e300) else 0.0
             d[j] = f * T + 0.5 * (f * f) * T * T + 1.0
-        _step_split(x, P, F, Phi, PhiT, tmp, tT, FF, colsF, cntF, colsP, cntP, Qc, q_man, T, u, d)
+        _step_split(x, P, F, Phi, tmp, tT, FF, colsF, cntF, colsP, cntP, Qc, q_man, T, u, d)
         k += 1
 
 
