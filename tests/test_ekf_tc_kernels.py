@@ -63,11 +63,17 @@ def test_propagate_matches_the_ekf_kernel_on_the_whole_state(i_sg, n_sg, i_sa, n
     u[KE.I_V:KE.I_E + 3] = 1e-3 * rng.standard_normal(6)
     k_man = np.array([2e-3, 1e-3])
     args = (t, dth, dv, q, lat, h, v)
-    x_ref, P_ref = x0.copy(), P0.copy()
+    x_ref, P_ref, psi_ref = x0.copy(), P0.copy(), np.eye(n)
     KE.propagate(*args, x_ref, P_ref, Qc, tau, k_man, u, 0.1, KS.GRAVITY_J2, i_sg, n_sg, i_sa, 0.7,
+                 psi_ref)
+    x, P, psi = x0.copy(), P0.copy(), np.eye(n)
+    KT.propagate(*args, x, P, Qc, tau, k_man, u, 0.1, KS.GRAVITY_J2, i_sg, n_sg, i_sa, 0.7, n1, psi)
+    # the estimation error's transition too (the NEES model's), and without it x and P alike
+    assert np.max(np.abs(psi - psi_ref)) < 1e-12
+    x2, P2 = x0.copy(), P0.copy()
+    KT.propagate(*args, x2, P2, Qc, tau, k_man, u, 0.1, KS.GRAVITY_J2, i_sg, n_sg, i_sa, 0.7, n1,
                  np.zeros((0, 0)))
-    x, P = x0.copy(), P0.copy()
-    KT.propagate(*args, x, P, Qc, tau, k_man, u, 0.1, KS.GRAVITY_J2, i_sg, n_sg, i_sa, 0.7, n1)
+    assert np.array_equal(x2, x) and np.array_equal(P2, P)
     s = np.sqrt(np.diag(P_ref))
     assert np.max(np.abs(P - P_ref) / np.outer(s, s)) < 1e-12
     assert np.max(np.abs(x - x_ref) / s) < 1e-12
@@ -148,9 +154,15 @@ def test_apply_rows_matches_dense_rows_through_gate_and_joseph(frozen):
     args = (los_n, e_sp, e_sv, iono, slot, zp, zd, rp, rd, pend, 0.11, i_c, i_io, i_s, gate, est,
             est_fr, fv, frozen, t_tick)
     x_r, P_r, tally_r, since_r, nis_r = _rows_reference(x0, P0, *args, np.array([np.nan, 7.0]))
-    x, P = x0.copy(), P0.copy()
+    x, P, psi = x0.copy(), P0.copy(), np.eye(N)
     since, tally, nis = np.array([np.nan, 7.0]), np.zeros(4, np.int64), np.zeros(2 * ns)
-    nr = KT.apply_rows(x, P, *args, since, tally, nis)
+    nr = KT.apply_rows(x, P, *args, since, tally, nis, psi)
+    # Psi: the part of the update that depends on x (the gains do not, nor do the gates here:
+    # the same rows pass from x = 0, the glitches' innovations being far beyond the others')
+    xz = np.zeros(N)
+    KT.apply_rows(xz, P0.copy(), *args, np.array([np.nan, 7.0]), np.zeros(4, np.int64),
+                  np.zeros(2 * ns), np.zeros((0, 0)))
+    np.testing.assert_allclose(x - xz, psi @ x0, rtol=0.0, atol=1e-12)
     assert nr == 2 * ns - 1                         # the satellite without a slot: Doppler only
     assert tally.tolist() == tally_r.tolist() == [5, 1, 6, 1]
     np.testing.assert_allclose(nis[:nr], nis_r, rtol=1e-11)

@@ -146,12 +146,13 @@ def _step_split(x, P, F, Phi, tmp, tT, FF, colsF, cntF, colsP, cntP, Qc, q_man, 
 
 @njit(cache=True)
 def propagate(t, dth, dv, q, lat, h, v, x, P, Qc, tau, k_man, u, dt_sub, gravity_model,
-              i_sg, n_sg, i_sa, yaw_coupling, n1):
+              i_sg, n_sg, i_sa, yaw_coupling, n1, Psi):
     """:func:`testbed.kernels.ekf.propagate` (same arguments, same sub-steps and noise: its
     :func:`~testbed.kernels.ekf.substep` and :func:`~testbed.kernels.ekf.substep_model`) for a
     state whose states from ``n1`` on are coupled to nothing in F: constants or Gauss-Markov
     (``tau``; inf or <= 0: constant), with no motion-dependent noise.  The first n1 states are
-    the EKF's layout (:func:`testbed.kernels.ekf.build_F` on them)."""
+    the EKF's layout (:func:`testbed.kernels.ekf.build_F` on them).  Psi (n, n) <- Phi Psi
+    each sub-step (the estimation error's transition; (0, 0): not tracked)."""
     m = t.shape[0]
     n = x.shape[0]
     F = np.zeros((n1, n1))
@@ -181,12 +182,19 @@ def propagate(t, dth, dv, q, lat, h, v, x, P, Qc, tau, k_man, u, dt_sub, gravity
             f = -1.0 / tj if (tj > 0.0 and tj < 1e300) else 0.0
             d[j] = f * T + 0.5 * (f * f) * T * T + 1.0
         _step_split(x, P, F, Phi, tmp, tT, FF, colsF, cntF, colsP, cntP, Qc, q_man, T, u, d)
+        if Psi.shape[0] == n:
+            # Psi <- blockdiag(Phi_n, diag(d)) Psi
+            _sparse_mul(Phi, colsP, cntP, Psi[:n1], tmp)
+            Psi[:n1] = tmp
+            for j in range(n - n1):
+                for c in range(n):
+                    Psi[n1 + j, c] *= d[j]
         k += 1
 
 
 @njit(cache=True)
 def apply_rows(x, P, los_n, e_sp, e_sv, iono, slot, zp, zd, rp, rd, pend, dt, i_c, i_io, i_s,
-               gate, est, est_frozen, freeze_var, frozen, t_tick, since, tally, nis):
+               gate, est, est_frozen, freeze_var, frozen, t_tick, since, tally, nis, Psi):
     """Apply one epoch's rows to x (n,), P (n, n) in place: per satellite m (in order) its
     pseudorange row when it has a bias slot (``slot[m]`` >= 0), then its Doppler row::
 
@@ -209,7 +217,8 @@ def apply_rows(x, P, los_n, e_sp, e_sv, iono, slot, zp, zd, rp, rd, pend, dt, i_
     += (pseudoranges used, rejected, Dopplers used, rejected); ``since`` (2,) the time a kind
     has been rejected since (NaN: none; a row accepted clears it, a rejected row with a finite
     NIS sets it to ``t_tick`` when clear); ``nis`` the NIS of each row in the order applied
-    (2 ns at most; NaN where S <= 0).  Returns the row count."""
+    (2 ns at most; NaN where S <= 0).  Psi (n, n) <- (I - K h) Psi for each row applied (the
+    estimation error's transition; (0, 0): not tracked).  Returns the row count."""
     n = x.shape[0]
     ph = np.zeros(n)
     K = np.zeros(n)
@@ -282,6 +291,16 @@ def apply_rows(x, P, los_n, e_sp, e_sv, iono, slot, zp, zd, rp, rd, pend, dt, i_
                     pa = ph[a]
                     for b in range(n):
                         P[a, b] = (P[a, b] - (ka * ph[b] + pa * K[b])) + (ka * K[b]) * S
+                if Psi.shape[0] == n:
+                    for b in range(n):
+                        hs = 0.0
+                        for c in range(L):
+                            hs += val[c] * Psi[idx[c], b]
+                        ph[b] = hs                 # h Psi (ph is free again)
+                    for a in range(n):
+                        if K[a] != 0.0:
+                            for b in range(n):
+                                Psi[a, b] -= K[a] * ph[b]
                 tally[2 * kind] += 1
                 since[kind] = np.nan
             else:

@@ -143,11 +143,6 @@ class EkfTcPlatform(EkfPlatform):
         # its update forms its own rows from the pseudoranges (no crab row, which needs the
         # receiver's track): the sideslip row and the heading coupling stay as they were
         ekf_params.setdefault("crab_ambiguity_mps", 0.0)
-        # the clock's transition is applied outside the propagation kernel, so the error's
-        # transition over a tick is not carried: its ANEES band is the sample count's
-        if ekf_params.get("nees_model"):
-            raise ValueError("ekf_tc: nees_model is not available (allowed: false)")
-        ekf_params["nees_model"] = False
         # a private compensation: this filter's bias estimates stay its own (the EKF's feed the
         # shared one), so adding it changes no other platform (see _own_increments)
         self.shared = ctx.comp
@@ -230,6 +225,11 @@ class EkfTcPlatform(EkfPlatform):
             H = getattr(self, a)
             setattr(self, a, np.hstack([H, np.zeros((H.shape[0], k))]))
         self.n = n
+        if self._psi is not None:          # the NEES model's transition and sums, grown
+            self._psi = np.eye(n)
+            self._psi_arg = self._psi
+            self._corr_S = np.zeros((n, n))
+            self._corr_G = np.zeros((n, n))
         self._m2_start = self._second_moment()
         self._m2_end = self._m2_start
 
@@ -259,7 +259,7 @@ class EkfTcPlatform(EkfPlatform):
     _propagate_kernel = staticmethod(KT.propagate)
 
     def _propagate_extra(self) -> tuple:
-        return (self.i_c,)
+        return (self.i_c, self._psi_arg)
 
     def advance(self, blk: Block) -> None:
         """The EKF's block (:meth:`~testbed.nav.platforms.ekf.EkfPlatform.advance`, through
@@ -274,6 +274,8 @@ class EkfTcPlatform(EkfPlatform):
         P = self.P
         P[c, :] = Phi @ P[c, :]
         P[:, c] = P[:, c] @ Phi.T
+        if self._psi is not None:
+            self._psi[c, :] = Phi @ self._psi[c, :]
         P[c, c] += clock_q_m(T, *self.clock_h)
         self.x[i] += T * self.x[i + 1]
         if self.clk is not None:
@@ -356,6 +358,7 @@ class EkfTcPlatform(EkfPlatform):
         P = self.P
         P[nav, :] = 0.0
         P[:, nav] = 0.0
+        self._forget_error(nav)
         P[K.I_R:K.I_R + 3, K.I_R:K.I_R + 3] = Cen @ Qp[:3, :3] @ Cen.T
         P[K.I_V:K.I_V + 3, K.I_V:K.I_V + 3] = Cen @ Qv[:3, :3] @ Cen.T
         P[i, i] = Qp[3, 3]
@@ -405,6 +408,7 @@ class EkfTcPlatform(EkfPlatform):
             self.P[k, :] = 0.0
             self.P[:, k] = 0.0
             self.P[k, k] = var_b
+            self._forget_error(slice(k, k + 1))
             self.Qc[k] = 2.0 * var_b / self.bias_tau
             self.tau[k] = self.bias_tau
             self.x[k] = 0.0
@@ -419,6 +423,7 @@ class EkfTcPlatform(EkfPlatform):
         self.P[k, :] = 0.0
         self.P[:, k] = 0.0
         self.P[k, k] = 1.0
+        self._forget_error(slice(k, k + 1))
         self.Qc[k] = 0.0
         self.tau[k] = math.inf
         self.x[k] = 0.0
@@ -451,6 +456,7 @@ class EkfTcPlatform(EkfPlatform):
             self.P[c, :] = 0.0
             self.P[:, c] = 0.0
             self.P[c, c] = np.diag(np.square(self.clock0_sigma))
+            self._forget_error(c)
             self.x[c] = 0.0
         # the clock estimate at t_s (the tick's, less its drift since)
         cb = self.clk[0] - dt * self.clk[1]
@@ -490,7 +496,8 @@ class EkfTcPlatform(EkfPlatform):
         nis = self._row_nis
         nr = KT.apply_rows(self.x, self.P, los_n, e_sp, e_sv, iono, slots.astype(np.int64), zp, zd,
                            rp, rd, pend, dt, self.i_c, self.i_io, self.i_s, self._gates[1], self.est,
-                           est_frozen, self.bias_freeze_yaw ** 2, frozen, t_tick, since, tally, nis)
+                           est_frozen, self.bias_freeze_yaw ** 2, frozen, t_tick, since, tally, nis,
+                           self._psi_arg)
         inf = self.info
         for key, s in zip(("gnss_pos", "gnss_vel"), since.tolist()):
             self._rej_since[key] = None if math.isnan(s) else s
