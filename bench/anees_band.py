@@ -1,8 +1,8 @@
 """How often a *consistent* filter's per-run ANEES falls inside the band
 :func:`testbed.scoring.consistency.nees_stats` gives it, for error processes of known
 correlation: the size of the battery's "ANEES inside the 95 % band" test.  Two sample counts:
-the run's own (:func:`~testbed.scoring.consistency.effective_sample_count`, the band an
-EKF without ``nees_model`` and the ``ekf_tc`` get) and the model's
+the run's own (:func:`~testbed.scoring.consistency.effective_sample_count`, the band a
+filter with ``nees_model`` off gets) and the model's
 (:func:`~testbed.scoring.consistency.model_sample_count` with the correlation the process
 has, as the EKF records it from its own transition).
 
