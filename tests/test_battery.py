@@ -288,8 +288,8 @@ def test_turbulent_gusts_do_not_make_the_ekf_sure_of_its_heading():
     crosswind are told apart only by a few degrees of heading change.  The ekf's heading was
     beyond 3 of its sigma in 19.7 % of the run (ANEES 14.2 above its band).  Counting the
     gusts' variance as correlated over L / V (sideslip_gust_length_m, MIL-F-8785C's 533 m):
-    9.2 % (bound 12 %), heading RMS in the turns 1.84 -> 1.29 deg (bound 1.5) and in the
-    maneuvers 1.43 -> 0.84 (bound 1.0); with the old rule (length 0) the share is back above
+    9.2 % (bound 12 %), heading RMS in the turns 1.84 -> 1.32 deg (bound 1.5) and in the
+    maneuvers 1.43 -> 0.82 (bound 1.0); with the old rule (length 0) the share is back above
     15 %.  Only the ekf navigates (its figures do not depend on the other platforms)."""
     import dataclasses
 

@@ -216,10 +216,10 @@ class EkfPlatform(Platform):
         seeds 100-104, 60 s climb outages: book-mems 60 s drift median 123 -> 60 m, max 275 ->
         155, industrial-mems 19 -> 18 m)
     sideslip_gust_length_m : the lateral gusts' length scale [m] (MIL-F-8785C above 2000 ft,
-        1750 ft, the turbulence JSBSim flies): the sideslip row's variance beyond the calm
-        figure (what the turbulence adds, :meth:`_adapted_r`) is correlated over
-        L / airspeed, and counts as a white measurement of that variance times
-        2 L / (airspeed dt) (0: as white)
+        1750 ft, the turbulence JSBSim flies): the sideslip row's adapted variance
+        (:meth:`_adapted_r`) beyond the calm figure and that running mean's own 2-sigma
+        spread (what the turbulence adds) is correlated over L / airspeed, and counts as a
+        white measurement of that variance times 2 L / (airspeed dt) (0: as white)
     nees_model : carry the estimation error's transition over each tick, for the NEES
         correlation the filter's own model predicts (:meth:`covariance_record`, "nees_cov";
         the per-run ANEES band of :func:`testbed.scoring.covariance_nees`)
@@ -824,8 +824,8 @@ class EkfPlatform(Platform):
             # would count each gust many times over: heading and crosswind are told apart
             # by a few degrees of heading change, on gusts taken for white noise (c172x,
             # random-2049873757, turbulent, book-mems seed 100: heading beyond 3 sigma in
-            # 19.7 % of the run, 9.2 % with this; RMS in turns 1.84 -> 1.29 deg,
-            # maneuvers 1.43 -> 0.84, cruise 4.56 -> 5.04)
+            # 19.7 % of the run, 9.2 % with this; RMS in turns 1.84 -> 1.32 deg,
+            # maneuvers 1.43 -> 0.82, cruise 4.56 -> 4.95)
             tau = self.sideslip_gust_l / float(np.linalg.norm(u))
             r += gust * max(2.0 * tau / max(blk.dt_s, 1e-3) - 1.0, 0.0)
         if climbing:
