@@ -60,8 +60,10 @@ def model_sample_count(nees_values, nees_cov, dof: int) -> float:
     model of their correlation: with Var(sum_k NEES_k) = 2 dof m + 4 sum_k c_k (Gaussian
     errors; ``nees_cov`` c_k = sum_j<k tr(W_k C_kj W_j C_kj^T), the filter's predicted
     cross-covariance of the whitened errors, as
-    :meth:`~testbed.nav.platforms.ekf.EkfPlatform.covariance_record` records it), the count whose chi-square band has that variance, 2 dof m^2 / Var.  Over
-    the epochs whose NEES and c_k are finite; between 1 and m."""
+    :meth:`~testbed.nav.platforms.ekf.EkfPlatform.covariance_record` records it), the
+    count whose chi-square band has that variance, 2 dof m^2 / Var.  Over the epochs whose
+    NEES and c_k are finite; between 1 and m.  A c_k still counts its correlation with
+    epochs left out before it (a slight overstatement of the variance: a wider band)."""
     x = np.asarray(nees_values, dtype=float)
     c = np.asarray(nees_cov, dtype=float)
     ok = np.isfinite(x) & np.isfinite(c)
@@ -112,7 +114,9 @@ def covariance_nees(truth: pd.DataFrame, run, name: str, dof: int = 9) -> dict |
     The epochs inside the scored rows' span (:func:`~testbed.scoring.errors.scored_rows`)
     count; the platform's solution and the truth are interpolated to them (linear; attitude by normalized quaternion interpolation); the error-state vector is
     :func:`state_errors`.  Returns :func:`nees_stats` (``anees`` the mean NEES, chi-square
-    band for the effective number of independent epochs, :func:`effective_sample_count`) plus ``inside_3sigma`` {component: share of epochs with
+    band for the effective number of independent epochs: :func:`model_sample_count` where
+    the record has "nees_cov", else :func:`effective_sample_count`; ``n_eff_source``
+    "model" or "sample") plus ``inside_3sigma`` {component: share of epochs with
     |error| <= 3 sqrt(P_ii)} (components dr_n, dr_e, dr_d, dv_n, dv_e, dv_d, eps_n, eps_e,
     eps_d), or None when there is no usable record.
     """
