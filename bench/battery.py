@@ -68,7 +68,9 @@ def format_summary(s: dict, rows: list[dict]) -> str:
              f"{s['attitude_failure_runs']}",
              "  per platform: " + ", ".join(f"{p} {s['attitude_failure_runs_per_platform'][p]}" for p in AIDED),
              f"EKF ANEES inside the 95 % band (goal >= 95 %): "
-             + (f"{100 * s['anees_in_band_share']:.1f} % of {s['anees_runs']} runs"
+             + (f"{100 * s['anees_in_band_share']:.1f} % of {s['anees_runs']} runs "
+                f"({s.get('anees_above_band_runs', 'n/a')} above it, "
+                f"{s.get('anees_below_band_runs', 'n/a')} below)"
                 if s["anees_in_band_share"] is not None else "no EKF figures"),
              f"runs with a master/best ratio > {RATIO_MAX} (goal 0): {s['ratio_failure_runs']}"
              + (f" (median worst ratio {s['median_max_ratio']:.2f})"

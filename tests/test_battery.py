@@ -104,11 +104,13 @@ def test_summarize_counts():
     ok = dict(status="ok", lockout_s={"ekf": 40.0, "master": 0.0}, lockout=True,
               anees={"anees": 9.1, "inside": True}, ratio_failures=[{"mode": "turn", "metric": "roll"}])
     good = dict(status="ok", lockout_s={"ekf": 0.0}, lockout=False,
-                anees={"anees": 30.0, "inside": False}, ratio_failures=[])
+                anees={"anees": 30.0, "lo": 5.0, "hi": 14.0, "inside": False}, ratio_failures=[])
+    cautious = dict(good, anees={"anees": 3.0, "lo": 5.0, "hi": 14.0, "inside": False})
     bad = dict(status="failed", mission="m", aircraft="a", imu="g", seed=1, error="FlightError: x")
-    s = B.summarize([ok, good, bad])
-    assert (s["runs"], s["ok"], s["failed"], s["lockout_runs"]) == (3, 2, 1, 1)
-    assert s["lockout_runs_per_platform"]["ekf"] == 1 and s["anees_in_band_share"] == 0.5
+    s = B.summarize([ok, good, cautious, bad])
+    assert (s["runs"], s["ok"], s["failed"], s["lockout_runs"]) == (4, 3, 1, 1)
+    assert s["lockout_runs_per_platform"]["ekf"] == 1 and s["anees_in_band_share"] == pytest.approx(1 / 3)
+    assert (s["anees_above_band_runs"], s["anees_below_band_runs"]) == (1, 1)
     assert s["ratio_failure_runs"] == 1 and s["ratio_failures_by_mode_metric"] == {"turn/roll": 1}
     assert s["failed_runs"][0]["error"] == "FlightError: x"
 

@@ -283,8 +283,9 @@ def battery_groups(n_missions: int, minutes: tuple[float, float], aircraft: list
 
 def summarize(rows: list[dict]) -> dict:
     """The battery's counts: runs, ok, failed; lock-out runs (and per platform); ANEES inside
-    the band (share of ok runs with an EKF figure); runs with a master ratio failure, and the
-    failures per (mode, metric)."""
+    the band (share of ok runs with an EKF figure; the runs above it, overconfident, and
+    below it, cautious); runs with a master ratio failure, and the failures per (mode,
+    metric)."""
     ok = [r for r in rows if r["status"] == "ok"]
     with_anees = [r for r in ok if r.get("anees") and r["anees"].get("anees") is not None]
     per_platform = {p: sum(1 for r in ok if r["lockout_s"].get(p, 0.0) > LOCKOUT_S) for p in AIDED}
@@ -295,6 +296,8 @@ def summarize(rows: list[dict]) -> dict:
             cells[k] = cells.get(k, 0) + 1
     att_platform = {p: sum(1 for r in ok if r.get("attitude_s", {}).get(p, 0.0) > LOCKOUT_S) for p in AIDED}
     inside = sum(1 for r in with_anees if r["anees"]["inside"])
+    above = sum(1 for r in with_anees if not r["anees"]["inside"]
+                and r["anees"]["anees"] > (r["anees"].get("hi") or math.inf))
     honesty: dict = {}
     for r in ok:
         for p, per in (r.get("sigma_honesty") or {}).items():
@@ -314,6 +317,8 @@ def summarize(rows: list[dict]) -> dict:
             "attitude_failure_runs_per_platform": att_platform,
             "anees_runs": len(with_anees),
             "anees_in_band_share": inside / len(with_anees) if with_anees else None,
+            "anees_above_band_runs": above,
+            "anees_below_band_runs": len(with_anees) - inside - above,
             "ratio_failure_runs": sum(1 for r in ok if r["ratio_failures"]),
             "ratio_failures_by_mode_metric": dict(sorted(cells.items())),
             # the blend's own losses: a (mode, metric) where the master is over RATIO_MAX x
