@@ -448,12 +448,7 @@ class EkfPlatform(Platform):
         self._Hb0[0, K.I_BB] = -1.0
         self._rec_t: list[float] = []
         self._rec_P: list[np.ndarray] = []
-        # the NEES correlation of the filter's own model (_record_nees_cov): the error's
-        # transition since the last tick, and the sums it carries forward
-        self._psi = np.eye(n) if nees_model else None
-        self._psi_arg = self._psi if nees_model else np.zeros((0, 0))
-        self._corr_S = np.zeros((n, n))
-        self._corr_G = np.zeros((n, n))
+        self._init_nees_model(n, nees_model)
         self._rec_v: list[float] = []
         # recovery bookkeeping
         self._rej_since = {"gnss_pos": None, "gnss_vel": None}
@@ -741,6 +736,15 @@ class EkfPlatform(Platform):
         if self._psi is not None:
             self._record_nees_cov()
 
+    def _init_nees_model(self, n: int, on: bool) -> None:
+        """The NEES correlation of the filter's own model (:meth:`_record_nees_cov`) for ``n``
+        states, from the start: the error's transition since the last tick (the identity;
+        None when off, with a (0, 0) stand-in for the kernels), and the sums it carries."""
+        self._psi = np.eye(n) if on else None
+        self._psi_arg = self._psi if on else np.zeros((0, 0))
+        self._corr_S = np.zeros((n, n))
+        self._corr_G = np.zeros((n, n))
+
     def _record_nees_cov(self) -> None:
         """This tick's share of the NEES correlation the filter's model predicts, for the
         per-run ANEES band: v_k = sum over earlier ticks j of tr(W_k C_kj W_j C_kj^T), with
@@ -817,7 +821,7 @@ class EkfPlatform(Platform):
         self._slip_e, r = self._adapted_r(H[0], z, blk.dt_s, self._slip_e, self.sideslip_r)
         # the running mean's own 2-sigma spread over the calm figure: below it the excess is
         # chance, not turbulence (a calm maneuver's sideslip: r within 1.22 r_calm in 90 %)
-        a = min(1.0, max(blk.dt_s, 0.0) / self.sideslip_adapt_s)
+        a = self._adapt_share(blk.dt_s)
         gust = r - self.sideslip_r * (1.0 + 2.0 * math.sqrt(2.0 * a / (2.0 - a)))
         if self.sideslip_gust_l > 0.0 and gust > 0.0:
             # the gusts' part is correlated over L / V: an update per tick with its variance
@@ -898,9 +902,13 @@ class EkfPlatform(Platform):
         nu^2 - h P h^T over ``sideslip_adapt_s``), never below the calm figure ``r_calm``."""
         hph = float(h @ self.P @ h)
         nu = z - float(h @ self.x)
-        a = min(1.0, max(dt_s, 0.0) / self.sideslip_adapt_s)
+        a = self._adapt_share(dt_s)
         e += a * (nu * nu - hph - e)
         return e, max(r_calm, e)
+
+    def _adapt_share(self, dt_s: float) -> float:
+        """The running mean's weight of one step of ``dt_s`` [s] over ``sideslip_adapt_s``."""
+        return min(1.0, max(dt_s, 0.0) / self.sideslip_adapt_s)
 
     def _airspeed_row(self, blk: Block):
         """The true-airspeed measurement at the tick, or None: the INS's air speed

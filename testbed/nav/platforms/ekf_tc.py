@@ -225,11 +225,7 @@ class EkfTcPlatform(EkfPlatform):
             H = getattr(self, a)
             setattr(self, a, np.hstack([H, np.zeros((H.shape[0], k))]))
         self.n = n
-        if self._psi is not None:          # the NEES model's transition and sums, grown
-            self._psi = np.eye(n)
-            self._psi_arg = self._psi
-            self._corr_S = np.zeros((n, n))
-            self._corr_G = np.zeros((n, n))
+        self._init_nees_model(n, self._psi is not None)     # grown with the states
         self._m2_start = self._second_moment()
         self._m2_end = self._m2_start
 
