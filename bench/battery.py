@@ -118,6 +118,8 @@ def main(argv=None) -> int:
     ap.add_argument("--seeds", default="1,2", help="comma-separated sensor seeds (1,2)")
     ap.add_argument("--base-seed", type=int, default=2026, help="mission seeds' base (2026)")
     ap.add_argument("--no-committed", action="store_true", help="leave out missions/*.toml")
+    ap.add_argument("--mag", action="store_true",
+                    help="the aircraft carry a magnetometer (the ekf's heading rows, the shared compass)")
     ap.add_argument("--workers", type=int, default=os.cpu_count() or 1)
     ap.add_argument("--json", metavar="FILE", default="runs/battery.json",
                     help="summary and rows (default runs/battery.json)")
@@ -128,6 +130,8 @@ def main(argv=None) -> int:
     from testbed.campaign.battery import battery_groups
     groups = battery_groups(a.missions, (lo, hi), aircraft, a.imu.split(","),
                             [int(x) for x in a.seeds.split(",")], not a.no_committed, a.base_seed)
+    if a.mag:
+        groups = [(*g, "single", True) for g in groups]
     from testbed.campaign.battery import summarize
     out = Path(a.json)
     out.parent.mkdir(parents=True, exist_ok=True)
@@ -145,7 +149,7 @@ def main(argv=None) -> int:
     s = summarize(rows)
     s.update(wall_s=wall, missions_per_airframe=a.missions, minutes=[lo, hi], aircraft=aircraft,
              imu=a.imu.split(","), seeds=[int(x) for x in a.seeds.split(",")],
-             base_seed=a.base_seed, committed=not a.no_committed)
+             base_seed=a.base_seed, committed=not a.no_committed, mag=a.mag)
     print(format_summary(s, rows))
     print(f"\nwall {wall:.0f} s for {len(rows)} runs ({len(groups)} flights)")
     write(rows, s)

@@ -251,6 +251,12 @@ def quat_from_euler(roll, pitch, yaw):
                      cr * cp * sy - sr * sp * cy), -1)
 
 
+def yaw_from_quat(q) -> float:
+    """The yaw (heading) [rad] of one unit quaternion q_nb (4,), scalar-first: the
+    per-tick form the platforms use (no norm check, plain floats)."""
+    return math.atan2(2.0 * (q[0] * q[3] + q[1] * q[2]), 1.0 - 2.0 * (q[2] ** 2 + q[3] ** 2))
+
+
 def euler_from_quat(q):
     """Euler angles (roll, pitch, yaw) [rad] of the unit quaternion q_nb.
 

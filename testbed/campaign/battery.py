@@ -228,22 +228,23 @@ def run_metrics(truth, run, score: dict, outages=()) -> dict:
             "max_ratio": max(finite) if finite else None}
 
 
-def run_group(mission: str, aircraft: str, cells, gnss: str = "single") -> list[dict]:
+def run_group(mission: str, aircraft: str, cells, gnss: str = "single", mag: bool = False) -> list[dict]:
     """Run ``cells`` [(imu grade, sensor seed), ...] of one mission on one airframe (the
     flight once, shared through the truth cache); one row per cell: the parameters, status
     ("ok" or "failed" with ``error``), :func:`run_metrics` and ``wall_s``.  Never raises for a
-    run's failure: it is the row."""
+    run's failure: it is the row.  ``mag``: the aircraft carries a magnetometer
+    (:func:`testbed.pipeline.run_mission`'s ``mag``)."""
     from testbed.pipeline import run_mission
     rows = []
     for imu, seed in cells:
         t0 = time.perf_counter()
         row = {"mission": str(mission), "aircraft": aircraft, "imu": imu, "seed": int(seed),
-               "gnss": gnss}
+               "gnss": gnss, **({"mag": True} if mag else {})}
         try:
             # flight_seed 0: the battery's dispersion is the mission itself, so a turbulent
             # mission's sensor seeds share one flight
             r = run_mission(mission, aircraft=aircraft, imu=imu, gnss=gnss, seed=int(seed),
-                            flight_seed=0)
+                            flight_seed=0, mag=mag)
             row.update(status="ok", mission_name=r.mission.name,
                        duration_s=float(r.truth["t_s"].iloc[-1]),
                        **run_metrics(r.truth, r.run, r.score, r.outages))

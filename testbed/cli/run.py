@@ -46,7 +46,8 @@ def add_parser(sub) -> argparse.ArgumentParser:
     all_platforms_arg(sp)
     sp.add_argument("--mag", action="store_true",
                     help="the aircraft carries a magnetometer (mag.parquet): the ekf takes heading "
-                         "from it, with its hard iron as states")
+                         "from it, with its hard iron as states, and gnss_damped and scalar from "
+                         "the shared compass")
     sp.add_argument("--no-air-data", action="store_true",
                     help="the navigator leaves the airspeed stream unused (default: the ekf's "
                          "true-airspeed updates, once the wind is known)")

@@ -82,6 +82,11 @@ class NavConfig:
     mag_declination_deg: float = 3.41
     mag_inclination_deg: float = 63.11
     mag_intensity_uT: float = 48.19
+    #: with a mag stream: the shared compass (:mod:`testbed.nav.compass`: the hard iron
+    #: learned in flight, a heading aid for ``gnss_damped`` and ``scalar``); compass_kw:
+    #: keyword arguments of :class:`testbed.nav.compass.Compass`
+    compass: bool = True
+    compass_kw: dict = field(default_factory=dict)
     platforms: tuple = PLATFORM_NAMES
     params: dict = field(default_factory=dict)
     master: bool = True
@@ -139,6 +144,9 @@ class Context:
     airspeed: bool = False
     #: the Earth's field in n [uT] when the run has a magnetometer stream, else None
     mag_field_n_uT: np.ndarray | None = None
+    #: the shared compass (:class:`testbed.nav.compass.Compass`), advanced before the
+    #: platforms at every tick, when the run has a magnetometer stream; else None
+    compass: object = None
 
     def body_rate_at(self, t_s: float) -> np.ndarray:
         """Compensated body rate [rad/s] of the row covering t_s."""
@@ -334,6 +342,12 @@ def navigate(imu, gnss, baro=None, config: NavConfig | None = None, progress=Non
     if mrows is not None:
         ctx.mag_field_n_uT = earth_field_n_uT(cfg.mag_declination_deg, cfg.mag_inclination_deg,
                                               cfg.mag_intensity_uT)
+        if cfg.compass:
+            from testbed.nav.compass import Compass
+            try:
+                ctx.compass = Compass(ctx.mag_field_n_uT, **cfg.compass_kw)
+            except TypeError as e:
+                raise InputError(f"compass_kw: {e}") from None
     init: InitState = al            # an Alignment is the platforms' InitState
     from testbed.nav.yaw_gsf import YawGsf
     # the heading reference runs on its own compensation (the static alignment's gyro bias
@@ -378,6 +392,8 @@ def navigate(imu, gnss, baro=None, config: NavConfig | None = None, progress=Non
         gsf.advance(Block(a, b, t[a:b + 1], gdth, gdv, hb[a:b + 1]))
         if avail:
             gsf.aid(avail, blk)
+        if ctx.compass is not None:
+            ctx.compass.advance(blk, gsf.q_a)
         for name, p in plats.items():
             steps = plat_steps.get(name)
             p.advance(_faulted(blk, steps, dts) if steps else blk)
@@ -412,6 +428,7 @@ def navigate(imu, gnss, baro=None, config: NavConfig | None = None, progress=Non
                                        if getattr(p, "reseeds", None)},
                        "faults": [f.record() for f in cfg.faults]})
     run.yaw_ref = gsf
+    run.compass = ctx.compass
     run.health = {k: p.health for k, p in plats.items()}
     #: each wind-estimating filter's wind per tick: {platform: EkfPlatform.wind_record()}
     run.winds = {k: w for k, w in ((k, p.wind_record()) for k, p in plats.items()

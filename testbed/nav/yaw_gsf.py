@@ -29,7 +29,7 @@ import math
 import numpy as np
 
 from testbed.kernels import yaw_gsf as K
-from testbed.rotations import wrap_pi
+from testbed.rotations import wrap_pi, yaw_from_quat
 
 #: hypotheses: 12 spread 30 deg apart, each within +-15 deg of its linear range (a 3 s,
 #: 180 deg, 70 deg-bank turn with 1 Hz fixes leaves no time for a wider one to converge)
@@ -85,7 +85,7 @@ class YawGsf:
         #: per row (the latter gives the models' velocity at a fix's own epoch)
         self.yaw_a = np.full(n, np.nan)
         self.dv_a = np.full((n, 2), np.nan)
-        self.yaw_a[self.row0] = _yaw(self.q_a)
+        self.yaw_a[self.row0] = yaw_from_quat(self.q_a)
         self.dv_a[self.row0] = 0.0
         #: the estimate per row: heading [rad], 1-sigma [rad]
         self.yaw = np.full(n, np.nan)
@@ -145,7 +145,3 @@ class YawGsf:
     def weights(self) -> np.ndarray:
         w = np.exp(self.logw - self.logw.max())
         return w / w.sum()
-
-
-def _yaw(q):
-    return math.atan2(2.0 * (q[0] * q[3] + q[1] * q[2]), 1.0 - 2.0 * (q[2] ** 2 + q[3] ** 2))

@@ -37,6 +37,7 @@ import numpy as np
 from testbed.kernels.aiding import antenna_error_at
 from testbed.nav.alignment import InitState
 from testbed.nav.strapdown import NavSolution
+from testbed.rotations import yaw_from_quat
 
 #: (velocity axis, tilt axis, sign s): Phi = s * eps[tilt axis]; the law's w_c goes to
 #: corr[tilt axis] as s * w_c.  North channel first.
@@ -224,6 +225,30 @@ class Platform:
         if not (math.isfinite(yaw_r) and sig_r < trust_rad):
             return None
         return yaw_r, sig_r
+
+    def heading_reference(self, blk: Block, trust_rad: float, gnss: bool = True):
+        """(yaw [rad], its 1-sigma [rad]) at the block's last row: the better of the shared
+        GNSS-velocity reference (:meth:`confident_reference`) and, with a magnetometer, the
+        shared compass (``ctx.compass``, :mod:`testbed.nav.compass`) read with this
+        platform's own attitude; each only when its sigma is below ``trust_rad``.  None
+        when neither is.  For the platforms that have no heading aid of their own (the
+        ``ekf`` fuses the magnetometer itself and uses :meth:`confident_reference`).
+        ``gnss`` False: the compass alone (in an outage)."""
+        best = self.confident_reference(blk, trust_rad) if gnss else None
+        cmp = getattr(self.ctx, "compass", None)
+        if cmp is None:
+            return best
+        tilt = float(np.nanmax(self.sigma[blk.a, LEVEL])) if blk.a > self.row0 else math.nan
+        if not math.isfinite(tilt):
+            tilt = float(max(self.init.sigma_rpy_rad[:2]))
+        got = cmp.reference(blk, self.sol.q_nb[blk.a:blk.b + 1], tilt)
+        if got is None:
+            return best
+        psi, sig = got
+        if sig >= trust_rad or (best is not None and best[1] <= sig):
+            return best
+        yaw = yaw_from_quat(self.sol.q_nb[blk.b])
+        return math.remainder(yaw - psi, 2.0 * math.pi), sig
 
     def fill_sigma(self, blk: Block, sig9) -> None:
         """Hold one 1-sigma row (:data:`SIGMA_COLS`, :func:`sigma_row`) over the block's rows

@@ -36,6 +36,7 @@ from testbed.kernels import strapdown as K
 from testbed.nav import damping
 from testbed.nav.platforms.base import CHANNELS, GNSS_TIMEOUT_S, Block, Platform, sigma_row
 from testbed.nav.platforms.schuler import ctx_bias_sigma, free_inertial_sigma
+from testbed.rotations import yaw_from_quat
 
 
 class GnssDampedPlatform(Platform):
@@ -104,19 +105,20 @@ class GnssDampedPlatform(Platform):
             self.outage_start = None
         self._heading_loop(blk)
 
-    def _heading_loop(self, blk: Block) -> None:
+    def _heading_loop(self, blk: Block, gnss: bool = True) -> None:
         """The law damps the level only; the heading, unobserved by it, would wander with the
         gyro (153 deg in a 4 h racetrack).  A first-order loop (``heading_tau_s``) onto the
         shared GNSS-velocity heading reference (:mod:`testbed.nav.yaw_gsf`) while that is
-        confident (after each turn) bounds it; the n-frame yaw command goes to corr[2]."""
+        confident (after each turn) bounds it; the n-frame yaw command goes to corr[2].  With a
+        magnetometer the shared compass is the reference where it is the better one, and the
+        only one in an outage (``gnss`` False)."""
         c = self.sd.corr
         c[2] = 0.0
-        ref = self.confident_reference(blk, self.heading_trust)
+        ref = self.heading_reference(blk, self.heading_trust, gnss=gnss)
         if ref is None:
             return
         yaw_r, sig_r = ref
-        q = self.sol.q_nb[blk.b]
-        yaw = math.atan2(2.0 * (q[0] * q[3] + q[1] * q[2]), 1.0 - 2.0 * (q[2] ** 2 + q[3] ** 2))
+        yaw = yaw_from_quat(self.sol.q_nb[blk.b])
         err = math.remainder(yaw - yaw_r, 2.0 * math.pi)
         c[2] = -err / self.heading_tau_s
         self.yaw_sigma = min(self.yaw_sigma, math.hypot(sig_r, abs(err)))
@@ -161,6 +163,8 @@ class GnssDampedPlatform(Platform):
                 c[it] = s * self.K3 * self.xi[ch] / self.R
                 c[3 + iv] = 0.0
             c[2] = 0.0
+            if getattr(self.ctx, "compass", None) is not None:
+                self._heading_loop(blk, gnss=False)
             if self.outage_start is None:
                 self.outage_start = self.t_last_fix
 

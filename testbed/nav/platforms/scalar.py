@@ -372,7 +372,7 @@ class ScalarPlatform(Platform):
         lock it onto a wrong heading that its variance calls good (the tuning battery: 16
         of 96 runs with scalar's heading over 10 deg and over 3 of its sigmas for > 30 s;
         c172x, book-mems: 170 deg off with a 4 deg sigma, the velocity 28 m/s off)."""
-        ref = self.confident_reference(blk, self.yaw_ref_trust)
+        ref = self.heading_reference(blk, self.yaw_ref_trust)
         if ref is None:
             self._yaw_bad_since = None
             return
