@@ -13,7 +13,8 @@ the wind is learned while GNSS is present only after the first turn.  Per grade
   over the seeds), and the level RMS over the outage of the master, of the ``ekf`` and of the
   ``ekf`` without air data (the same run with ``air_data=False``);
 * ``outage_300``: a 300 s outage in cruise on the same leg (960:300), industrial-mems, the
-  ``--claim-seeds``: the master's horizontal drift at 300 s;
+  ``--claim-seeds``: the master's horizontal drift at 300 s; ``outage_300_mag`` the same with
+  the magnetometer (the heading held through the outage);
 * ``wind`` and ``air_start``: no outage, with and without the magnetometer (``--mag``), the
   ``--claim-seeds``: the ``ekf``'s wind error in steady flight (score.json ``wind``), and the
   master's heading RMS over the first leg (before the first turn, 0-360 s) and the whole run.
@@ -97,8 +98,9 @@ def one(job):
         r = run_mission(mpath, imu=grade, seed=seed, outages=[f"{OUT_120[0]:g}:{OUT_120[1]:g}"],
                         air_data=kind == "outage_120")
         row.update(_drift_level(r.truth, r.run, *OUT_120, (60.0, 120.0), ("master", "ekf")))
-    elif kind == "outage_300":
-        r = run_mission(mpath, imu=grade, seed=seed, outages=[f"{OUT_300[0]:g}:{OUT_300[1]:g}"])
+    elif kind in ("outage_300", "outage_300_mag"):
+        r = run_mission(mpath, imu=grade, seed=seed, outages=[f"{OUT_300[0]:g}:{OUT_300[1]:g}"],
+                        mag=kind == "outage_300_mag")
         row.update(_drift_level(r.truth, r.run, *OUT_300, (60.0, 120.0, 300.0), ("master", "ekf")))
     else:                                   # "clean" and "clean_mag"
         r = run_mission(mpath, imu=grade, seed=seed, mag=kind == "clean_mag")
@@ -139,11 +141,13 @@ def report(rows) -> None:
         per = [(r["seed"], r["master"]["drift_120"]) for r in a]
         print(f"  {g:16s} master drift 120 s per seed: " + ", ".join(f"{s}:{d:.0f}" for s, d in per))
     for g in GRADES:
-        c = by.get(("outage_300", g), [])
-        if c:
-            print(f"300 s outage (960:300), {g}: master drift at 300 s per seed: "
-                  + ", ".join(f"{r['seed']}:{r['master']['drift_300']:.0f}" for r in c)
-                  + f" (ekf: " + ", ".join(f"{r['ekf']['drift_300']:.0f}" for r in c) + ")")
+        for kind in ("outage_300", "outage_300_mag"):
+            c = by.get((kind, g), [])
+            if c:
+                print(f"300 s outage (960:300){' --mag' if kind.endswith('mag') else ''}, {g}: "
+                      "master drift at 300 s per seed: "
+                      + ", ".join(f"{r['seed']}:{r['master']['drift_300']:.0f}" for r in c)
+                      + " (ekf: " + ", ".join(f"{r['ekf']['drift_300']:.0f}" for r in c) + ")")
     for g in GRADES:
         for kind in ("clean", "clean_mag"):
             c = by.get((kind, g), [])
@@ -175,7 +179,7 @@ def main():
         jobs = [(k, g, s, m) for g in GRADES for s in parse_seeds(a.seeds)
                 for k in ("outage_120", "outage_120_no_air")]
         cs = parse_seeds(a.claim_seeds)
-        jobs += [("outage_300", "industrial-mems", s, m) for s in cs]
+        jobs += [(k, "industrial-mems", s, m) for s in cs for k in ("outage_300", "outage_300_mag")]
         jobs += [(k, g, s, m) for g in GRADES for s in cs for k in ("clean", "clean_mag")]
         rows = []
         with ProcessPoolExecutor(a.workers) as ex:
