@@ -118,6 +118,9 @@ def main(argv=None) -> int:
     ap.add_argument("--seeds", default="1,2", help="comma-separated sensor seeds (1,2)")
     ap.add_argument("--base-seed", type=int, default=2026, help="mission seeds' base (2026)")
     ap.add_argument("--no-committed", action="store_true", help="leave out missions/*.toml")
+    ap.add_argument("--independent-draws", action="store_true",
+                    help="each run its own sensor seed (from --seeds, the mission and the airframe): "
+                         "otherwise every mission of a seed shares one IMU unit and receiver-error path")
     ap.add_argument("--mag", action="store_true",
                     help="the aircraft carry a magnetometer (the ekf's heading rows, the shared compass)")
     ap.add_argument("--workers", type=int, default=os.cpu_count() or 1)
@@ -129,7 +132,8 @@ def main(argv=None) -> int:
     aircraft = a.aircraft.split(",") if a.aircraft else list_airframes()
     from testbed.campaign.battery import battery_groups
     groups = battery_groups(a.missions, (lo, hi), aircraft, a.imu.split(","),
-                            [int(x) for x in a.seeds.split(",")], not a.no_committed, a.base_seed)
+                            [int(x) for x in a.seeds.split(",")], not a.no_committed, a.base_seed,
+                            independent=a.independent_draws)
     if a.mag:
         groups = [(*g, "single", True) for g in groups]
     from testbed.campaign.battery import summarize
@@ -149,7 +153,8 @@ def main(argv=None) -> int:
     s = summarize(rows)
     s.update(wall_s=wall, missions_per_airframe=a.missions, minutes=[lo, hi], aircraft=aircraft,
              imu=a.imu.split(","), seeds=[int(x) for x in a.seeds.split(",")],
-             base_seed=a.base_seed, committed=not a.no_committed, mag=a.mag)
+             base_seed=a.base_seed, committed=not a.no_committed, mag=a.mag,
+             independent_draws=a.independent_draws)
     print(format_summary(s, rows))
     print(f"\nwall {wall:.0f} s for {len(rows)} runs ({len(groups)} flights)")
     write(rows, s)

@@ -320,3 +320,21 @@ def test_turbulent_gusts_do_not_make_the_ekf_sure_of_its_heading():
     share, rms = out[533.0]
     assert share < 0.12 and rms["turn"] < 1.5 and rms["maneuver"] < 1.0
     assert out[0.0][0] > 0.15
+
+
+def test_independent_draws_give_every_run_its_own_sensor_seed():
+    """``battery_groups(..., independent=True)``: each (seed, mission, airframe) its own sensor
+    seed, the same on every call (a fixed SeedSequence of CRC-32 keys: 676545364 for seed 3,
+    random-2717633725, c172x), none shared between two runs of the battery; without it the
+    given seeds, shared by every mission."""
+    kw = dict(n_missions=3, minutes=(8.0, 30.0), aircraft=["c172x", "tb-uav"],
+              imus=["book-mems", "industrial-mems"], seeds=[3, 4], committed=False, base_seed=43)
+    g = B.battery_groups(**kw, independent=True)
+    again = B.battery_groups(**kw, independent=True)
+    assert g == again
+    assert B.run_seed(3, "random-2717633725", "c172x") == 676545364
+    per_run = {(m, ac, s) for m, ac, cells in g for _, s in cells}
+    assert len(per_run) == 3 * 2 * 2                    # missions x airframes x seeds
+    assert len({s for _, _, s in per_run}) == len(per_run)
+    shared = B.battery_groups(**kw)
+    assert {s for _, _, cells in shared for _, s in cells} == {3, 4}

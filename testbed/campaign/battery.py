@@ -34,6 +34,7 @@ from __future__ import annotations
 import math
 import time
 import traceback
+import zlib
 
 import numpy as np
 
@@ -256,21 +257,35 @@ def run_group(mission: str, aircraft: str, cells, gnss: str = "single", mag: boo
     return rows
 
 
+def run_seed(seed: int, mission: str, aircraft: str) -> int:
+    """The sensor seed of a battery run with independent draws: one per (``seed``, mission,
+    airframe), from numpy's SeedSequence keyed by the mission's and airframe's names (CRC-32),
+    so every run draws its own IMU unit and receiver-error path, the same on any machine."""
+    key = (zlib.crc32(str(mission).encode()), zlib.crc32(str(aircraft).encode()))
+    return int(np.random.SeedSequence(int(seed), spawn_key=key).generate_state(1, dtype=np.uint32)[0])
+
+
 def battery_groups(n_missions: int, minutes: tuple[float, float], aircraft: list[str],
-                   imus: list[str], seeds: list[int], committed: bool, base_seed: int) -> list:
+                   imus: list[str], seeds: list[int], committed: bool, base_seed: int,
+                   independent: bool = False) -> list:
     """The groups of a battery, [(mission, aircraft, [(imu, seed), ...]), ...], one per
     flight: ``n_missions`` generated missions of ``minutes`` (lo, hi) on each airframe
     (seeds from ``base_seed`` as a campaign's ``random:N`` draws them), then, with
-    ``committed``, every ``missions/*.toml`` on each airframe that can fly it."""
+    ``committed``, every ``missions/*.toml`` on each airframe that can fly it.
+
+    The sensor seeds: ``seeds`` as given, so every mission of a seed shares its IMU unit and
+    receiver-error path (a battery of 60 runs at two seeds holds two sensor draws); with
+    ``independent``, each run's own (:func:`run_seed` of the seed, mission and airframe)."""
     from testbed.campaign.spec import REPO, mission_seeds
     from testbed.errors import InputError
     from testbed.flight.generator import generated_name
     from testbed.flight.missions import load_mission
 
-    cells = [(g, s) for g in imus for s in seeds]
+    def cells(mission, ac):
+        return [(g, run_seed(s, mission, ac) if independent else s) for g in imus for s in seeds]
     names = [generated_name(s, 60.0 * minutes[0], 60.0 * minutes[1])
              for s in mission_seeds(base_seed, n_missions)]
-    groups = [(n, ac, cells) for ac in aircraft for n in names]
+    groups = [(n, ac, cells(n, ac)) for ac in aircraft for n in names]
     if committed:
         for p in sorted((REPO / "missions").glob("*.toml")):
             for ac in aircraft:
@@ -278,7 +293,7 @@ def battery_groups(n_missions: int, minutes: tuple[float, float], aircraft: list
                     load_mission(p, ac)        # the airframes that can fly it (aerobatic: tb-aero)
                 except InputError:
                     continue
-                groups.append((str(p), ac, cells))
+                groups.append((str(p), ac, cells(p.stem, ac)))
     return groups
 
 
