@@ -18,6 +18,8 @@ last axis (``(..., 3)``), matrices in the last two (``(..., 3, 3)``).
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 
 # --- WGS-84 defining and derived constants ---------------------------------
@@ -325,3 +327,12 @@ def normal_gravity_n(lat_rad, alt_m):
                + 3.0 * h * h / A_M**2)
     zero = np.zeros_like(lat)
     return np.stack((zero, zero, gh), axis=-1)
+
+
+def magnetic_field_n_uT(declination_deg: float, inclination_deg: float, intensity_uT: float) -> np.ndarray:
+    """The Earth's magnetic field in NED [uT], (3,), from declination (east +), inclination
+    (down +) [deg] and intensity [uT]: F [cos I cos D, cos I sin D, sin I].  The one home of
+    the formula: the sensor model's constant field (:func:`testbed.sensors.mag.field_constant_n_uT`)
+    and the field the navigator assumes (``NavConfig.mag_*``) both use it."""
+    D, I = math.radians(declination_deg), math.radians(inclination_deg)
+    return intensity_uT * np.array([math.cos(I) * math.cos(D), math.cos(I) * math.sin(D), math.sin(I)])

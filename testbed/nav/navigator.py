@@ -25,6 +25,7 @@ from dataclasses import replace as dc_replace
 
 import numpy as np
 
+from testbed import earth
 from testbed.errors import InputError, check_times
 from testbed.io.schema import DTHETA_COLS, DV_COLS
 from testbed.kernels.compensation import compensate
@@ -255,9 +256,8 @@ def _mag_rows(t, mag):
 
 def earth_field_n_uT(declination_deg: float, inclination_deg: float, intensity_uT: float) -> np.ndarray:
     """The Earth's magnetic field in NED [uT] from declination (east +), inclination (down
-    +) [deg] and intensity [uT]."""
-    d, i = math.radians(declination_deg), math.radians(inclination_deg)
-    return intensity_uT * np.array([math.cos(i) * math.cos(d), math.cos(i) * math.sin(d), math.sin(i)])
+    +) [deg] and intensity [uT] (:func:`testbed.earth.magnetic_field_n_uT`)."""
+    return earth.magnetic_field_n_uT(declination_deg, inclination_deg, intensity_uT)
 
 
 def _platform_steps(cfg: NavConfig, plats: dict) -> dict:

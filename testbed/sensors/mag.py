@@ -70,9 +70,9 @@ def world_magnetic_field(lat_deg: float, lon_deg: float, alt_m: float, year: flo
 
 
 def field_constant_n_uT(declination_deg: float, inclination_deg: float, intensity_uT: float):
-    """(3,) NED field [uT] from declination (east +), inclination (down +) [deg], intensity [uT]."""
-    D, I = math.radians(declination_deg), math.radians(inclination_deg)
-    return intensity_uT * np.array([math.cos(I) * math.cos(D), math.cos(I) * math.sin(D), math.sin(I)])
+    """(3,) NED field [uT] from declination (east +), inclination (down +) [deg], intensity [uT]
+    (:func:`testbed.earth.magnetic_field_n_uT`)."""
+    return earth.magnetic_field_n_uT(declination_deg, inclination_deg, intensity_uT)
 
 
 def field_dipole_n_uT(lat_rad, lon_rad, alt_m):
