@@ -18,8 +18,6 @@ on logs as well as on simulated streams.  One pass:
 
 from __future__ import annotations
 
-import math
-
 from dataclasses import dataclass, field
 from dataclasses import replace as dc_replace
 
