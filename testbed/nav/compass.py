@@ -122,6 +122,10 @@ class Compass:
             return np.zeros(0, int)
         return np.flatnonzero(np.isfinite(m[1:, 0])) + 1
 
+    def _window(self, blk, rows):
+        """Those of ``rows`` in the block's last ``window_s``."""
+        return rows[blk.t_s[rows] >= float(blk.t_s[-1]) - self.window]
+
     def _field_misfit(self, m_n_mean) -> float:
         """How far a levelled mean reading (n, hard iron removed) [uT] is from the Earth
         field's horizontal and vertical parts, in sigmas of a reading."""
@@ -143,7 +147,7 @@ class Compass:
             return
         M = blk.mag_uT[rows]
         if q_nb_end is not None:
-            last = rows[blk.t_s[rows] >= t_end - self.window]
+            last = self._window(blk, rows)
             if last.size:
                 C = dcm_from_quat(np.asarray(q_nb_end, float))
                 m_n = C @ (blk.mag_uT[last].mean(axis=0) - self.theta[:3])
@@ -174,8 +178,7 @@ class Compass:
         t_end = float(blk.t_s[-1])
         if t_end - self.t_bad < self.hold:
             return None
-        rows = self._rows(blk)
-        rows = rows[blk.t_s[rows] >= t_end - self.window]
+        rows = self._window(blk, self._rows(blk))
         if rows.size == 0:
             return None
         C = dcm_from_quat(np.asarray(q_nb_rows, float)[rows])

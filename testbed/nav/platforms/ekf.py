@@ -118,7 +118,7 @@ from testbed.earth import G0_MPS2
 from testbed.kernels import ekf as K
 from testbed.nav.platforms.base import GNSS_TIMEOUT_S, Block, Platform, sigma_row
 from testbed.nav.source_health import InnovationMonitor, frozen
-from testbed.rotations import DEG, cross3, wrap_pi_remainder
+from testbed.rotations import DEG, cross3, wrap_pi_remainder, yaw_from_quat
 
 #: defaults without a grade: industrial-MEMS-like noise densities
 DEFAULT_ARW_RAD_SQRTS = 0.3 * DEG / 60.0          # 0.3 deg/sqrt(h)
@@ -169,10 +169,6 @@ def chi2_gate(gate_sigma: float, dof: int) -> float:
     from scipy.stats import chi2, norm
     p = 2.0 * norm.sf(float(gate_sigma))
     return float(chi2.isf(p, dof)) if p > 0.0 else math.inf
-
-
-def _yaw_of(q):
-    return math.atan2(2.0 * (q[0] * q[3] + q[1] * q[2]), 1.0 - 2.0 * (q[2] ** 2 + q[3] ** 2))
 
 
 class EkfPlatform(Platform):
@@ -1213,7 +1209,7 @@ class EkfPlatform(Platform):
         yaw_r, sig_r = ref
         q = self.sol.q_nb[blk.b]
         # the heading the filter stands for: the stored one less its pending correction
-        yaw_f = _yaw_of(q) - float(self.x[K.I_E + 2])
+        yaw_f = yaw_from_quat(q) - float(self.x[K.I_E + 2])
         d = wrap_pi_remainder(yaw_f - yaw_r)
         s_f = math.sqrt(max(self.P[K.I_E + 2, K.I_E + 2], 0.0))
         lim = max(3.0 * math.hypot(s_f, sig_r), self.yaw_reset_min)
@@ -1235,7 +1231,7 @@ class EkfPlatform(Platform):
             return
         # reset: turn the strapdown about the vertical onto the reference's heading; the
         # pending heading correction is part of what the reset replaces
-        self._reset_heading(wrap_pi_remainder(_yaw_of(self.sd.state[6:10]) - yaw_r), d, sig_r ** 2, t_tick)
+        self._reset_heading(wrap_pi_remainder(yaw_from_quat(self.sd.state[6:10]) - yaw_r), d, sig_r ** 2, t_tick)
         self._yaw_bad_since = None
         self._reset_next = True
 
@@ -1270,7 +1266,7 @@ class EkfPlatform(Platform):
             self._update([], blk)
         self._updated = False
         q = self.sol.q_nb[blk.b]
-        yaw = _yaw_of(q)
+        yaw = yaw_from_quat(q)
         sig = np.maximum(_sigma9(self._m2_start, yaw), _sigma9(self._m2_end, yaw))
         self.fill_sigma(blk, sig)
         t = float(blk.t_s[-1])
