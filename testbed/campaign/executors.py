@@ -136,8 +136,21 @@ class Dask:
         if futs:
             self.client.cancel(list(futs), force=True)
         if self.cluster is not None:
+            # the workers are ended on purpose: one whose heartbeat meets the closing scheduler
+            # would log distributed's "Failed to communicate with scheduler during heartbeat"
+            # with its traceback (a loaded fresh-clone run of the suite's Ctrl-C test)
+            with contextlib.suppress(Exception):
+                self.client.run(_quiet_worker_logs)
             # a nanny waits 0.8 x its timeout (default 5 s) for a busy worker before killing it
             self.cluster.sync(_close_nannies, list(self.cluster.workers.values()), POLL_S)
+
+
+def _quiet_worker_logs() -> None:
+    """(on a dask worker about to be ended) distributed's own logs to critical only."""
+    import logging
+    names = [n for n in logging.root.manager.loggerDict if n.split(".")[0] == "distributed"]
+    for name in ["distributed", *names]:
+        logging.getLogger(name).setLevel(logging.CRITICAL)
 
 
 def _executing(dask_worker) -> list:
