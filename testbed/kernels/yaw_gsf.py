@@ -50,6 +50,13 @@ def advance(t, dth, dv, q_a, b_a, delta, v, P, q_v, sig_b, k_turn, tilt_gain, bi
     (row 0 = 0), and yawA (m,): the AHRS heading per row (row 0 too)."""
     m = t.shape[0]
     N = delta.shape[0]
+    # the offsets hold over the block (only a fix moves them): their rotations once, not
+    # per row and model (24 of the row's trig calls, most of this kernel's time)
+    cd = np.empty(N)
+    sd = np.empty(N)
+    for i in range(N):
+        cd[i] = math.cos(delta[i])
+        sd[i] = math.sin(delta[i])
     dvA_cum[0, 0] = 0.0
     dvA_cum[0, 1] = 0.0
     yawA[0] = _yaw_of(q_a)
@@ -117,8 +124,8 @@ def advance(t, dth, dv, q_a, b_a, delta, v, P, q_v, sig_b, k_turn, tilt_gain, bi
         dpsi = yawA[k] - yawA[k - 1]
         dpsi = abs(math.atan2(math.sin(dpsi), math.cos(dpsi)))
         for i in range(N):
-            c = math.cos(delta[i])
-            s = math.sin(delta[i])
+            c = cd[i]
+            s = sd[i]
             dn = c * dA0 - s * dA1
             de = s * dA0 + c * dA1
             v[i, 0] += dn

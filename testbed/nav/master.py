@@ -474,7 +474,11 @@ def _fault_exclusion(x, s, valid, gate, floor, precision_ratio=math.inf, sure_ga
         return np.sum(wk * r2, axis=0), mean, (wk > 0).sum(axis=0)
 
     T, _, nv = stat(w)
-    thr = lambda k: np.where(k >= 2, chi2.isf(p_fa, np.maximum(k - 1, 1) * c), np.inf)  # noqa: E731
+    # the thresholds by dof, one isf call per platform count (per row it was a tenth of the
+    # master's time): k platforms give dof (k - 1) c, fewer than 2 no test
+    table = np.full(P + 1, np.inf)
+    table[2:] = chi2.isf(p_fa, np.arange(1, P) * c)
+    thr = lambda k: table[np.clip(k, 0, P)]  # noqa: E731
     bad = (nv >= 3) & (T > thr(nv))
     if not bad.any():
         return out

@@ -728,7 +728,7 @@ class EkfPlatform(Platform):
         self._rec_t.append(t_tick)
         # the second moment after the update: recorded, and the next block's start (report)
         self._m2_post = self._second_moment()
-        self._rec_P.append(self._m2_post[:9, :9].copy())
+        self._rec_P.append(self._m2_post.copy())
         if self._psi is not None:
             self._record_nees_cov()
 
@@ -750,8 +750,7 @@ class EkfPlatform(Platform):
         a correlation as long as the run (the receiver's 600 s error), the model can.
         Recursion: S_k = Psi (S_{k-1} + G_{k-1}) Psi^T, G_j = P_j[:, nav] W_j P_j[nav, :],
         v_k = tr(W_k S_k[nav, nav]), Psi the transition since the last tick."""
-        self._rec_v.append(K.nees_cov_step(self._psi, self._corr_S, self._corr_G,
-                                           np.ascontiguousarray(self._m2_post[:9, :9]),
+        self._rec_v.append(K.nees_cov_step(self._psi, self._corr_S, self._corr_G, self._m2_post,
                                            self.P, 9))
 
     def _forget_error(self, sl) -> None:
@@ -1316,8 +1315,10 @@ class EkfPlatform(Platform):
                 self.info["bias_clamps"] = self.info.get("bias_clamps", 0) + 1
 
     def _second_moment(self) -> np.ndarray:
-        x = self.x
-        return self.P + np.outer(x, x)
+        """P + x x^T over the navigation block (r, v, attitude: states 0:9), the error's
+        second moment about the stored solution: all the sigmas and records read."""
+        x = self.x[:9]
+        return self.P[:9, :9] + np.outer(x, x)
 
     def _close_loop(self, t_s: float) -> None:
         x = self.x
