@@ -266,6 +266,46 @@ def test_scale_factor_states(mission):
     assert np.all(share >= 0.97)
 
 
+@pytest.fixture(scope="module")
+def long_climb(flights):
+    """full-flight (c172x): a 372 s straight climb after take-off and a 282 s descent after
+    the turns, book-mems (uncalibrated: 1 deg/s run-to-run gyro bias), seed 1."""
+    truth, _ = flights.get("full-flight", "c172x")
+    grade = load_grade("book-mems")
+    streams, _ = sense(truth, SensorSuite(imu=grade, gnss=GNSS_SPECS["single"]), seed=1)
+    return truth, streams, grade
+
+
+@pytest.mark.parametrize("crab_in_climb", [True, False])
+def test_the_crab_row_holds_the_heading_through_a_climb_and_a_descent(long_climb, crab_in_climb):
+    """A climb or a descent turns the zero-sideslip row off (a propeller's P-factor
+    sideslip), and on a straight nothing else observes the heading: the ekf's heading
+    drifted at the vertical-gyro-bias error its turns had left (up to 5.5 deg in the climb,
+    19.2 deg in the descent, the master following; the tuning battery's worst, tb-uav: 27 deg
+    in a 280 s climb).  The crab row (the heading drift from the INS heading less the GNSS
+    track) runs there too now: within 1.5 deg through both (measured 1.08 / 0.99 deg), and
+    with its sigma the error inside 3 sigma.  Without it (``crab_in_climb=False``) the
+    drift is back, so the row is what holds it."""
+    truth, streams, grade = long_climb
+    run, plat = _navigate(streams, grade, crab_in_climb=crab_in_climb)
+    sc = Scored(truth, streams, run, plat)
+    mode = truth["mode"].astype(str).to_numpy()[sc.r0:]
+    h = np.degrees(np.abs(sc.err.rpy_rad[:, 2]))
+    s = np.degrees(sc.sigma[:, 2].astype(float))
+    for seg in ("climb", "descent"):
+        rows = mode == seg
+        assert rows.sum() > 200 * 250, seg               # the segments are there: minutes long
+        worst = float(h[rows].max())
+        print(seg, crab_in_climb, round(worst, 2))
+        if crab_in_climb:
+            assert worst < 1.5, (seg, worst)
+            assert np.all(h[rows] < 3.0 * s[rows]), seg
+        else:
+            assert worst > 3.0, (seg, worst)
+    if crab_in_climb:
+        assert plat.info["crab_used"] > 300
+
+
 # --- gating ---------------------------------------------------------------------------------
 
 def test_gate_rejects_position_glitch(mission, base):

@@ -218,17 +218,26 @@ def test_run_rejects_a_bad_fault_with_exit_2(flights, tmp_path, capsys, fault, w
     assert rc == 2 and words in capsys.readouterr().err
 
 
-def test_the_master_leaves_an_ekf_whose_heading_drifts(flights):
+@pytest.mark.parametrize("crab_in_climb", [False, True])
+def test_the_master_leaves_an_ekf_whose_heading_drifts(flights, crab_in_climb):
     """A 10x bias-instability z gyro step in the ekf's increments (book-mems: 0.3 deg/s) from
-    300 s, maneuvering, seed 1, no air data (measured: convicted after 38 s, longest exposure
-    13.5 s; 30 s and 5.5 s while one accuser sufficed): the drift detector convicts the ekf
+    300 s, maneuvering, seed 1, no air data.  The step comes as the aircraft enters an 80 s
+    straight climb, where the zero-sideslip row is off (the P-factor sideslip).
+
+    With the ekf's crab row off there (``crab_in_climb=False``), nothing observes its heading
+    in the climb and it drifts (18 deg by the climb's end): the drift detector convicts it
     within 40 s, and the master leans on it for at most 15 s at a stretch while it is beyond
-    its 3 sigma (58 s without the detector, tuning seeds).  Its accusers are scalar and the
-    free-inertial heading's change over 60 s (the rate witness): the free-inertial platforms'
-    own sigma, tens of degrees after 300 s, lets them accuse nobody by value."""
+    its 3 sigma (measured: convicted after 38 s, longest exposure 12.8 s; 58 s without the
+    detector, tuning seeds).  Its accusers are scalar and the free-inertial heading's change
+    over 60 s (the rate witness): the free-inertial platforms' own sigma, tens of degrees
+    after 300 s, lets them accuse nobody by value.
+
+    With the crab row (the default) the ekf learns the step as a vertical gyro bias from the
+    heading's drift against the GNSS track: its heading within 5 deg (measured 4.1), nothing
+    to convict, and the master's longest exposure within the same 15 s (measured 1.75 s)."""
     from testbed.nav.alignment import ImuPrior
     from testbed.nav.navigator import NavConfig, navigate
-    from testbed.scoring import score_run
+    from testbed.scoring import run_errors, score_run
     from testbed.sensors.gnss import GNSS_SPECS
 
     truth, _ = flights.get("maneuvering")
@@ -236,11 +245,17 @@ def test_the_master_leaves_an_ekf_whose_heading_drifts(flights):
     streams, _ = sense(truth, SensorSuite(imu=grade, gnss=GNSS_SPECS["single"]), seed=1)
     run = navigate(streams["imu"], streams["gnss"], streams["baro"],
                    NavConfig(prior=ImuPrior.from_grade(grade), grade=grade,
+                             params={"ekf": {"crab_in_climb": crab_in_climb}},
                              faults=parse_faults(["gyro_step,axis=z,start_s=300,target=ekf"])))
     fd = score_run(truth, run, [], mission="maneuvering", aircraft="c172x", imu="book-mems",
                    seed=1)["fault_detection"]
     f = fd["faults"][0]
     assert f["affected"] == ["ekf"]
-    assert f["platforms"]["ekf"]["convicted_after_s"] is not None
-    assert f["platforms"]["ekf"]["convicted_after_s"] <= 40.0
     assert f["longest_exposure_s"] <= 15.0
+    conv = f["platforms"]["ekf"]["convicted_after_s"]
+    if not crab_in_climb:
+        assert conv is not None and conv <= 40.0
+    else:
+        T, errs = run_errors(truth, run)
+        after = T["t_s"].to_numpy(float) >= 300.0
+        assert np.degrees(np.abs(errs["ekf"].rpy_rad[after, 2])).max() < 5.0

@@ -203,6 +203,9 @@ class EkfPlatform(Platform):
         [deg/sqrt(s)]; crab_v_min_mps, crab_a_track_mps2, crab_rate_gate_dps : the crab row
         needs this ground speed, at most this GNSS horizontal acceleration (a speed change
         moves the crab in a wind) and this body rate
+    crab_in_climb : the crab row also while the sideslip row is off for a climb or descent
+        (|v_D| > ``sideslip_max_vz_mps``) with GNSS, from ``crab_climb_settle_s`` [s] into it:
+        on a straight nothing else observes the heading there
     q_scale : factor on every process-noise density (tuning)
     bias_process : "random-walk" (default) or "gauss-markov" (see the module docstring)
     sideslip_max_vz_mps : no zero-sideslip update beyond this vertical speed [m/s] (a climb's
@@ -254,7 +257,9 @@ class EkfPlatform(Platform):
                  mag_relearn_s: float = 20.0, airspeed_stale_s: float = 1.0,
                  crab_ambiguity_mps: float = 3.0, crab_walk_deg_rts: float = 0.05,
                  crab_v_min_mps: float = 10.0, crab_a_track_mps2: float = 0.3,
-                 crab_rate_gate_dps: float = 3.0, nees_model: bool = True):
+                 crab_rate_gate_dps: float = 3.0, crab_in_climb: bool = True,
+                 crab_climb_settle_s: float = 15.0,
+                 nees_model: bool = True):
         super().__init__(init, t_s, ctx)
         if scale_factors is not None:
             gyro_errors, accel_scale = ("scale", True) if scale_factors else ("bias", False)
@@ -359,6 +364,9 @@ class EkfPlatform(Platform):
         self.crab_v_min = float(crab_v_min_mps)
         self.crab_a_track = float(crab_a_track_mps2)
         self.crab_rate_gate = math.radians(crab_rate_gate_dps)
+        self.crab_in_climb = bool(crab_in_climb)
+        self.crab_climb_settle_s = float(crab_climb_settle_s)
+        self._climb_since = None
         self.sideslip_min_speed = float(sideslip_min_speed_mps)
         #: wind estimate N, E [m/s] (the wind states' closed loop) and whether the vehicle
         #: has been airborne (a ground start: 10 m above the start height)
@@ -869,14 +877,30 @@ class EkfPlatform(Platform):
         vh = float(np.hypot(v[0], v[1]))
         C, _, ambiguous = air
         prev, self._crab_prev = self._crab_prev, None
-        if not ambiguous or vh < self.crab_v_min or not np.all(np.isfinite(v[:2])):
+        # a climb or descent turns the sideslip row off (its P-factor sideslip): with GNSS
+        # the crab's drift is then the heading's only witness on a straight (tb-uav,
+        # tuning seed: the heading went 27 deg off in a 280 s straight climb at the
+        # 400 deg/h vertical-bias error left from the turns; scalar, which learns its
+        # drift from the crab, stayed within 2.5 deg)
+        t = float(blk.t_s[-1])
+        climb = (self.crab_in_climb and abs(float(self.sol.v_n_mps[blk.b, 2])) > self.sideslip_max_vz
+                 and not self._gnss_lost(t))
+        # ... once the climb is steady: entering it, the power change builds the P-factor
+        # sideslip over seconds, and that turns the crab (industrial-mems, tuning battery:
+        # the first rows of a climb moved a good vertical bias 38 deg/h off, and the
+        # heading went 0.9 deg off over the climb where it had kept 0.4 without them)
+        if not climb:
+            self._climb_since = None
+        elif self._climb_since is None:
+            self._climb_since = t
+        climb = climb and t - self._climb_since >= self.crab_climb_settle_s
+        if not (ambiguous or climb) or vh < self.crab_v_min or not np.all(np.isfinite(v[:2])):
             return None
         w = self.ctx.body_rate_at(f.t_s)
         if float(np.linalg.norm(w)) > self.crab_rate_gate:
             return None
         yaw = math.atan2(C[1, 0], C[0, 0])
         crab = yaw - self._psi_applied - math.atan2(v[1], v[0])
-        t = float(blk.t_s[-1])
         self._crab_prev = (t, crab, v)
         if prev is None:
             return None
