@@ -283,20 +283,25 @@ def test_the_crab_row_holds_the_heading_through_a_climb_and_a_descent(long_climb
     drifted at the vertical-gyro-bias error its turns had left (up to 5.5 deg in the climb,
     19.2 deg in the descent, the master following; the tuning battery's worst, tb-uav: 27 deg
     in a 280 s climb).  The crab row (the heading drift from the INS heading less the GNSS
-    track) runs there too now: within 1.5 deg through both (measured 1.08 / 0.99 deg), and
-    with its sigma the error inside 3 sigma.  Without it (``crab_in_climb=False``) the
-    drift is back, so the row is what holds it."""
+    track) runs there too now, from 30 s into the segment (``crab_climb_settle_s``: the
+    power change's sideslip transient): from 10 s after that, within 1.5 deg through both
+    (measured 1.11 / 1.02 deg; over the whole descent 1.9, the settle window's drift), and
+    the error inside 3 sigma throughout.  Without it (``crab_in_climb=False``) the drift is
+    back, so the row is what holds it."""
     truth, streams, grade = long_climb
     run, plat = _navigate(streams, grade, crab_in_climb=crab_in_climb)
     sc = Scored(truth, streams, run, plat)
     mode = truth["mode"].astype(str).to_numpy()[sc.r0:]
     h = np.degrees(np.abs(sc.err.rpy_rad[:, 2]))
     s = np.degrees(sc.sigma[:, 2].astype(float))
+    t = sc.t_abs[sc.r0:]
     for seg in ("climb", "descent"):
         rows = mode == seg
         assert rows.sum() > 200 * 250, seg               # the segments are there: minutes long
-        worst = float(h[rows].max())
-        print(seg, crab_in_climb, round(worst, 2))
+        # the row's working range: from the settle time (30 s) on, plus 10 s to take hold
+        held = rows & (t >= t[rows][0] + plat.crab_climb_settle_s + 10.0)
+        worst, worst_all = float(h[held].max()), float(h[rows].max())
+        print(seg, crab_in_climb, round(worst, 2), round(worst_all, 2))
         if crab_in_climb:
             assert worst < 1.5, (seg, worst)
             assert np.all(h[rows] < 3.0 * s[rows]), seg

@@ -233,8 +233,10 @@ def test_the_master_leaves_an_ekf_whose_heading_drifts(flights, crab_in_climb):
     after 300 s, lets them accuse nobody by value.
 
     With the crab row (the default) the ekf learns the step as a vertical gyro bias from the
-    heading's drift against the GNSS track: its heading within 5 deg (measured 4.1), nothing
-    to convict, and the master's longest exposure within the same 15 s (measured 1.75 s)."""
+    heading's drift against the GNSS track, once the row runs, 30 s into the climb (22 s
+    after the onset: 6.6 deg of drift at 0.3 deg/s before it can act): its heading within
+    8 deg (measured 5.8), nothing to convict, and the master's longest exposure within the
+    same 15 s (measured 1.85 s)."""
     from testbed.nav.alignment import ImuPrior
     from testbed.nav.navigator import NavConfig, navigate
     from testbed.scoring import run_errors, score_run
@@ -258,4 +260,4 @@ def test_the_master_leaves_an_ekf_whose_heading_drifts(flights, crab_in_climb):
     else:
         T, errs = run_errors(truth, run)
         after = T["t_s"].to_numpy(float) >= 300.0
-        assert np.degrees(np.abs(errs["ekf"].rpy_rad[after, 2])).max() < 5.0
+        assert np.degrees(np.abs(errs["ekf"].rpy_rad[after, 2])).max() < 8.0

@@ -258,7 +258,7 @@ class EkfPlatform(Platform):
                  crab_ambiguity_mps: float = 3.0, crab_walk_deg_rts: float = 0.05,
                  crab_v_min_mps: float = 10.0, crab_a_track_mps2: float = 0.3,
                  crab_rate_gate_dps: float = 3.0, crab_in_climb: bool = True,
-                 crab_climb_settle_s: float = 15.0,
+                 crab_climb_settle_s: float = 30.0,
                  nees_model: bool = True):
         super().__init__(init, t_s, ctx)
         if scale_factors is not None:
@@ -886,9 +886,11 @@ class EkfPlatform(Platform):
         climb = (self.crab_in_climb and abs(float(self.sol.v_n_mps[blk.b, 2])) > self.sideslip_max_vz
                  and not self._gnss_lost(t))
         # ... once the climb is steady: entering it, the power change builds the P-factor
-        # sideslip over seconds, and that turns the crab (industrial-mems, tuning battery:
-        # the first rows of a climb moved a good vertical bias 38 deg/h off, and the
-        # heading went 0.9 deg off over the climb where it had kept 0.4 without them)
+        # sideslip over tens of seconds, and that turns the crab (tuning: industrial-mems,
+        # the first rows of a climb moved a good vertical bias 38 deg/h off; maneuvering,
+        # book-mems: its rows 15-20 s into the climb read -0.3 deg/s, and the master's
+        # heading RMS over the run, 0.56-0.87 deg without the row (seeds 100-102), was
+        # 0.94-0.99 with a 15 s settle and 0.65-0.74 with 30 s)
         if not climb:
             self._climb_since = None
         elif self._climb_since is None:
