@@ -888,7 +888,7 @@ class EkfPlatform(Platform):
         # ... once the climb is steady: entering it, the power change builds the P-factor
         # sideslip over tens of seconds, and that turns the crab (tuning: industrial-mems,
         # the first rows of a climb moved a good vertical bias 38 deg/h off; maneuvering,
-        # book-mems: its rows 15-20 s into the climb read -0.3 deg/s, and the master's
+        # book-mems: its rows 15-20 s into the climb read -0.3 deg/s (seed 1), and the master's
         # heading RMS over the run, 0.56-0.87 deg without the row (seeds 100-102), was
         # 0.94-0.99 with a 15 s settle and 0.65-0.74 with 30 s)
         if not climb:
