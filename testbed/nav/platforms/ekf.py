@@ -794,7 +794,6 @@ class EkfPlatform(Platform):
             return None
         b = blk.b
         C, u, ambiguous = air
-        v = self.sol.v_n_mps[b]
         if not self._airborne:
             if self.sol.alt_m[b] - self._ground_h > 10.0:
                 self._airborne = True
@@ -805,7 +804,7 @@ class EkfPlatform(Platform):
         # a propeller aircraft climbing at full power flies with its P-factor sideslip (c172x:
         # 0.9 deg in a climb, 0.1-0.4 in level flight): no zero-sideslip claim while the
         # vertical speed says the power is far from cruise
-        climbing = abs(float(v[2])) > self.sideslip_max_vz
+        climbing = self._climbing(blk)
         if climbing:
             # ... except in a GNSS outage, where the sideslip is what holds the lateral
             # velocity: there its claim is widened by the P-factor sideslip instead
@@ -841,6 +840,11 @@ class EkfPlatform(Platform):
             # ``sideslip_climb_tau_s``
             r += self.sideslip_climb_sigma ** 2 * max(self.sideslip_climb_tau / max(blk.dt_s, 1e-3), 1.0)
         return ("sideslip", H, np.array([z]), np.array([r]), None)
+
+    def _climbing(self, blk: Block) -> bool:
+        """A climb or descent at the tick (|v_D| > ``sideslip_max_vz_mps``): the P-factor
+        sideslip's regime, where the sideslip row is off and the crab row takes over."""
+        return abs(float(self.sol.v_n_mps[blk.b, 2])) > self.sideslip_max_vz
 
     def _wind_heading_ambiguous(self, c, u, blk) -> bool:
         """With GNSS, neither the crosswind nor the heading known to ``crab_ambiguity_mps``
@@ -883,8 +887,7 @@ class EkfPlatform(Platform):
         # 400 deg/h vertical-bias error left from the turns; scalar, which learns its
         # drift from the crab, stayed within 2.5 deg)
         t = float(blk.t_s[-1])
-        climb = (self.crab_in_climb and abs(float(self.sol.v_n_mps[blk.b, 2])) > self.sideslip_max_vz
-                 and not self._gnss_lost(t))
+        climb = self.crab_in_climb and self._climbing(blk) and not self._gnss_lost(t)
         # ... once the climb is steady: entering it, the power change builds the P-factor
         # sideslip over tens of seconds, and that turns the crab (tuning: industrial-mems,
         # the first rows of a climb moved a good vertical bias 38 deg/h off; maneuvering,
