@@ -291,8 +291,11 @@ def test_turbulent_gusts_do_not_make_the_ekf_sure_of_its_heading():
     beyond 3 of its sigma in 19.7 % of the run (ANEES 14.2 above its band).  Counting the
     gusts' variance as correlated over L / V (sideslip_gust_length_m, MIL-F-8785C's 533 m):
     9.2 % (bound 12 %), heading RMS in the turns 1.84 -> 1.32 deg (bound 1.5) and in the
-    maneuvers 1.43 -> 0.82 (bound 1.0); with the old rule (length 0) the share is back above
-    15 %.  Only the ekf navigates (its figures do not depend on the other platforms)."""
+    maneuvers 1.43 -> 0.82 (bound 1.0); with the old rule (length 0) the share was back above
+    15 %.  Since the filter learns the receiver's velocity noise (testbed/nav/receiver_noise.py)
+    the rule gives 5.5 %, 1.15 and 0.60 deg, and the old rule 13.3 %, 1.65 and 1.16 deg: it
+    fails every one of the three bounds.  Only the ekf navigates (its figures do not depend on
+    the other platforms)."""
     import dataclasses
 
     from testbed.nav.navigator import navigate
@@ -319,7 +322,8 @@ def test_turbulent_gusts_do_not_make_the_ekf_sure_of_its_heading():
     print({k: (round(v[0], 3), {m: round(x, 2) for m, x in v[1].items()}) for k, v in out.items()})
     share, rms = out[533.0]
     assert share < 0.12 and rms["turn"] < 1.5 and rms["maneuver"] < 1.0
-    assert out[0.0][0] > 0.15
+    share0, rms0 = out[0.0]
+    assert share0 > 0.12 and rms0["turn"] > 1.5 and rms0["maneuver"] > 1.0
 
 
 def test_independent_draws_give_every_run_its_own_sensor_seed():

@@ -170,8 +170,9 @@ def test_predicted_sigma_consistent(base):
     """Share of samples inside the predicted +-3 sigma >= 97 % for roll, pitch, yaw and the
     three velocities (a consistent Gaussian filter: 99.7 %), and the sigmas not inflated past
     use: RMS error / RMS sigma per component (1 if consistent, below if conservative) measured
-    roll 0.49, pitch 0.54, yaw 0.40, velocity N/E/D 0.66/0.69/0.52, bounded from below at
-    1/1.25 of those and from above at 1 (beyond, the sigma is optimistic)."""
+    roll 0.54, pitch 0.67, yaw 0.37, velocity N/E/D 0.86/0.82/0.64 (0.66/0.69/0.52 before the
+    filter learned the receiver's velocity noise: tests/test_receiver_noise.py), bounded from
+    below at 1/1.25 of those and from above at 1 (beyond, the sigma is optimistic)."""
     c = base.comp6()[:, :6]
     s = base.sigma[:, :6]
     ok = base.conv & np.isfinite(s).all(axis=1)
@@ -179,7 +180,7 @@ def test_predicted_sigma_consistent(base):
     ratio = np.sqrt(np.mean(c[ok] ** 2, axis=0)) / np.sqrt(np.mean(s[ok] ** 2, axis=0))
     print(f"inside 3 sigma {np.round(share, 4)}; RMS err / RMS sigma {np.round(ratio, 2)}")
     assert np.all(share >= 0.97)
-    assert np.all(ratio > np.array([0.49, 0.54, 0.40, 0.66, 0.69, 0.52]) / 1.25), ratio
+    assert np.all(ratio > np.array([0.54, 0.67, 0.37, 0.86, 0.82, 0.64]) / 1.25), ratio
     assert np.all(ratio < 1.0), ratio
 
 
@@ -187,8 +188,8 @@ def test_covariance_record_nees(base):
     """covariance_record(): one symmetric positive definite 9 x 9 per tick; the NEES of the
     velocity + attitude block (6 dof) averages below 6, its consistent value, after
     convergence (the unmodeled scale-factor/misalignment noise is conservative on average):
-    measured 2.08, bounded 1.39..6 (1.5x below); the position block's (3 dof) measured 3.93
-    (the GNSS correlated error: one slow realization per run), bounded 2.6..5.9 (1.5x)."""
+    measured 3.37, bounded 2.25..6 (1.5x below); the position block's (3 dof) measured 4.26
+    (the GNSS correlated error: one slow realization per run), bounded 2.84..6.39 (1.5x)."""
     assert ekf_mod.EkfPlatform.has_covariance
     rec = base.run.covariances["ekf"]
     P = rec["P"]
@@ -202,17 +203,17 @@ def test_covariance_record_nees(base):
     a6 = float(nees(ev[:, 3:], P[keep][:, 3:, 3:]).mean())
     a3 = float(nees(ev[:, :3], P[keep][:, :3, :3]).mean())
     print(f"ANEES: velocity+attitude {a6:.2f} (6 dof), position {a3:.2f} (3 dof)")
-    assert 2.08 / 1.5 < a6 < 6.0
-    assert 3.93 / 1.5 < a3 < 3.93 * 1.5
+    assert 3.37 / 1.5 < a6 < 6.0
+    assert 4.26 / 1.5 < a3 < 4.26 * 1.5
 
 
 def test_covariance_record_nees_correlation(base, mission):
     """covariance_record()'s "nees_cov": one finite, non-negative value per tick (a sum of
     squared norms tr(W C W C^T)); the ANEES band is the filter's model's (covariance_nees),
     worth far fewer independent epochs than the run's own autocorrelation says (measured
-    3.0 against 19.4: the receiver's 600 s error is as slow as the run), and this run's
-    ANEES lies inside it (measured 5.82 in [4.88, 14.36]; the run's own count's band,
-    [7.21, 10.99], would call this filter pessimistic)."""
+    3.0 against 22.1: the receiver's 600 s error is as slow as the run), and this run's
+    ANEES lies inside it (measured 7.21 in [4.84, 14.43]; the run's own count's band,
+    [7.32, 10.85], would call this filter pessimistic)."""
     from testbed.scoring import covariance_nees, effective_sample_count, nees_stats
     truth = mission[0]
     rec = base.run.covariances["ekf"]

@@ -130,6 +130,9 @@ class Context:
     gravity: str
     gnss_vel_sigma_mps: np.ndarray
     prior: ImuPrior
+    #: whether gnss_vel_sigma_mps is the stream's own estimate (a filter may refine it from
+    #: its innovations: :mod:`testbed.nav.receiver_noise`) rather than a figure given
+    gnss_vel_sigma_estimated: bool = False
     #: (gyro [rad/s], accelerometer [m/s^2]) 1-sigma of the shared bias estimates, set by
     #: the EKF after each update; None: the prior's figures apply
     bias_sigma: tuple | None = None
@@ -330,7 +333,7 @@ def navigate(imu, gnss, baro=None, config: NavConfig | None = None, progress=Non
     dth = np.zeros((n, 3))          # before row0: no increment (the navigator has not started)
     dv = np.zeros((n, 3))
     ctx = Context(t, dth, dv, comp, cfg, np.asarray(cfg.gnss_lever_arm_b_m, float), cfg.gravity,
-                  gv, cfg.prior)
+                  gv, cfg.prior, gnss_vel_sigma_estimated=cfg.gnss_vel_sigma_mps is None)
     pr = cfg.prior
     ctx.bias_sigma = ((pr.gyro_bias_instability_radps if al.gyro_bias_b_radps is not None
                        else max(pr.gyro_bias_radps, pr.gyro_bias_instability_radps)),
@@ -416,6 +419,8 @@ def navigate(imu, gnss, baro=None, config: NavConfig | None = None, progress=Non
                  info={"align_mode": mode, "vehicle": cfg.vehicle,
                        "ticks": int(len(ticks)), "gnss_interval_s": interval,
                        "gnss_sigma_source": gnss_sigma_ned(gnss)[1],
+                       # the receiver's velocity noise the platforms start from [m/s]
+                       "gnss_vel_sigma_mps": [float(x) for x in gv],
                        # when a platform took another's state (self_damped from the ekf as
                        # aiding is lost): scoring measures its outage drift from there
                        "events": {k: list(p.events) for k, p in plats.items()

@@ -117,6 +117,7 @@ import numpy as np
 from testbed.earth import G0_MPS2
 from testbed.kernels import ekf as K
 from testbed.nav.platforms.base import GNSS_TIMEOUT_S, Block, Platform, sigma_row
+from testbed.nav.receiver_noise import VelocityNoise
 from testbed.nav.source_health import InnovationMonitor, frozen
 from testbed.rotations import DEG, cross3, wrap_pi_remainder, yaw_from_quat
 
@@ -206,6 +207,11 @@ class EkfPlatform(Platform):
     crab_in_climb : the crab row also while the sideslip row is off for a climb or descent
         (|v_D| > ``sideslip_max_vz_mps``) with GNSS, from ``crab_climb_settle_s`` [s] into it:
         on a straight nothing else observes the heading there
+    vel_noise_adapt : learn the receiver's velocity noise from the filter's own innovations
+        (:mod:`testbed.nav.receiver_noise`) when the navigator's figure is the stream's estimate
+        (``NavConfig.gnss_vel_sigma_mps`` None), over the last ``vel_noise_window`` fix pairs
+        once ``vel_noise_min_count`` are in; never above the navigator's figure.  The velocity
+        rows, the heading-coupling gate and the crab row take it
     q_scale : factor on every process-noise density (tuning)
     bias_process : "random-walk" (default) or "gauss-markov" (see the module docstring)
     sideslip_max_vz_mps : no zero-sideslip update beyond this vertical speed [m/s] (a climb's
@@ -227,6 +233,8 @@ class EkfPlatform(Platform):
     name = "ekf"
     has_covariance = True
     uses_baro_loop = False
+    #: whether the filter's velocity fixes are the receiver's (the velocity-noise estimate)
+    _adapts_vel_noise = True
 
     def __init__(self, init, t_s, ctx, gyro_errors: str = "matrix", accel_scale: bool = True,
                  scale_factors: bool | None = None, error_states: str = "consider",
@@ -258,7 +266,8 @@ class EkfPlatform(Platform):
                  crab_ambiguity_mps: float = 3.0, crab_walk_deg_rts: float = 0.05,
                  crab_v_min_mps: float = 10.0, crab_a_track_mps2: float = 0.3,
                  crab_rate_gate_dps: float = 3.0, crab_in_climb: bool = True,
-                 crab_climb_settle_s: float = 30.0,
+                 crab_climb_settle_s: float = 30.0, vel_noise_adapt: bool = True,
+                 vel_noise_window: int = 300, vel_noise_min_count: int = 60,
                  nees_model: bool = True):
         super().__init__(init, t_s, ctx)
         if scale_factors is not None:
@@ -367,6 +376,13 @@ class EkfPlatform(Platform):
         self.crab_in_climb = bool(crab_in_climb)
         self.crab_climb_settle_s = float(crab_climb_settle_s)
         self._climb_since = None
+        # the receiver's velocity noise from this filter's own innovations, when the
+        # navigator's figure is the stream's estimate (a receiver's reported accuracy stays)
+        self._vel_noise = (VelocityNoise(ctx.gnss_vel_sigma_mps, window=vel_noise_window,
+                                         min_count=vel_noise_min_count,
+                                         max_gap_s=self.gnss_timeout_s)
+                           if vel_noise_adapt and self._adapts_vel_noise
+                           and getattr(ctx, "gnss_vel_sigma_estimated", False) else None)
         self.sideslip_min_speed = float(sideslip_min_speed_mps)
         #: wind estimate N, E [m/s] (the wind states' closed loop) and whether the vehicle
         #: has been airborne (a ground start: 10 m above the start height)
@@ -659,7 +675,7 @@ class EkfPlatform(Platform):
             if self._last_vel is not None and np.all(np.isfinite(v[:2])):
                 dt = f.t_s - self._last_vel[0]
                 if dt > 0:
-                    sv = np.asarray(f.sigma_vel_ned_mps, float)[:2]
+                    sv = self._vel_sigma(f)[:2]
                     noise = 2.0 * float(np.sum(sv * sv)) if np.all(np.isfinite(sv)) else 0.0
                     dv2 = float(np.sum((v[:2] - self._last_vel[1][:2]) ** 2))
                     a2 = max(dv2 - noise, 0.0) / (dt * dt)
@@ -694,7 +710,38 @@ class EkfPlatform(Platform):
             Hp[:, K.I_E:K.I_E + 3] = -_skew(C @ lever)
             Hv[:, K.I_E:K.I_E + 3] = -_skew(C @ cross3(w, lever))
         return [("gnss_pos", Hp, dr + Hp @ pend, (1.0 - self.gnss_frac ** 2) * sig_p ** 2),
-                ("gnss_vel", Hv, dvel + Hv @ pend, np.asarray(fix.sigma_vel_ned_mps, float) ** 2)]
+                ("gnss_vel", Hv, dvel + Hv @ pend, self._vel_sigma(fix) ** 2)]
+
+    def _vel_sigma(self, fix) -> np.ndarray:
+        """The fix's velocity 1-sigma (3,) [m/s]: the filter's own estimate of the receiver's
+        noise (:mod:`testbed.nav.receiver_noise`) where it keeps one, else the navigator's."""
+        if self._vel_noise is not None:
+            return self._vel_noise.sigma_mps()
+        return np.asarray(fix.sigma_vel_ned_mps, float)
+
+    def _vel_noise_prior(self, groups, fixes):
+        """Before the tick's updates: the velocity noise estimate's sample from the one fix's
+        prior innovation; returns what :meth:`_vel_noise_posterior` needs, or None."""
+        vn = self._vel_noise
+        if vn is None or not fixes:
+            return None
+        if len(fixes) > 1:           # the second fix's innovation is not a prior one
+            vn.broken()
+            return None
+        for kind, H, z, _r, fix in groups:
+            if kind == "gnss_vel":
+                vn.prior(fix.t_s, z - H @ self.x)
+                return fix.t_s, H, z, self.info["gnss_vel_used"]
+        return None
+
+    def _vel_noise_posterior(self, t_fix, H, z, used0, t_tick) -> None:
+        """After the tick's updates: the fix's residual, unless the fix was refused or a
+        reset moved the state outside the model."""
+        if self.info["gnss_vel_used"] == used0 or self._last_reset_t == t_tick:
+            self._vel_noise.broken()
+        else:
+            self._vel_noise.posterior(t_fix, z - H @ self.x)
+        self.info["gnss_vel_sigma_mps"] = self._vel_noise.sigma_mps().tolist()
 
     def _update(self, fixes: list, blk: Block) -> None:
         """GNSS fixes (may be none) and the block's last baro sample: gated group updates,
@@ -709,6 +756,7 @@ class EkfPlatform(Platform):
         for fix in fixes:
             for kind, H, z, r in self._fix_rows(fix, blk, t_tick, lever, has_lever):
                 groups.append((kind, H, z, r, fix))
+        vel = self._vel_noise_prior(groups, fixes)
         hb = blk.baro_alt_m
         ok = np.flatnonzero(np.isfinite(hb[1:])) + 1
         if ok.size:
@@ -732,6 +780,8 @@ class EkfPlatform(Platform):
         if fixes:
             self._check_heading(blk, t_tick)
             self._monitor(t_tick)
+        if vel is not None:
+            self._vel_noise_posterior(*vel, t_tick)
         self._close_loop(t_tick)
         self._rec_t.append(t_tick)
         # the second moment after the update: recorded, and the next block's start (report)
@@ -913,7 +963,7 @@ class EkfPlatform(Platform):
         if dt <= 0.0 or dt > 2.0 or float(np.hypot(*(v[:2] - prev[2][:2]))) > self.crab_a_track * dt:
             return None                          # a gap, or a speed change (it moves the crab)
         z = math.remainder(crab - prev[1], 2.0 * math.pi) / dt
-        sv = np.asarray(f.sigma_vel_ned_mps, float)
+        sv = self._vel_sigma(f)
         s_trk2 = float(sv[0] ** 2 + sv[1] ** 2) / (2.0 * vh * vh)
         r = (2.0 * s_trk2 + (self._crab_q + self.Qc[K.I_E + 2]) * dt) / (dt * dt)
         H = np.zeros((1, self.n))

@@ -126,6 +126,7 @@ class EkfTcPlatform(EkfPlatform):
     """
 
     name = "ekf_tc"
+    _adapts_vel_noise = False       # Dopplers, not the receiver's velocity
 
     def __init__(self, init, t_s, ctx, obs=None, latency_s: float = 0.11,
                  clock_h0: float = 2e-19, clock_h_2: float = 2e-20,
