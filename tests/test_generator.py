@@ -166,9 +166,8 @@ def test_generated_missions_load_inside_the_envelope(ac):
                 for s in m.segments:
                     if s.type == "climb":       # climb power: the airspeed protected
                         assert s.rate_mps is None
-                    if s.type == "spiral" and s.exit_alt_m > s.entry_alt_m:
-                        assert s.rate_mps <= G.TURBULENT_CLIMB_SHARE * climb_bound_mps(
-                            af, s.exit_alt_m, s.bank_deg) + 0.01
+                    if s.type == "spiral":      # descending only
+                        assert s.exit_alt_m < s.entry_alt_m
     grammar = {"straight", "turn", "orbit", "s_turns", "spiral", "climb", "descent", "pullup",
                "pushover"} | ({"roll"} if af.aerobatic else set())
     assert types == grammar
@@ -369,6 +368,20 @@ def test_the_climb_that_stalled_flies_now():
     seg = fl.truth[fl.truth["segment"] == 1]
     assert seg["alt_m"].iloc[-1] == pytest.approx(2275.0, abs=3.5)
     assert seg["tas_mps"].min() > 1.2 * m.aircraft.stall_mps        # measured 33.8 m/s = 1.29 stall
+
+
+def test_the_spiral_that_stalled_flies_now():
+    """random-3399186159 on tb-uav (battery base seed 100) stalled in its second spiral: 43
+    deg of bank climbing 0.66 m/s over the ground in light turbulence (7 m/s), 0.4 of its
+    climb limit, as the generator then allowed.  It draws no climbing spiral in turbulence
+    now (an orbit instead), and the whole mission flies (seed 0) with its slowest airspeed
+    above 1.1 stall (measured 15.8 m/s = 1.26 stall, flown to 1254 s)."""
+    from testbed.flight.fly import fly
+    m = load_mission("random-3399186159", "tb-uav")
+    assert m.wind.turbulence == "light"
+    assert not [s for s in m.segments if s.type == "spiral" and s.exit_alt_m > s.entry_alt_m]
+    fl = fly(m, seed=0)
+    assert fl.truth["tas_mps"].min() > 1.1 * m.aircraft.stall_mps
 
 
 def test_generated_rolls_are_no_longer_than_the_roll_guidance_flies():

@@ -19,8 +19,8 @@ byte.  The grammar (one step draws one element, weights in :data:`WEIGHTS`):
 - ``pullup`` / ``pushover``  within a share of the load-factor limits;
 - ``roll``      aerobatic airframes only;
 - wind: a mean wind in 60 % of the missions, light turbulence in a quarter of those (then
-  no pull-ups, push-overs or rolls, climbs with climb power, spirals at lower rates:
-  :data:`TURBULENT_EXCLUDED`, :data:`TURBULENT_CLIMB_SHARE`).
+  no pull-ups, push-overs or rolls, climbs with climb power, no climbing spirals:
+  :data:`TURBULENT_EXCLUDED`, :meth:`_Builder.spiral`).
 
 Every commanded altitude stays in a band (:func:`altitude_band`) well inside ground ..
 ceiling, bank within the airframe's limit, airspeed within 1.3 stall (at the bank's load
@@ -64,15 +64,6 @@ TURBULENT_EXCLUDED = ("pullup", "pushover", "roll")
 #: takes in calm air; a spiral's 0.8 of its banked limit (itself cos^2(bank) of it).
 CLIMB_SHARE = 0.7
 SPIRAL_SHARE = 0.8
-#: Highest share of the climb limit a spiral's commanded climb rate takes in turbulence: the
-#: autopilot holds the climb rate over the ground, so a downdraft of the turbulence (sigma
-#: ~2 m/s at 2 km, 2.5 m/s for 30 s in 15 min of c172x's light turbulence) adds to the climb
-#: through the air (a 3 m/s spiral at 0.7 of tb-uav's limit stalled in one).  Wings-level
-#: climbs in turbulence take climb power instead (no rate: guidance gives up climb rate for
-#: airspeed): c172x climbing at a held 1.58 m/s from 2042 m (random-2899202685 before the
-#: altitude bound) stalled in a 1.7 m/s downdraft 36 s long, and at 1.18 m/s fell to
-#: 27.8 m/s (1.06 stall); with climb power it kept 33.8 m/s.
-TURBULENT_CLIMB_SHARE = 0.4
 #: Longest roll the generator draws, s per m/s of cruise speed: the roll guidance holds a
 #: load factor of cos(bank) from a 10 deg nose-up entry at full throttle, so the nose falls
 #: by g/2 per second of roll and the speed builds.  Measured on tb-aero (25 m/s cruise) from
@@ -223,14 +214,29 @@ class _Builder:
         return bool(self.rng.random() < (0.85 if x < 0.25 else 0.15 if x > 0.75 else 0.5))
 
     def spiral(self, steep: bool = False) -> None:
+        """A spiral climbing or descending toward the middle of the band.
+
+        No climbing spiral in turbulence (an orbit is drawn instead): the autopilot
+        holds the climb rate over the ground, so a downdraft of the turbulence (sigma ~2
+        m/s at 2 km, 2.5 m/s for 30 s in 15 min of c172x's light turbulence) adds to the
+        climb through the air, and the bank has already taken the stall margin's share
+        (a 3 m/s spiral at 0.7 of tb-uav's limit stalled in one; at 0.4 of it, 0.66 m/s
+        at 43 deg stalled random-3399186159 of battery base seed 100, and with the banks
+        kept 2 m/s of airspeed off their limit instead, 0.76 m/s at 25 deg stalled
+        random-2167540585).  Wings-level climbs in turbulence take climb power instead
+        (no rate: guidance gives up climb rate for airspeed): c172x climbing at a held
+        1.58 m/s from 2042 m (random-2899202685 before the altitude bound) stalled in a
+        1.7 m/s downdraft 36 s long, and at 1.18 m/s fell to 27.8 m/s (1.06 stall); with
+        climb power it kept 33.8 m/s.  Descending spirals stay."""
         up = self._up()
+        if up and self.turbulent:
+            return self.orbit(steep)
         to = self._alt_change(up)
         if to is None:
             return self.orbit(steep)
         b = self.bank(steep)
         if up:
-            hi = TURBULENT_CLIMB_SHARE if self.turbulent else SPIRAL_SHARE
-            rate = self.u(0.3 * hi / SPIRAL_SHARE, hi, 2) * _segments.climb_bound_mps(self.af, to, b)
+            rate = self.u(0.3, SPIRAL_SHARE, 2) * _segments.climb_bound_mps(self.af, to, b)
         else:
             rate = self.u(1.5, 6.0, 1)
         self.add(dict(type="spiral", bank_deg=b, to_alt_m=to, rate_mps=round(max(rate, 0.2), 2),
