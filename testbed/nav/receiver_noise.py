@@ -3,10 +3,11 @@
 Before a run the navigator knows the GNSS velocity noise only from the stream itself
 (:func:`testbed.nav.alignment.gnss_velocity_noise`: the second difference of three fixes),
 and at 1 Hz the aircraft's own motion is in that difference: the phugoid, the autopilot's
-altitude hold, turbulence and turn entries.  On the random battery's 1 Hz single-frequency
-stream it read 0.06-0.11 m/s horizontally and 0.08-0.17 m/s vertically where the noise
-was 0.05 and 0.08 m/s, and a filter weighting its velocity fixes by that was pessimistic in
-every velocity component (NEES 0.5 per component) and learned less than it could from them.
+altitude hold, turbulence and turn entries.  On the 1 Hz single-frequency stream of six
+runs (committed and battery missions, three airframes) it read 0.055-0.113 m/s horizontally
+and 0.074-0.172 m/s vertically where the noise was 0.05 and 0.08 m/s, and a filter
+weighting its velocity fixes by that was pessimistic in every velocity component (NEES 0.5
+per component on a battery run) and learned less than it could from them.
 
 A filter can take the motion out, since it has just predicted it.  For consecutive fixes
 k, k + 1 with velocity rows ``z = H x_true + n``, the prior innovation of the next fix and
@@ -15,17 +16,18 @@ the posterior residual of this one,
     nu_{k+1} = z_{k+1} - H x^-_{k+1},      rho_k = z_k - H x^+_k,
 
 differ by ``D_k = n_{k+1} - n_k + H w_k + H (Phi - I) e^+_k`` (w the process noise over the
-interval, e^+ the estimation error after fix k).  The filter's motion model is in neither:
-only the noise and what the model says it cannot predict, which over one second of aided
-flight is small beside the noise (a 0.1 deg tilt error grows 0.017 m/s, against the noise
-difference's 0.07 m/s).  So ``Var(D) / 2`` is the noise variance, slightly over: an
-estimate that errs on the safe side (tuning seeds 101: 0.050-0.063 m/s horizontally and
+interval, e^+ the estimation error after fix k).  The aircraft's motion is not in D: only
+the noise and what the filter could not predict of its own error, which over one second
+of aided flight is small beside the noise (a 0.1 deg tilt error grows 0.017 m/s, against
+the noise difference's 0.07 m/s).  So ``Var(D) / 2`` is the noise variance, slightly over: an
+estimate that errs on the safe side (tuning seed 101: 0.050-0.063 m/s horizontally and
 0.075-0.088 m/s vertically where the noise was 0.05 and 0.08 m/s).  For a consistent filter
 the excess is exactly ``H (P^-_{k+1} - P^+_k) H^T``, the predicted variance's growth over
 the interval; subtracting it went below the noise wherever the filter's heading variance is
 pessimistic (maneuvering, book-mems: 0.056 m/s vertically against 0.08), so it stays in.
 A manoeuvre the model does not follow puts outliers into D; the median absolute deviation
-ignores them.  :class:`VelocityNoise` keeps the last ``window`` differences per axis and
+bounds what they do (a tenth of the differences far off moves it up by about 15 %, never
+down).  :class:`VelocityNoise` keeps the last ``window`` differences per axis and
 answers that scale once it has ``min_count`` of them, never above the navigator's figure (a
 noise the stream's own differences do not show is not there) nor below ``floor_mps``.
 """
@@ -33,6 +35,7 @@ noise the stream's own differences do not show is not there) nor below ``floor_m
 from __future__ import annotations
 
 import math
+
 import numpy as np
 
 #: 1.4826 MAD is the standard deviation of a normal distribution
