@@ -86,11 +86,6 @@ class VelocityNoise:
                                       self.sigma0)
         return self._sigma
 
-    def variance(self) -> np.ndarray:
-        """The velocity rows' variances (3,) [m^2/s^2] for the next fix."""
-        s = self.sigma_mps()
-        return s * s
-
     def prior(self, t_s: float, nu) -> None:
         """A fix's velocity innovation ``nu`` (3,) [m/s] at its valid time ``t_s`` [s], before
         the tick's updates: with the last fix's residual, one sample."""
